@@ -1,0 +1,58 @@
+"""lstdmu: batch, off-policy, model-free apprenticeship learning.
+
+Klein, Geist & Pietquin (2011): Abbeel & Ng's apprenticeship learning with every
+feature expectation estimated by LSTD-mu and every intermediate MDP solved by LSPI.
+"""
+
+from __future__ import annotations
+
+from . import exact, features, policies
+from .data import Transitions, collect, concatenate
+from .envs import register_envs
+from .errors import DataError, LstdmuError, SingularSystemError
+from .estimators import (
+    FeatureExpectation,
+    PreparedData,
+    QEstimate,
+    StateActionFeatureExpectation,
+    ValueEstimate,
+    lstd,
+    lstd_mu,
+    lstd_mu_q,
+    lstd_q,
+    prepare,
+)
+from .lspi import LSPIResult, lspi
+from .rollouts import MonteCarloEstimate, montecarlo_mu, rollout
+
+__version__ = "0.1.0"
+
+register_envs()
+
+__all__ = [
+    "DataError",
+    "FeatureExpectation",
+    "LSPIResult",
+    "LstdmuError",
+    "MonteCarloEstimate",
+    "PreparedData",
+    "QEstimate",
+    "SingularSystemError",
+    "StateActionFeatureExpectation",
+    "Transitions",
+    "ValueEstimate",
+    "collect",
+    "concatenate",
+    "exact",
+    "features",
+    "lspi",
+    "lstd",
+    "lstd_mu",
+    "lstd_mu_q",
+    "lstd_q",
+    "montecarlo_mu",
+    "policies",
+    "prepare",
+    "register_envs",
+    "rollout",
+]

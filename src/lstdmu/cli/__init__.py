@@ -1,0 +1,23 @@
+"""The ``lstdmu`` command line (typer); each sub-module adds its commands to ``app``."""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="lstdmu",
+    help="Batch, off-policy, model-free apprenticeship learning (LSTD-mu + LSPI).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def main() -> None:
+    """Console entry point."""
+    app()
+
+
+@app.callback()
+def _root() -> None:
+    """Batch, off-policy, model-free apprenticeship learning (LSTD-mu + LSPI)."""

@@ -1,0 +1,548 @@
+"""LSTD, LSTD-Q and LSTD-mu (Klein, Geist & Pietquin 2011, Eq. 4-5, erratum fixed).
+
+All four solve one linear system built from sums over transitions ``t``
+(weights ``w_t``, discount ``gamma``, ``term_t`` = terminated, ``c_t`` = 0 when the
+transition is absorbing, 1 otherwise)::
+
+    A = sum_t w_t psi_t (psi_t - gamma c_t psi'_t)^T + ridge I            (q x q)
+    B = sum_t w_t psi_t (phi(s_t) + gamma term_t phi(s'_t))^T             (q x p)
+    Xi = A^{-1} B,    mu_hat(s) = Xi^T psi(s)
+
+- ``lstd_mu``: ``psi_t = psi(s_t)``, ``psi'_t = psi(s'_t)`` (on-policy data);
+  the paper prints ``psi(s_t) - gamma psi(s_t)`` in Eq. (4): the next state is right.
+- ``lstd_mu_q``: ``psi_t = psi(s_t, a_t)``, ``psi'_t = psi(s'_t, pi(s'_t))`` or its
+  expectation under a stochastic ``pi``: off-policy, for any target policy.
+- ``lstd`` / ``lstd_q``: the same with the scalar reward ``R(s)`` as the only
+  feature (``p = 1``); with ``reward=None`` the recorded transition rewards
+  ``r_t`` stand for ``phi(s_t) + gamma term_t phi(s'_t)``.
+
+The terminal state's features are counted once (the ``term_t`` part of ``B``);
+a truncated transition bootstraps (``c_t = 1``) unless ``truncation_as_terminal``.
+Statistics are sums, so ``data`` may be an iterable of ``Transitions`` chunks:
+memory then does not grow with the number of transitions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from ._design import Blocks, Dense, cross, matmul
+from .data import Transitions, iter_chunks
+from .errors import DataError, SingularSystemError
+from .features import FeatureMap, StateAction, as_feature_map
+from .policies import GreedyPolicy, check_actions, greedy_actions
+
+__all__ = [
+    "FeatureExpectation",
+    "PreparedData",
+    "prepare",
+    "QEstimate",
+    "StateActionFeatureExpectation",
+    "ValueEstimate",
+    "lstd",
+    "lstd_mu",
+    "lstd_mu_q",
+    "lstd_q",
+    "solve_system",
+]
+
+Source = Transitions | Iterable[Transitions]
+Reward = Callable[[np.ndarray], np.ndarray] | None
+
+
+def check_params(gamma: float, ridge: float) -> tuple[float, float]:
+    """Validate ``0 <= gamma < 1`` and ``ridge >= 0``."""
+    g, r = float(gamma), float(ridge)
+    if not 0.0 <= g < 1.0:
+        raise DataError(f"gamma: expected a discount in [0, 1), got {gamma}")
+    if not (np.isfinite(r) and r >= 0.0):
+        raise DataError(f"ridge: expected a finite non-negative number, got {ridge}")
+    return g, r
+
+
+def solve_system(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+    """Solve ``A X = B`` with one LU factorisation for all right-hand sides.
+
+    Returns the solution and the (1-norm) condition number of ``A``; raises
+    :class:`SingularSystemError` when ``A`` is singular to working precision.
+    """
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise SingularSystemError("LSTD system: expected finite statistics, got NaN or infinity")
+    q = a.shape[0]
+    lu, piv, info = sla.lapack.dgetrf(a)
+    rcond = 0.0
+    if info == 0:
+        rcond, _ = sla.lapack.dgecon(lu, np.abs(a).sum(axis=0).max(), norm="1")
+    if info != 0 or rcond < np.finfo(float).eps:
+        cond = np.inf if rcond == 0 else 1.0 / rcond
+        raise SingularSystemError(
+            f"LSTD system: expected a non-singular {q}x{q} matrix A, got one with condition "
+            f"number {cond:.3g}; some features are never visited by the data: add ridge > 0 "
+            f"or data that covers them"
+        )
+    x = sla.lu_solve((lu, piv), b, check_finite=False)
+    return x, 1.0 / rcond
+
+
+# --------------------------------------------------------------------- systems
+@dataclass
+class _Accumulator:
+    a: np.ndarray
+    b: np.ndarray
+    n: int = 0
+    starts: list[np.ndarray] | None = None
+
+    @classmethod
+    def zeros(cls, q: int, p: int) -> _Accumulator:
+        return cls(np.zeros((q, q)), np.zeros((q, p)), 0, [])
+
+    def finish(self, ridge: float) -> tuple[np.ndarray, np.ndarray]:
+        if self.n == 0:
+            raise DataError("data: expected at least one transition, got none")
+        return self.a + ridge * np.eye(self.a.shape[0]), self.b
+
+
+def _absorbing(chunk: Transitions, truncation_as_terminal: bool) -> np.ndarray:
+    if truncation_as_terminal:
+        return chunk.terminations | chunk.truncations
+    return chunk.terminations
+
+
+def _target_parts(
+    chunk: Transitions, x: Any, targets: FeatureMap | None, w: np.ndarray, gamma: float
+) -> np.ndarray:
+    """``sum_t w_t psi_t (phi(s_t) + gamma term_t phi(s'_t))^T`` (or ``r_t`` if no map)."""
+    if targets is None:
+        if chunk.rewards is None:
+            raise DataError("reward=None: expected recorded rewards in the data, got none")
+        return cross(x, Dense(chunk.rewards[:, None]), w)
+    out = cross(x, targets.design(chunk.observations), w)
+    term = np.flatnonzero(chunk.terminations)
+    if term.size:
+        out += gamma * cross(x.take(term), targets.design(chunk.next_observations[term]), w[term])
+    return out
+
+
+class _RewardFeature(FeatureMap):
+    """A scalar reward ``R(s)`` as a single feature."""
+
+    def __init__(self, reward: Callable[[np.ndarray], np.ndarray]) -> None:
+        self.reward, self.n_features = reward, 1
+
+    def _dense(self, observations: np.ndarray) -> np.ndarray:
+        r = np.asarray(self.reward(observations), dtype=np.float64)
+        if r.shape not in {(len(observations),), (len(observations), 1)}:
+            raise DataError(f"reward: expected shape ({len(observations)},), got {r.shape}")
+        if not np.all(np.isfinite(r)):
+            raise DataError("reward: expected finite rewards, got NaN or infinity")
+        return r.reshape(-1, 1)
+
+
+def _targets(phi: Any) -> FeatureMap:
+    if phi is None:
+        raise DataError("phi: expected a feature map, got None")
+    return as_feature_map(phi)
+
+
+def _reward_targets(reward: Reward) -> FeatureMap | None:
+    if reward is None:
+        return None
+    if not callable(reward):
+        raise DataError(
+            f"reward: expected a callable obs -> (n,) or None, got {type(reward).__name__}"
+        )
+    return _RewardFeature(reward)
+
+
+def _n_targets(targets: FeatureMap | None, chunk: Transitions) -> int:
+    if targets is None:
+        return 1
+    if getattr(targets, "n_features", None) is None:
+        targets.design(chunk.observations[:1])  # callables learn their width on first use
+    return int(targets.n_features)
+
+
+def _state_system(
+    source: Source,
+    psi: FeatureMap,
+    targets: FeatureMap | None,
+    gamma: float,
+    truncation_as_terminal: bool,
+) -> _Accumulator:
+    acc: _Accumulator | None = None
+    for chunk in iter_chunks(source):
+        w = chunk.sample_weights
+        x = psi.design(chunk.observations)
+        if acc is None:
+            acc = _Accumulator.zeros(x.size, _n_targets(targets, chunk))
+        alive = np.flatnonzero(~_absorbing(chunk, truncation_as_terminal))
+        acc.a += cross(x, x, w)
+        if alive.size:
+            xn = psi.design(chunk.next_observations[alive])
+            acc.a -= gamma * cross(x.take(alive), xn, w[alive])
+        acc.b += _target_parts(chunk, x, targets, w, gamma)
+        acc.n += len(chunk)
+        acc.starts.append(chunk.start_observations)
+    return acc
+
+
+def next_design(psi_sa: StateAction, policy: Any, next_obs: np.ndarray) -> Blocks:
+    """``psi(s', pi(s'))``, or its expectation under a stochastic ``pi``."""
+    probs_fn = getattr(policy, "probabilities", None)
+    if callable(probs_fn):
+        p = np.asarray(probs_fn(next_obs), dtype=np.float64)
+        if p.shape != (len(next_obs), psi_sa.n_actions) or np.any(p < 0):
+            raise DataError(
+                "policy.probabilities: expected non-negative "
+                f"({len(next_obs)}, {psi_sa.n_actions}) "
+                f"probabilities, got shape {p.shape}"
+            )
+        if not np.allclose(p.sum(axis=1), 1.0, atol=1e-8):
+            raise DataError("policy.probabilities: expected rows summing to 1")
+        return psi_sa.design(next_obs, probs=p)
+    if not callable(policy):
+        raise DataError(f"policy: expected a callable on observations, got {type(policy).__name__}")
+    actions = check_actions(policy(next_obs), len(next_obs), psi_sa.n_actions)
+    return psi_sa.design(next_obs, actions=actions)
+
+
+@dataclass
+class QChunk:
+    """What one chunk contributes to an LSTD-Q system that does not depend on the policy."""
+
+    x: Any  # psi(s_t, a_t)
+    w: np.ndarray
+    alive: np.ndarray  # indices of non-absorbing transitions
+    next_obs: np.ndarray  # s'_t of the alive transitions
+    gram: np.ndarray  # sum w psi psi^T
+    chunk: Transitions
+    next_base: Any = None  # base features of next_obs, filled on first greedy use
+
+
+def prepare_q_chunk(
+    chunk: Transitions, psi_sa: StateAction, truncation_as_terminal: bool
+) -> QChunk:
+    chunk.check_actions(psi_sa.n_actions)
+    x = psi_sa.design(chunk.observations, actions=chunk.actions).simplify()
+    w = chunk.sample_weights
+    alive = np.flatnonzero(~_absorbing(chunk, truncation_as_terminal))
+    return QChunk(x, w, alive, chunk.next_observations[alive], cross(x, x, w), chunk)
+
+
+def q_chunk_bootstrap(qc: QChunk, psi_sa: StateAction, policy: Any) -> np.ndarray:
+    """``sum_t w_t c_t psi(s_t, a_t) psi(s'_t, pi(s'_t))^T`` for one chunk."""
+    if qc.alive.size == 0:
+        return np.zeros_like(qc.gram)
+    if isinstance(policy, GreedyPolicy) and policy.psi_sa is psi_sa:
+        # greedy on the same basis: reuse the next states' base features
+        if qc.next_base is None:
+            qc.next_base = psi_sa.base.design(qc.next_obs)
+        q = matmul(qc.next_base, policy.weights.reshape(psi_sa.n_actions, -1).T)
+        xn = Blocks(qc.next_base, psi_sa.n_actions, actions=greedy_actions(q))
+    else:
+        xn = next_design(psi_sa, policy, qc.next_obs)
+    return cross(qc.x.take(qc.alive), xn, qc.w[qc.alive])
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedData:
+    """In-memory transitions with their policy-independent LSTD-Q statistics computed once.
+
+    Pass it in place of ``data`` to :func:`lstd_q`, :func:`lstd_mu_q` and
+    :func:`lstdmu.lspi` when the same data are used many times (the
+    apprenticeship loop).
+    """
+
+    chunks: list[QChunk]
+    psi_sa: StateAction
+    truncation_as_terminal: bool
+
+    def __len__(self) -> int:
+        return sum(len(c.chunk) for c in self.chunks)
+
+
+def prepare(
+    data: Source, psi_sa: StateAction, *, truncation_as_terminal: bool = False
+) -> PreparedData:
+    """Compute once what every LSTD-Q system on ``data`` with ``psi_sa`` shares."""
+    psi_sa = _check_sa(psi_sa)
+    return PreparedData(
+        [prepare_q_chunk(c, psi_sa, truncation_as_terminal) for c in iter_chunks(data)],
+        psi_sa,
+        bool(truncation_as_terminal),
+    )
+
+
+def _check_sa(psi_sa: Any) -> StateAction:
+    if not isinstance(psi_sa, StateAction):
+        raise DataError(
+            "psi_sa: expected lstdmu.features.StateAction(base, n_actions), "
+            f"got {type(psi_sa).__name__}"
+        )
+    return psi_sa
+
+
+def q_chunks(source: Source | PreparedData, psi_sa: StateAction, truncation_as_terminal: bool):
+    """Prepared chunks of a source (passed through when already prepared)."""
+    if isinstance(source, PreparedData):
+        if source.psi_sa is not psi_sa or source.truncation_as_terminal != truncation_as_terminal:
+            raise DataError(
+                "prepared data: expected the psi_sa and truncation_as_terminal it was prepared "
+                f"with ({source.psi_sa!r}, {source.truncation_as_terminal}), got ({psi_sa!r}, "
+                f"{truncation_as_terminal})"
+            )
+        yield from source.chunks
+        return
+    for chunk in iter_chunks(source):
+        yield prepare_q_chunk(chunk, psi_sa, truncation_as_terminal)
+
+
+def _q_system(
+    source: Source | PreparedData,
+    psi_sa: StateAction,
+    policy: Any,
+    targets: FeatureMap | None,
+    gamma: float,
+    truncation_as_terminal: bool,
+) -> _Accumulator:
+    acc: _Accumulator | None = None
+    for qc in q_chunks(source, psi_sa, truncation_as_terminal):
+        if acc is None:
+            acc = _Accumulator.zeros(psi_sa.n_features, _n_targets(targets, qc.chunk))
+        acc.a += qc.gram - gamma * q_chunk_bootstrap(qc, psi_sa, policy)
+        acc.b += _target_parts(qc.chunk, qc.x, targets, qc.w, gamma)
+        acc.n += len(qc.chunk)
+        acc.starts.append(qc.chunk.start_observations)
+    return acc
+
+
+# ------------------------------------------------------------------- estimates
+class _Linear:
+    """Shared evaluation of a linear estimate ``Xi^T psi``."""
+
+    weights: np.ndarray
+    start_observations: np.ndarray | None
+
+    def _starts(self, start_observations: np.ndarray | None) -> np.ndarray:
+        s = (
+            self.start_observations
+            if start_observations is None
+            else np.asarray(start_observations)
+        )
+        if s is None or len(s) == 0:
+            raise DataError(
+                "start states: expected a non-empty sample of start observations; the data "
+                "has no episode starts, so pass start_observations"
+            )
+        return s
+
+
+def _starts_of(acc: _Accumulator) -> np.ndarray | None:
+    parts = [s for s in acc.starts if len(s)]
+    return np.concatenate(parts) if parts else None
+
+
+@dataclass(frozen=True, eq=False)
+class FeatureExpectation(_Linear):
+    """``mu_hat(s) = Xi^T psi(s)`` from :func:`lstd_mu`.
+
+    Attributes
+    ----------
+    weights : ndarray of shape (q, p)
+        ``Xi``.
+    condition_number : float
+        1-norm condition number of the solved ``A`` (large: an ill-posed system).
+    n_transitions : int
+    start_observations : ndarray or None
+        The data's episode starts, the default sample for :meth:`at_start`.
+    """
+
+    weights: np.ndarray
+    psi: FeatureMap
+    gamma: float
+    condition_number: float
+    n_transitions: int
+    start_observations: np.ndarray | None
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        """``mu_hat(s)`` for a batch, shape ``(n, p)``."""
+        return matmul(self.psi.design(observations), self.weights)
+
+    def at_start(self, start_observations: np.ndarray | None = None) -> np.ndarray:
+        """``mu_hat(s0)`` averaged over start states (default: the data's episode starts)."""
+        return self(self._starts(start_observations)).mean(axis=0)
+
+
+@dataclass(frozen=True, eq=False)
+class ValueEstimate(FeatureExpectation):
+    """``V_hat(s) = xi^T psi(s)`` from :func:`lstd` (``weights`` of shape ``(q, 1)``)."""
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        return super().__call__(observations)[:, 0]
+
+    def at_start(self, start_observations: np.ndarray | None = None) -> float:
+        return float(self(self._starts(start_observations)).mean())
+
+
+@dataclass(frozen=True, eq=False)
+class StateActionFeatureExpectation(_Linear):
+    """``mu_hat^pi(s, a) = Xi^T psi(s, a)`` from :func:`lstd_mu_q`.
+
+    ``mu_hat^pi(s) = Xi^T psi(s, pi(s))``.
+    """
+
+    weights: np.ndarray
+    psi_sa: StateAction
+    policy: Any
+    gamma: float
+    condition_number: float
+    n_transitions: int
+    start_observations: np.ndarray | None
+
+    def __call__(self, observations: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
+        """At given actions, or at ``pi(s)`` (in expectation for a stochastic ``pi``)."""
+        obs = np.asarray(observations)
+        x = (
+            next_design(self.psi_sa, self.policy, obs)
+            if actions is None
+            else self.psi_sa.design(obs, actions=actions)
+        )
+        return matmul(x, self.weights)
+
+    def all_actions(self, observations: np.ndarray) -> np.ndarray:
+        """``mu_hat(s, a)`` for every action, shape ``(n, n_actions, p)``."""
+        base = self.psi_sa.base.design(observations)
+        k, n_a = self.psi_sa.base.n_features, self.psi_sa.n_actions
+        return np.stack([matmul(base, self.weights[a * k : (a + 1) * k]) for a in range(n_a)], 1)
+
+    def at_start(self, start_observations: np.ndarray | None = None) -> np.ndarray:
+        return self(self._starts(start_observations)).mean(axis=0)
+
+
+@dataclass(frozen=True, eq=False)
+class QEstimate(StateActionFeatureExpectation):
+    """``Q_hat^pi(s, a) = w^T psi(s, a)`` from :func:`lstd_q` (``weights`` of shape ``(q, 1)``)."""
+
+    def __call__(self, observations: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
+        return super().__call__(observations, actions)[:, 0]
+
+    def q_values(self, observations: np.ndarray) -> np.ndarray:
+        """``Q_hat(s, a)`` for every action, shape ``(n, n_actions)``."""
+        return self.all_actions(observations)[:, :, 0]
+
+    def at_start(self, start_observations: np.ndarray | None = None) -> float:
+        return float(self(self._starts(start_observations)).mean())
+
+
+# ------------------------------------------------------------------ estimators
+def lstd_mu(
+    data: Source,
+    phi: FeatureMap | Callable[[np.ndarray], np.ndarray],
+    psi: FeatureMap | Callable[[np.ndarray], np.ndarray],
+    *,
+    gamma: float,
+    ridge: float = 0.1,
+    truncation_as_terminal: bool = False,
+) -> FeatureExpectation:
+    """LSTD-mu: the feature expectation of the policy that generated ``data``.
+
+    Solves ``Xi = A^{-1} B`` with ``A = sum_t w_t psi(s_t) (psi(s_t) - gamma c_t psi(s'_t))^T
+    + ridge I`` and ``B = sum_t w_t psi(s_t) (phi(s_t) + gamma term_t phi(s'_t))^T``: the
+    paper's Eq. (4)-(5) with the erratum fixed (next state in the TD term).
+
+    Parameters
+    ----------
+    data : Transitions or iterable of Transitions
+        On-policy transitions; an iterable is read once, chunk by chunk.
+    phi : feature map, ``(n, p)``
+        Reward features.
+    psi : feature map, ``(n, q)``
+        Features of the approximation of ``mu``.
+    gamma : float in [0, 1)
+    ridge : float
+        Added to the diagonal of ``A``.
+    truncation_as_terminal : bool
+        Treat time-limit truncation as termination (the authors' code).
+    """
+    gamma, ridge = check_params(gamma, ridge)
+    psi = as_feature_map(psi)
+    acc = _state_system(data, psi, _targets(phi), gamma, truncation_as_terminal)
+    xi, cond = solve_system(*acc.finish(ridge))
+    return FeatureExpectation(xi, psi, gamma, cond, acc.n, _starts_of(acc))
+
+
+def lstd(
+    data: Source,
+    reward: Reward,
+    psi: FeatureMap | Callable[[np.ndarray], np.ndarray],
+    *,
+    gamma: float,
+    ridge: float = 0.1,
+    truncation_as_terminal: bool = False,
+) -> ValueEstimate:
+    """LSTD (Bradtke & Barto 1996): ``V_hat`` of the data's policy for the state reward ``R(s)``.
+
+    ``reward`` is a callable ``obs -> (n,)`` (the state-reward convention
+    ``V(s) = R(s) + gamma E V(s')``, terminal reward counted once), or ``None`` to
+    use the recorded transition rewards ``r_t`` (``V(s) = E[r + gamma V(s')]``).
+    Equals :func:`lstd_mu` with ``phi = R``.
+    """
+    gamma, ridge = check_params(gamma, ridge)
+    psi = as_feature_map(psi)
+    acc = _state_system(data, psi, _reward_targets(reward), gamma, truncation_as_terminal)
+    xi, cond = solve_system(*acc.finish(ridge))
+    return ValueEstimate(xi, psi, gamma, cond, acc.n, _starts_of(acc))
+
+
+def lstd_mu_q(
+    data: Source,
+    policy: Any,
+    phi: FeatureMap | Callable[[np.ndarray], np.ndarray],
+    psi_sa: StateAction,
+    *,
+    gamma: float,
+    ridge: float = 0.1,
+    truncation_as_terminal: bool = False,
+) -> StateActionFeatureExpectation:
+    """State-action LSTD-mu: the feature expectation of any target ``policy``, off-policy.
+
+    As :func:`lstd_mu` with ``psi(s_t, a_t)`` on the left and ``psi(s'_t, pi(s'_t))``
+    (its expectation under ``policy.probabilities`` for a stochastic policy) in the
+    bootstrap term (the LSTD-Q analogue, Lagoudakis & Parr 2003).
+
+    Parameters
+    ----------
+    data : Transitions or iterable of Transitions
+        Transitions of any behaviour.
+    policy : callable ``obs -> (n,) int``, or with ``probabilities(obs) -> (n, n_actions)``
+    phi : feature map ``(n, p)``
+    psi_sa : lstdmu.features.StateAction
+    """
+    gamma, ridge = check_params(gamma, ridge)
+    psi_sa = _check_sa(psi_sa)
+    acc = _q_system(data, psi_sa, policy, _targets(phi), gamma, truncation_as_terminal)
+    xi, cond = solve_system(*acc.finish(ridge))
+    return StateActionFeatureExpectation(xi, psi_sa, policy, gamma, cond, acc.n, _starts_of(acc))
+
+
+def lstd_q(
+    data: Source,
+    policy: Any,
+    reward: Reward,
+    psi_sa: StateAction,
+    *,
+    gamma: float,
+    ridge: float = 0.1,
+    truncation_as_terminal: bool = False,
+) -> QEstimate:
+    """LSTD-Q (Lagoudakis & Parr 2003): ``Q_hat^pi`` off-policy, for the reward of :func:`lstd`."""
+    gamma, ridge = check_params(gamma, ridge)
+    psi_sa = _check_sa(psi_sa)
+    acc = _q_system(data, psi_sa, policy, _reward_targets(reward), gamma, truncation_as_terminal)
+    xi, cond = solve_system(*acc.finish(ridge))
+    return QEstimate(xi, psi_sa, policy, gamma, cond, acc.n, _starts_of(acc))

@@ -1,0 +1,245 @@
+"""Feature maps: vectorised functions from a batch of observations to ``(n, k)`` arrays.
+
+Any callable with that contract works as a feature map; the classes here also
+expose a structured form (``design``) that lets the estimators skip dense
+one-hot products.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from ._design import Blocks, Dense, OneHot, to_dense
+from .errors import DataError
+
+__all__ = ["RBF", "FeatureMap", "StateAction", "Tabular", "as_feature_map", "grid"]
+
+
+class FeatureMap:
+    """Base class: ``phi(observations) -> (n, n_features)``."""
+
+    n_features: int
+
+    def design(self, observations: np.ndarray) -> Dense | OneHot:
+        return Dense(self._dense(observations))
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        return to_dense(self.design(observations))
+
+    def _dense(self, observations: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-serialisable description from which :func:`from_description` rebuilds it."""
+        raise DataError(f"{type(self).__name__}: this feature map cannot be described as data")
+
+
+class Tabular(FeatureMap):
+    """One-hot features over ``n_states`` integer states."""
+
+    def __init__(self, n_states: int) -> None:
+        if int(n_states) < 1:
+            raise DataError(f"Tabular: expected n_states >= 1, got {n_states}")
+        self.n_states = int(n_states)
+        self.n_features = self.n_states
+
+    def indices(self, observations: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observations)
+        if obs.ndim == 2 and obs.shape[1] == 1:
+            obs = obs[:, 0]
+        if obs.ndim != 1:
+            raise DataError(
+                f"Tabular: expected integer states of shape (n,), got shape {obs.shape}"
+            )
+        if obs.dtype.kind not in "iu":
+            raise DataError(f"Tabular: expected integer states, got dtype {obs.dtype}")
+        if obs.size and (obs.min() < 0 or obs.max() >= self.n_states):
+            bad = obs[(obs < 0) | (obs >= self.n_states)][0]
+            raise DataError(f"Tabular: expected states in [0, {self.n_states}), got {bad}")
+        return obs.astype(np.int64, copy=False)
+
+    def design(self, observations: np.ndarray) -> OneHot:
+        return OneHot(self.indices(observations), self.n_states)
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": "Tabular", "n_states": self.n_states}
+
+    def __repr__(self) -> str:
+        return f"Tabular({self.n_states})"
+
+
+def grid(*axes: Sequence[float]) -> np.ndarray:
+    """The Cartesian product of 1-D axes, shape ``(prod(len(a)), len(axes))``."""
+    return np.array(list(itertools.product(*axes)), dtype=np.float64)
+
+
+class RBF(FeatureMap):
+    """Gaussian radial basis functions ``[1, exp(-||s - c_i||^2 / (2 sigma^2))]``.
+
+    Lagoudakis & Parr's pendulum basis (SPEC 3) is
+    ``RBF(grid([-pi/4, 0, pi/4], [-1, 0, 1]), sigma=1.0)``: 10 features.
+
+    Parameters
+    ----------
+    centers : array of shape (m, d)
+    sigma : float or array of shape (d,)
+        Width, per dimension if an array.
+    bias : bool
+        Prepend a constant feature 1.
+    """
+
+    def __init__(self, centers: np.ndarray, sigma: float | np.ndarray = 1.0, bias: bool = True):
+        c = np.asarray(centers, dtype=np.float64)
+        if c.ndim == 1:
+            c = c[:, None]
+        if c.ndim != 2 or c.shape[0] == 0:
+            raise DataError(f"RBF: expected centers of shape (m, d) with m >= 1, got {c.shape}")
+        s = np.broadcast_to(np.asarray(sigma, dtype=np.float64), (c.shape[1],)).copy()
+        if not np.all(np.isfinite(s)) or np.any(s <= 0):
+            raise DataError(f"RBF: expected positive finite sigma, got {sigma}")
+        if not np.all(np.isfinite(c)):
+            raise DataError("RBF: expected finite centers, got NaN or infinity")
+        self.centers, self.sigma, self.bias = c, s, bool(bias)
+        self.n_features = c.shape[0] + int(self.bias)
+
+    def _dense(self, observations: np.ndarray) -> np.ndarray:
+        x = np.asarray(observations, dtype=np.float64)
+        if x.ndim == 1 and self.centers.shape[1] == 1:
+            x = x[:, None]
+        if x.ndim != 2 or x.shape[1] != self.centers.shape[1]:
+            raise DataError(
+                f"RBF: expected observations of shape (n, {self.centers.shape[1]}), got {x.shape}"
+            )
+        z = (x[:, None, :] - self.centers[None]) / self.sigma
+        out = np.exp(-0.5 * np.einsum("nmd,nmd->nm", z, z))
+        if self.bias:
+            out = np.concatenate([np.ones((len(x), 1)), out], axis=1)
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "type": "RBF",
+            "centers": self.centers.tolist(),
+            "sigma": self.sigma.tolist(),
+            "bias": self.bias,
+        }
+
+    def __repr__(self) -> str:
+        return (
+            f"RBF({self.centers.shape[0]} centres in {self.centers.shape[1]}-d, bias={self.bias})"
+        )
+
+
+class _Callable(FeatureMap):
+    def __init__(self, fn: Callable[[np.ndarray], np.ndarray], n_features: int | None = None):
+        self.fn = fn
+        self.n_features = n_features  # type: ignore[assignment]
+
+    def _dense(self, observations: np.ndarray) -> np.ndarray:
+        out = np.asarray(self.fn(observations), dtype=np.float64)
+        n = len(observations)
+        if out.ndim == 1:
+            out = out[:, None]
+        if out.ndim != 2 or out.shape[0] != n:
+            raise DataError(f"feature map {self.fn!r}: expected shape ({n}, k), got {out.shape}")
+        if self.n_features is None:
+            self.n_features = out.shape[1]
+        elif out.shape[1] != self.n_features:
+            raise DataError(
+                f"feature map {self.fn!r}: expected {self.n_features} features, got {out.shape[1]}"
+            )
+        if not np.all(np.isfinite(out)):
+            raise DataError(
+                f"feature map {self.fn!r}: expected finite features, got NaN or infinity"
+            )
+        return out
+
+    def __repr__(self) -> str:
+        return f"as_feature_map({self.fn!r})"
+
+
+def as_feature_map(fn: FeatureMap | Callable[[np.ndarray], np.ndarray]) -> FeatureMap:
+    """Wrap any callable ``obs -> (n, k)`` (or ``(n,)``, read as one feature)."""
+    if isinstance(fn, FeatureMap):
+        return fn
+    if not callable(fn):
+        raise DataError(f"feature map: expected a callable, got {type(fn).__name__}")
+    return _Callable(fn)
+
+
+class StateAction:
+    """LSPI's state-action basis: one copy of ``base`` per action, ``psi(s, a) = e_a (x) base(s)``.
+
+    Parameters
+    ----------
+    base : FeatureMap or callable
+        State features, ``k`` of them.
+    n_actions : int
+        Number of actions; ``n_features = k * n_actions``.
+    """
+
+    def __init__(self, base: FeatureMap | Callable[[np.ndarray], np.ndarray], n_actions: int):
+        if int(n_actions) < 1:
+            raise DataError(f"StateAction: expected n_actions >= 1, got {n_actions}")
+        self.base = as_feature_map(base)
+        self.n_actions = int(n_actions)
+
+    @property
+    def n_features(self) -> int:
+        return self.base.n_features * self.n_actions
+
+    def _check_actions(self, actions: np.ndarray, n: int) -> np.ndarray:
+        a = np.asarray(actions)
+        if a.shape != (n,) or a.dtype.kind not in "iu":
+            raise DataError(
+                f"StateAction: expected integer actions of shape ({n},), got {a.dtype} {a.shape}"
+            )
+        if n and (a.min() < 0 or a.max() >= self.n_actions):
+            bad = a[(a < 0) | (a >= self.n_actions)][0]
+            raise DataError(f"StateAction: expected actions in [0, {self.n_actions}), got {bad}")
+        return a.astype(np.int64, copy=False)
+
+    def design(
+        self,
+        observations: np.ndarray,
+        actions: np.ndarray | None = None,
+        probs: np.ndarray | None = None,
+    ) -> Blocks:
+        """Structured features at given actions, or in expectation under ``probs`` (n, A)."""
+        base = self.base.design(observations)
+        if (actions is None) == (probs is None):
+            raise DataError("StateAction.design: expected exactly one of actions and probs")
+        if actions is not None:
+            return Blocks(base, self.n_actions, actions=self._check_actions(actions, base.n_rows))
+        p = np.asarray(probs, dtype=np.float64)
+        if p.shape != (base.n_rows, self.n_actions):
+            raise DataError(
+                f"StateAction: expected action probabilities of shape "
+                f"({base.n_rows}, {self.n_actions}), got {p.shape}"
+            )
+        return Blocks(base, self.n_actions, probs=p)
+
+    def __call__(self, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        return to_dense(self.design(observations, actions))
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": "StateAction", "base": self.base.describe(), "n_actions": self.n_actions}
+
+    def __repr__(self) -> str:
+        return f"StateAction({self.base!r}, {self.n_actions})"
+
+
+def from_description(desc: dict[str, Any]) -> FeatureMap | StateAction:
+    """Rebuild a feature map from :meth:`FeatureMap.describe`."""
+    kind = desc.get("type") if isinstance(desc, dict) else None
+    if kind == "Tabular":
+        return Tabular(desc["n_states"])
+    if kind == "RBF":
+        return RBF(np.asarray(desc["centers"]), np.asarray(desc["sigma"]), bias=desc["bias"])
+    if kind == "StateAction":
+        return StateAction(from_description(desc["base"]), desc["n_actions"])
+    raise DataError(f"feature description: expected type Tabular, RBF or StateAction, got {kind!r}")

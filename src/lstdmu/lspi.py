@@ -1,0 +1,143 @@
+"""Least-Squares Policy Iteration (Lagoudakis & Parr 2003, JMLR 4, Fig. 8).
+
+``w_0 = 0`` (its greedy policy plays action 0 everywhere); then repeatedly
+``w_{k+1} = LSTD-Q(pi_k)`` with ``pi_k`` greedy in ``w_k`` (ties to the lowest
+action), until ``||w_{k+1} - w_k||_2 < eps`` or ``max_iter`` iterations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .data import Transitions
+from .errors import DataError
+from .estimators import (
+    PreparedData,
+    Reward,
+    Source,
+    _check_sa,
+    _reward_targets,
+    _target_parts,
+    check_params,
+    prepare,
+    q_chunk_bootstrap,
+    q_chunks,
+    solve_system,
+)
+from .features import StateAction
+from .policies import GreedyPolicy
+
+__all__ = ["LSPIResult", "lspi"]
+
+
+@dataclass(frozen=True, eq=False)
+class LSPIResult:
+    """What :func:`lspi` returns.
+
+    Attributes
+    ----------
+    policy : GreedyPolicy
+        Greedy in the last weights.
+    weights : ndarray of shape (q,)
+    history : list of float
+        ``||w_{k+1} - w_k||_2`` per iteration.
+    converged : bool
+        The last change was below ``eps``.
+    condition_numbers : list of float
+        Of each iteration's system.
+    """
+
+    policy: GreedyPolicy
+    weights: np.ndarray
+    history: list[float] = field(default_factory=list)
+    converged: bool = False
+    condition_numbers: list[float] = field(default_factory=list)
+
+    @property
+    def n_iterations(self) -> int:
+        return len(self.history)
+
+
+def _reiterable(data: Any, psi_sa: StateAction, truncation_as_terminal: bool):
+    if isinstance(data, Transitions):
+        return prepare(data, psi_sa, truncation_as_terminal=truncation_as_terminal)
+    if isinstance(data, PreparedData):
+        return data
+    if isinstance(data, Iterator):
+        raise DataError(
+            "lspi: expected Transitions, a PreparedData or a re-iterable source of chunks "
+            "(LSPI reads the data once per iteration), got a one-shot iterator"
+        )
+    return data
+
+
+def lspi(
+    data: Source | PreparedData,
+    reward: Reward,
+    psi_sa: StateAction,
+    *,
+    gamma: float,
+    ridge: float = 0.1,
+    eps: float = 0.1,
+    max_iter: int = 20,
+    initial_policy: Any = None,
+    truncation_as_terminal: bool = False,
+) -> LSPIResult:
+    """Approximate the optimal policy for ``reward`` from a batch of transitions.
+
+    Parameters
+    ----------
+    data : Transitions, PreparedData or a re-iterable of Transitions chunks
+        Any behaviour; chunks are streamed again at every iteration.
+    reward : callable ``obs -> (n,)`` or None
+        State reward ``R(s)`` (terminal reward counted once), or ``None`` for the
+        recorded transition rewards.
+    psi_sa : lstdmu.features.StateAction
+    gamma, ridge : floats
+        As in :func:`lstdmu.lstd_q`.
+    eps : float
+        Stop when the weights change by less than this (Euclidean norm).
+    max_iter : int
+        At most this many LSTD-Q solves.
+    initial_policy : callable, optional
+        ``pi_0``; default greedy in zero weights (action 0 everywhere).
+    """
+    gamma, ridge = check_params(gamma, ridge)
+    psi_sa = _check_sa(psi_sa)
+    if not (np.isfinite(eps) and eps >= 0):
+        raise DataError(f"lspi: expected eps >= 0, got {eps}")
+    if int(max_iter) < 1:
+        raise DataError(f"lspi: expected max_iter >= 1, got {max_iter}")
+    source = _reiterable(data, psi_sa, truncation_as_terminal)
+    targets = _reward_targets(reward)
+    q = psi_sa.n_features
+    w = np.zeros(q)
+    policy = GreedyPolicy(w, psi_sa) if initial_policy is None else initial_policy
+    history: list[float] = []
+    conds: list[float] = []
+    b_total: np.ndarray | None = None
+    converged = False
+    for _ in range(int(max_iter)):
+        a = np.eye(q) * ridge
+        b = np.zeros((q, 1))
+        for qc in q_chunks(source, psi_sa, truncation_as_terminal):
+            a += qc.gram - gamma * q_chunk_bootstrap(qc, psi_sa, policy)
+            if b_total is None:
+                b += _target_parts(qc.chunk, qc.x, targets, qc.w, gamma)
+        if b_total is None:
+            b_total = b
+        w_new, cond = solve_system(a, b_total)
+        w_new = w_new[:, 0]
+        delta = float(np.linalg.norm(w_new - w))
+        history.append(delta)
+        conds.append(cond)
+        w = w_new
+        policy = GreedyPolicy(w, psi_sa)
+        if delta < eps:
+            converged = True
+            break
+    return LSPIResult(GreedyPolicy(w, psi_sa), w, history, converged, conds)

@@ -1,0 +1,162 @@
+"""Many rollouts at once on a batched simulator, and the Monte-Carlo feature expectation.
+
+A batched simulator has ``reset_batch(n, rng) -> obs`` and
+``step_batch(obs, actions, rng) -> (next_obs, rewards, terminated)`` on arrays;
+both environments of lstdmu provide them (``gymnasium.make(id).unwrapped``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import DataError
+from .features import FeatureMap, as_feature_map
+from .policies import act
+
+__all__ = ["MonteCarloEstimate", "RolloutBatch", "as_simulator", "montecarlo_mu", "rollout"]
+
+
+def as_simulator(sim: Any) -> Any:
+    """A batched simulator from itself, a Gymnasium env or an env id."""
+    if isinstance(sim, str):
+        import gymnasium as gym
+
+        sim = gym.make(sim)
+    inner = getattr(sim, "unwrapped", sim)
+    for obj in (sim, inner):
+        if callable(getattr(obj, "reset_batch", None)) and callable(
+            getattr(obj, "step_batch", None)
+        ):
+            return obj
+    raise DataError(
+        f"simulator: expected an object with reset_batch(n, rng) and step_batch(obs, actions, rng) "
+        f"(a batched lstdmu environment), got {type(sim).__name__}"
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class RolloutBatch:
+    """Outcome of :func:`rollout`.
+
+    Attributes
+    ----------
+    lengths : ndarray (n,) int
+        Actions taken before termination or the horizon.
+    terminated : ndarray (n,) bool
+    returns : ndarray (n,)
+        Discounted sum of the simulator's step rewards.
+    feature_sums : ndarray (n, p) or None
+        ``sum_{t<min(T,H)} gamma^t phi(s_t) + 1[terminated] gamma^T phi(s_T)``.
+    """
+
+    lengths: np.ndarray
+    terminated: np.ndarray
+    returns: np.ndarray
+    feature_sums: np.ndarray | None
+
+
+def rollout(
+    simulator: Any,
+    policy: Any,
+    *,
+    n_rollouts: int,
+    horizon: int,
+    rng: np.random.Generator,
+    gamma: float = 1.0,
+    phi: FeatureMap | None = None,
+    start_observations: np.ndarray | None = None,
+) -> RolloutBatch:
+    """Run ``n_rollouts`` episodes of ``policy`` in lock-step (only live ones step)."""
+    sim = as_simulator(simulator)
+    n, horizon = int(n_rollouts), int(horizon)
+    if n < 1 or horizon < 0:
+        raise DataError(f"rollout: expected n_rollouts >= 1 and horizon >= 0, got {n}, {horizon}")
+    if start_observations is None:
+        obs = sim.reset_batch(n, rng)
+    else:
+        starts = np.asarray(start_observations)
+        obs = starts[rng.integers(len(starts), size=n)]
+    n_actions = getattr(getattr(sim, "action_space", None), "n", None)
+    phi = None if phi is None else as_feature_map(phi)
+    lengths = np.zeros(n, dtype=np.int64)
+    terminated = np.zeros(n, dtype=bool)
+    returns = np.zeros(n)
+    sums = None
+    live = np.arange(n)
+    discount = 1.0
+    for _ in range(horizon):
+        if live.size == 0:
+            break
+        o = obs[live]
+        if phi is not None:
+            f = phi(o)
+            if sums is None:
+                sums = np.zeros((n, f.shape[1]))
+            sums[live] += discount * f
+        a = act(policy, o, rng, None if n_actions is None else int(n_actions))
+        nxt, r, term = sim.step_batch(o, a, rng)
+        returns[live] += discount * np.asarray(r, dtype=np.float64)
+        lengths[live] += 1
+        discount *= gamma
+        term = np.asarray(term, dtype=bool)
+        if phi is not None and term.any():
+            sums[live[term]] += discount * phi(nxt[term])
+        terminated[live[term]] = True
+        obs[live] = nxt
+        live = live[~term]
+    if phi is not None and sums is None:
+        sums = np.zeros((n, phi.n_features or 0))
+    return RolloutBatch(lengths, terminated, returns, sums)
+
+
+@dataclass(frozen=True, eq=False)
+class MonteCarloEstimate:
+    """``mu(s0)`` by Monte Carlo: ``mean`` (p,), its ``standard_error`` (p,), ``n_rollouts``."""
+
+    mean: np.ndarray
+    standard_error: np.ndarray
+    n_rollouts: int
+    lengths: np.ndarray
+
+    def at_start(self, start_observations: Any = None) -> np.ndarray:
+        if start_observations is not None:
+            raise DataError("a Monte-Carlo estimate is fixed to its start distribution")
+        return self.mean
+
+
+def montecarlo_mu(
+    simulator: Any,
+    policy: Any,
+    phi: FeatureMap | Any,
+    *,
+    gamma: float,
+    n_rollouts: int,
+    horizon: int,
+    seed: int | np.random.Generator,
+    start_observations: np.ndarray | None = None,
+) -> MonteCarloEstimate:
+    """Abbeel & Ng's estimate ``mu_hat(s0) = 1/m sum_h sum_t gamma^t phi(s_t^(h))``.
+
+    Rollouts start from the simulator's start distribution (or a sample of
+    ``start_observations``) and stop at termination, the terminal state's
+    features counted once, or after ``horizon`` actions.
+    """
+    if not 0.0 <= float(gamma) < 1.0:
+        raise DataError(f"gamma: expected a discount in [0, 1), got {gamma}")
+    rng = np.random.default_rng(seed)
+    out = rollout(
+        simulator,
+        policy,
+        n_rollouts=n_rollouts,
+        horizon=horizon,
+        rng=rng,
+        gamma=gamma,
+        phi=as_feature_map(phi),
+        start_observations=start_observations,
+    )
+    sums = out.feature_sums
+    se = sums.std(axis=0, ddof=1) / np.sqrt(len(sums)) if len(sums) > 1 else np.zeros(sums.shape[1])
+    return MonteCarloEstimate(sums.mean(axis=0), se, len(sums), out.lengths)
