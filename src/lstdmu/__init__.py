@@ -23,6 +23,7 @@ from .estimators import (
     prepare,
 )
 from .lspi import LSPIResult, lspi
+from .rewards import LinearReward
 from .rollouts import MonteCarloEstimate, montecarlo_mu, rollout
 
 __version__ = "0.1.0"
@@ -33,6 +34,7 @@ __all__ = [
     "DataError",
     "FeatureExpectation",
     "LSPIResult",
+    "LinearReward",
     "LstdmuError",
     "MonteCarloEstimate",
     "PreparedData",
