@@ -37,6 +37,17 @@ def as_simulator(sim: Any) -> Any:
     )
 
 
+def _actions(policy: Any, obs: np.ndarray, comps: np.ndarray | None, rng, n_actions) -> np.ndarray:
+    n_actions = None if n_actions is None else int(n_actions)
+    if comps is None:
+        return act(policy, obs, rng, n_actions)
+    out = np.empty(len(obs), dtype=np.int64)
+    for c in np.unique(comps):
+        rows = comps == c
+        out[rows] = act(policy.components[c], obs[rows], rng, n_actions)
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class RolloutBatch:
     """Outcome of :func:`rollout`.
@@ -87,6 +98,8 @@ def rollout(
     sums = None
     live = np.arange(n)
     discount = 1.0
+    # a mixed policy draws its component once per episode
+    comps = policy.draw(n, rng) if callable(getattr(policy, "draw", None)) else None
     for _ in range(horizon):
         if live.size == 0:
             break
@@ -96,7 +109,7 @@ def rollout(
             if sums is None:
                 sums = np.zeros((n, f.shape[1]))
             sums[live] += discount * f
-        a = act(policy, o, rng, None if n_actions is None else int(n_actions))
+        a = _actions(policy, o, None if comps is None else comps[live], rng, n_actions)
         nxt, r, term = sim.step_batch(o, a, rng)
         returns[live] += discount * np.asarray(r, dtype=np.float64)
         lengths[live] += 1

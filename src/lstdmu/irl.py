@@ -1,0 +1,592 @@
+"""Apprenticeship learning via inverse reinforcement learning (Abbeel & Ng 2004).
+
+The loop (Klein et al. 2011, section 2): start from ``pi^(0)``; at step ``j`` find
+reward weights ``theta^(j)`` and a margin ``t^(j)`` from the expert's feature
+expectation ``mu_E`` and those of the policies so far; stop when ``t^(j) <= eps``;
+otherwise solve the MDP for ``R = theta^(j) . phi`` and estimate the new policy's
+``mu^(j)``. Two steps for ``theta``:
+
+- projection: ``mubar_0 = mu^(0)``; ``mubar_j = mubar_{j-1} + [(mu^(j) - mubar_{j-1}).(mu_E -
+  mubar_{j-1}) / ||mu^(j) - mubar_{j-1}||^2] (mu^(j) - mubar_{j-1})``;
+  ``theta = (mu_E - mubar) / ||mu_E - mubar||``, ``t = ||mu_E - mubar||``.
+- max-margin: ``max t`` s.t. ``theta . mu_E >= theta . mu^(k) + t`` for all k,
+  ``||theta||_2 <= 1`` (a second-order cone program, solved by Clarabel through cvxpy).
+
+Feature expectations come from a pluggable estimator (LSTD-mu, Monte Carlo or
+exact) and the MDP from a pluggable solver (LSPI or value iteration).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from . import exact
+from .data import Transitions
+from .errors import DataError
+from .estimators import PreparedData, lstd_mu, lstd_mu_q, prepare
+from .features import FeatureMap, StateAction, as_feature_map
+from .lspi import lspi
+from .policies import ConstantPolicy, TabularPolicy
+from .rewards import LinearReward
+from .rollouts import montecarlo_mu
+
+__all__ = [
+    "ApprenticeshipLearner",
+    "ApprenticeshipResult",
+    "ExactEstimator",
+    "IterationRecord",
+    "LSPISolver",
+    "LSTDEstimator",
+    "MixturePolicy",
+    "MonteCarloEstimator",
+    "ValueIterationSolver",
+    "max_margin_step",
+    "mixture_weights",
+    "projection_step",
+]
+
+
+# ------------------------------------------------------------------ pure steps
+def projection_step(
+    mu_new: np.ndarray, mubar_prev: np.ndarray | None, mu_expert: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """One projection step: ``(mubar_j, theta_{j+1}, t_{j+1})``.
+
+    With ``mubar_prev=None`` (the first policy) ``mubar_0 = mu^(0)``. When
+    ``mu_E = mubar`` exactly, ``theta`` is zero and ``t = 0``.
+    """
+    mu_new, mu_e = np.asarray(mu_new, float), np.asarray(mu_expert, float)
+    if mubar_prev is None:
+        mubar = mu_new.copy()
+    else:
+        d = mu_new - mubar_prev
+        dd = float(d @ d)
+        mubar = mubar_prev + (float(d @ (mu_e - mubar_prev)) / dd) * d if dd > 0 else mubar_prev
+    gap = mu_e - mubar
+    t = float(np.linalg.norm(gap))
+    theta = gap / t if t > 0 else np.zeros_like(gap)
+    return mubar, theta, t
+
+
+def _solve_cvx(problem: Any) -> None:
+    import cvxpy as cp
+
+    try:
+        problem.solve(solver=cp.CLARABEL)
+    except cp.error.SolverError:  # rare numerical trouble: let cvxpy pick another
+        problem.solve()
+    if problem.status not in ("optimal", "optimal_inaccurate"):
+        raise DataError(f"cone program: expected an optimal solution, got status {problem.status}")
+
+
+def max_margin_step(mus: np.ndarray, mu_expert: np.ndarray) -> tuple[np.ndarray, float]:
+    """Abbeel & Ng's max-margin step: ``(theta, t)`` of the SOCP.
+
+    ``max_{t, ||theta||_2 <= 1} t`` subject to ``theta . (mu_E - mu^(k)) >= t`` for every
+    row ``mu^(k)`` of ``mus`` (shape ``(k, p)``). When ``mu_E`` lies outside the convex
+    hull of the ``mu^(k)``, ``t`` is its distance to the hull and ``||theta|| = 1``.
+    """
+    import cvxpy as cp
+
+    m = np.atleast_2d(np.asarray(mus, dtype=np.float64))
+    mu_e = np.asarray(mu_expert, dtype=np.float64)
+    if m.shape[1:] != mu_e.shape:
+        raise DataError(
+            f"max_margin_step: expected mus of shape (k, {mu_e.shape[0]}), got {m.shape}"
+        )
+    theta, t = cp.Variable(mu_e.shape[0]), cp.Variable()
+    prob = cp.Problem(cp.Maximize(t), [(mu_e[None, :] - m) @ theta >= t, cp.norm(theta, 2) <= 1])
+    _solve_cvx(prob)
+    return np.asarray(theta.value, dtype=np.float64), float(t.value)
+
+
+def mixture_weights(mus: np.ndarray, mu_expert: np.ndarray) -> np.ndarray:
+    """``lambda = argmin_{lambda in simplex} ||mu_E - sum_j lambda_j mu^(j)||_2``."""
+    import cvxpy as cp
+
+    m = np.atleast_2d(np.asarray(mus, dtype=np.float64))
+    mu_e = np.asarray(mu_expert, dtype=np.float64)
+    if m.shape[1:] != mu_e.shape:
+        raise DataError(
+            f"mixture_weights: expected mus of shape (k, {mu_e.shape[0]}), got {m.shape}"
+        )
+    if len(m) == 1:
+        return np.ones(1)
+    lam = cp.Variable(len(m), nonneg=True)
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(m.T @ lam - mu_e)), [cp.sum(lam) == 1])
+    _solve_cvx(prob)
+    w = np.clip(np.asarray(lam.value, dtype=np.float64), 0.0, None)
+    return w / w.sum()
+
+
+# ------------------------------------------------------------------- policies
+class MixturePolicy:
+    """Abbeel & Ng's mixed policy: one component drawn per episode with probabilities ``weights``.
+
+    ``rollout`` draws the component of each episode at its start; as a plain callable
+    (without an episode) it is undefined, so it raises.
+    """
+
+    def __init__(self, components: Sequence[Any], weights: np.ndarray) -> None:
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (len(components),) or np.any(w < 0) or not np.isclose(w.sum(), 1.0):
+            raise DataError(
+                f"MixturePolicy: expected {len(components)} non-negative weights summing to 1, "
+                f"got {w}"
+            )
+        self.components, self.weights = list(components), w
+
+    def draw(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """The component index of each of ``n`` episodes."""
+        return rng.choice(len(self.components), size=int(n), p=self.weights)
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        raise DataError(
+            "MixturePolicy draws one component per episode: use lstdmu.rollout, or draw() and "
+            "call the components"
+        )
+
+
+# ----------------------------------------------------------------- estimators
+class FeatureExpectationEstimator(Protocol):
+    """Gives ``mu_E(s0)`` from expert data and ``mu^pi(s0)`` of any policy, shape ``(p,)``."""
+
+    def expert(self, expert_data: Transitions | None, expert_policy: Any = None) -> np.ndarray: ...
+
+    def policy(self, policy: Any) -> np.ndarray: ...
+
+
+class MDPSolver(Protocol):
+    """Returns a (near-)optimal policy for a reward ``R(s)``."""
+
+    def solve(self, reward: LinearReward) -> Any: ...
+
+
+def _starts(start_observations: np.ndarray | None, data: Transitions | None) -> np.ndarray:
+    if start_observations is not None:
+        s = np.asarray(start_observations)
+        if len(s) == 0:
+            raise DataError("start_observations: expected at least one start state, got none")
+        return s
+    if data is None or data.n_episodes == 0:
+        raise DataError(
+            "start states: expected start_observations, or expert data with episode starts"
+        )
+    return data.start_observations
+
+
+@dataclass(eq=False)
+class LSTDEstimator:
+    """Batch, off-policy, model-free: LSTD-mu on the expert's transitions for ``mu_E``,
+    state-action LSTD-mu on ``data`` for every other policy (Klein et al. 2011).
+
+    ``mu(s0)`` is the mean of ``mu_hat`` over ``start_observations`` (default: the
+    first states of the expert data's episodes).
+    """
+
+    phi: FeatureMap
+    psi: FeatureMap
+    psi_sa: StateAction
+    gamma: float
+    data: Transitions | PreparedData | None = None
+    ridge: float = 0.1
+    start_observations: np.ndarray | None = None
+    truncation_as_terminal: bool = False
+    _starts: np.ndarray | None = field(default=None, init=False)
+    _prepared: PreparedData | None = field(default=None, init=False)
+
+    def bind(self, data: Transitions | PreparedData) -> None:
+        """The transitions that every intermediate policy is evaluated on."""
+        self._prepared = (
+            data
+            if isinstance(data, PreparedData)
+            else prepare(data, self.psi_sa, truncation_as_terminal=self.truncation_as_terminal)
+        )
+
+    def expert(self, expert_data: Transitions | None, expert_policy: Any = None) -> np.ndarray:
+        if expert_data is None:
+            raise DataError("LSTDEstimator: expected expert transitions, got None")
+        self._starts = _starts(self.start_observations, expert_data)
+        est = lstd_mu(
+            expert_data,
+            self.phi,
+            self.psi,
+            gamma=self.gamma,
+            ridge=self.ridge,
+            truncation_as_terminal=self.truncation_as_terminal,
+        )
+        return est.at_start(self._starts)
+
+    def policy(self, policy: Any) -> np.ndarray:
+        if self._prepared is None:
+            if self.data is None:
+                raise DataError("LSTDEstimator: no transitions to evaluate policies on")
+            self.bind(self.data)
+        est = lstd_mu_q(
+            self._prepared,
+            policy,
+            self.phi,
+            self.psi_sa,
+            gamma=self.gamma,
+            ridge=self.ridge,
+            truncation_as_terminal=self.truncation_as_terminal,
+        )
+        return est.at_start(self._starts)
+
+
+def trajectory_mu(data: Transitions, phi: FeatureMap, gamma: float) -> np.ndarray:
+    """Abbeel & Ng's Monte-Carlo ``mu_E``: mean over the data's episodes of
+    ``sum_t gamma^t phi(s_t)`` (plus the terminal state's features, once)."""
+    if data.n_episodes == 0 or not data.episode_starts[0]:
+        raise DataError("trajectory_mu: expected whole episodes, the first transition a start")
+    ep = np.cumsum(data.episode_starts) - 1
+    first = np.flatnonzero(data.episode_starts)
+    t = np.arange(len(data)) - first[ep]
+    disc = float(gamma) ** t
+    f = as_feature_map(phi)(data.observations) * disc[:, None]
+    term = np.flatnonzero(data.terminations)
+    total = np.zeros((data.n_episodes, f.shape[1]))
+    np.add.at(total, ep, f)
+    if term.size:
+        ft = as_feature_map(phi)(data.next_observations[term]) * (disc[term] * gamma)[:, None]
+        np.add.at(total, ep[term], ft)
+    return total.mean(axis=0)
+
+
+@dataclass(eq=False)
+class MonteCarloEstimator:
+    """Abbeel & Ng's estimates, with a simulator: every policy by ``n_rollouts`` rollouts.
+
+    ``expert_source``: ``"rollouts"`` (simulate the expert policy) or
+    ``"trajectories"`` (average over the expert data's episodes).
+    """
+
+    simulator: Any
+    phi: FeatureMap
+    gamma: float
+    n_rollouts: int
+    horizon: int
+    rng: np.random.Generator
+    expert_source: str = "rollouts"
+    start_observations: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.expert_source not in ("rollouts", "trajectories"):
+            raise DataError(
+                f"expert_source: expected 'rollouts' or 'trajectories', got {self.expert_source!r}"
+            )
+
+    def _mc(self, policy: Any) -> np.ndarray:
+        return montecarlo_mu(
+            self.simulator,
+            policy,
+            self.phi,
+            gamma=self.gamma,
+            n_rollouts=self.n_rollouts,
+            horizon=self.horizon,
+            seed=self.rng,
+            start_observations=self.start_observations,
+        ).mean
+
+    def expert(self, expert_data: Transitions | None, expert_policy: Any = None) -> np.ndarray:
+        if self.expert_source == "trajectories":
+            if expert_data is None:
+                raise DataError("MonteCarloEstimator: expected expert trajectories, got None")
+            return trajectory_mu(expert_data, self.phi, self.gamma)
+        if expert_policy is None:
+            raise DataError("MonteCarloEstimator: expert_source='rollouts' needs expert_policy")
+        return self._mc(expert_policy)
+
+    def policy(self, policy: Any) -> np.ndarray:
+        return self._mc(policy)
+
+
+def _policy_table(policy: Any, n_states: int) -> np.ndarray:
+    if isinstance(policy, MixturePolicy):
+        raise DataError("exact evaluation of a mixture: evaluate its components and mix")
+    probs = getattr(policy, "probabilities", None)
+    states = np.arange(n_states)
+    return np.asarray(probs(states)) if callable(probs) else np.asarray(policy(states))
+
+
+@dataclass(eq=False)
+class ExactEstimator:
+    """Exact feature expectations of a finite MDP, ``mu(s0) = d0 . mu``.
+
+    ``horizon=None``: the infinite-horizon ones; an integer: the episodic task cut
+    after that many actions (the GridWorld's 20 steps).
+    """
+
+    transition_matrix: np.ndarray
+    terminal: np.ndarray
+    phi_matrix: np.ndarray  # (S, p)
+    gamma: float
+    start_distribution: np.ndarray
+    horizon: int | None = None
+
+    def policy(self, policy: Any) -> np.ndarray:
+        table = _policy_table(policy, len(self.terminal))
+        if self.horizon is None:
+            mu = exact.feature_expectations(
+                self.transition_matrix, table, self.phi_matrix, self.gamma, self.terminal
+            )
+        else:
+            mu = exact.feature_expectations_finite_horizon(
+                self.transition_matrix,
+                table,
+                self.phi_matrix,
+                self.gamma,
+                self.horizon,
+                self.terminal,
+            )
+        return self.start_distribution @ mu
+
+    def expert(self, expert_data: Transitions | None, expert_policy: Any = None) -> np.ndarray:
+        if expert_policy is None:
+            raise DataError("ExactEstimator: expected expert_policy, got None")
+        return self.policy(expert_policy)
+
+
+# -------------------------------------------------------------------- solvers
+@dataclass(eq=False)
+class LSPISolver:
+    """LSPI on a fixed batch of transitions (prepared once, reused for every reward)."""
+
+    data: Transitions | PreparedData
+    psi_sa: StateAction
+    gamma: float
+    ridge: float = 0.1
+    eps: float = 0.1
+    max_iter: int = 20
+    truncation_as_terminal: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.data, PreparedData):
+            self.data = prepare(
+                self.data, self.psi_sa, truncation_as_terminal=self.truncation_as_terminal
+            )
+
+    def solve(self, reward: LinearReward) -> Any:
+        return lspi(
+            self.data,
+            reward,
+            self.psi_sa,
+            gamma=self.gamma,
+            ridge=self.ridge,
+            eps=self.eps,
+            max_iter=self.max_iter,
+            truncation_as_terminal=self.truncation_as_terminal,
+        ).policy
+
+
+@dataclass(eq=False)
+class ValueIterationSolver:
+    """Exact optimal policy of a finite MDP for ``R(s) = theta . phi(s)``."""
+
+    transition_matrix: np.ndarray
+    terminal: np.ndarray
+    phi_matrix: np.ndarray
+    gamma: float
+
+    def solve(self, reward: LinearReward) -> TabularPolicy:
+        r = self.phi_matrix @ reward.theta
+        _, _, best = exact.value_iteration(self.transition_matrix, r, self.gamma, self.terminal)
+        return TabularPolicy(best, n_actions=self.transition_matrix.shape[1])
+
+
+# ---------------------------------------------------------------------- loop
+@dataclass
+class IterationRecord:
+    """One policy of the loop. ``iteration`` 0 is ``pi^(0)``; ``theta``/``t`` are those
+    that produced the policy (none for ``pi^(0)``)."""
+
+    iteration: int
+    policy: Any
+    mu: np.ndarray
+    estimated_error: float
+    theta: np.ndarray | None = None
+    t: float = float("nan")
+    true_mu: np.ndarray | None = None
+    true_error: float = float("nan")
+    true_value: float = float("nan")
+
+
+@dataclass
+class ApprenticeshipResult:
+    """Everything the loop saw; ``records[j]`` is policy ``pi^(j)``."""
+
+    mu_expert: np.ndarray
+    records: list[IterationRecord]
+    converged: bool
+    final_t: float
+    true_mu_expert: np.ndarray | None = None
+    true_value_expert: float = float("nan")
+
+    @property
+    def policies(self) -> list[Any]:
+        return [r.policy for r in self.records]
+
+    @property
+    def best_by_estimate(self) -> IterationRecord:
+        """Lowest estimated ``||mu_hat^(j) - mu_hat_E||`` (ties: earliest)."""
+        return min(self.records, key=lambda r: (r.estimated_error, r.iteration))
+
+    @property
+    def best_by_true_error(self) -> IterationRecord:
+        """Lowest true ``||mu^(j) - mu_E||`` (needs an evaluator)."""
+        if self.true_mu_expert is None:
+            raise DataError("best_by_true_error: the loop ran without an evaluator")
+        return min(self.records, key=lambda r: (r.true_error, r.iteration))
+
+    def mixture(self) -> MixturePolicy:
+        """Abbeel & Ng's mixed policy over all policies, weights from the estimated ``mu``."""
+        lam = mixture_weights(np.stack([r.mu for r in self.records]), self.mu_expert)
+        return MixturePolicy(self.policies, lam)
+
+
+def run_apprenticeship(
+    mu_expert: np.ndarray,
+    estimate: Callable[[Any], np.ndarray],
+    solve: Callable[[LinearReward], Any],
+    phi: FeatureMap,
+    *,
+    method: str = "projection",
+    eps: float = 0.1,
+    max_iter: int = 40,
+    initial_policy: Any = None,
+    evaluate: Callable[[Any], np.ndarray] | None = None,
+    true_mu_expert: np.ndarray | None = None,
+    true_theta: np.ndarray | None = None,
+) -> ApprenticeshipResult:
+    """The loop itself, on plain callables (see the module docstring).
+
+    ``estimate(policy) -> mu_hat(s0)``, ``solve(reward) -> policy``; an optional
+    ``evaluate(policy) -> true mu(s0)`` records true errors (and true values when
+    ``true_theta`` is given) without influencing the loop.
+    """
+    if method not in ("projection", "max_margin"):
+        raise DataError(f"method: expected 'projection' or 'max_margin', got {method!r}")
+    if int(max_iter) < 0 or not np.isfinite(eps):
+        raise DataError(f"expected max_iter >= 0 and finite eps, got {max_iter}, {eps}")
+    mu_e = np.asarray(mu_expert, dtype=np.float64)
+
+    def record(j: int, policy: Any, theta: np.ndarray | None, t: float) -> IterationRecord:
+        mu = np.asarray(estimate(policy), dtype=np.float64)
+        rec = IterationRecord(j, policy, mu, float(np.linalg.norm(mu - mu_e)), theta, t)
+        if evaluate is not None and true_mu_expert is not None:
+            rec.true_mu = np.asarray(evaluate(policy), dtype=np.float64)
+            rec.true_error = float(np.linalg.norm(rec.true_mu - true_mu_expert))
+            if true_theta is not None:
+                rec.true_value = float(true_theta @ rec.true_mu)
+        return rec
+
+    pi0 = ConstantPolicy(0) if initial_policy is None else initial_policy
+    records = [record(0, pi0, None, float("nan"))]
+    mubar: np.ndarray | None = None
+    converged, t = False, float("nan")
+    for j in range(1, int(max_iter) + 1):
+        if method == "projection":
+            mubar, theta, t = projection_step(records[-1].mu, mubar, mu_e)
+        else:
+            theta, t = max_margin_step(np.stack([r.mu for r in records]), mu_e)
+        if t <= eps:
+            converged = True
+            break
+        policy = solve(LinearReward(theta, phi))
+        records.append(record(j, policy, theta, t))
+    else:
+        if method == "projection":
+            _, _, t = projection_step(records[-1].mu, mubar, mu_e)
+        else:
+            _, t = max_margin_step(np.stack([r.mu for r in records]), mu_e)
+        converged = t <= eps
+    result = ApprenticeshipResult(mu_e, records, converged, float(t))
+    if evaluate is not None and true_mu_expert is not None:
+        result.true_mu_expert = np.asarray(true_mu_expert, dtype=np.float64)
+        if true_theta is not None:
+            result.true_value_expert = float(true_theta @ result.true_mu_expert)
+    return result
+
+
+class ApprenticeshipLearner:
+    """Abbeel & Ng's apprenticeship learning with pluggable estimator and solver.
+
+    Parameters
+    ----------
+    estimator : LSTDEstimator, MonteCarloEstimator, ExactEstimator or any object
+        with ``expert(expert_data, expert_policy)`` and ``policy(policy)``.
+    solver : LSPISolver, ValueIterationSolver or any object with ``solve(reward)``.
+    phi : feature map
+        Reward features (``R = theta . phi``).
+    method : "projection" or "max_margin"
+    eps : float
+        Stop when ``t^(j) <= eps``.
+    max_iter : int
+        At most this many policies after ``pi^(0)``.
+    initial_policy : policy, optional
+        ``pi^(0)``; default action 0 everywhere (greedy in zero weights).
+    evaluator : estimator, optional
+        Computes true feature expectations (a simulator or the exact model) to
+        record true errors; never used by the loop's decisions.
+    true_theta : ndarray, optional
+        The true reward's weights, to record true values ``V^(j)(s0)``.
+
+    Attributes (after ``fit``)
+    --------------------------
+    result_ : ApprenticeshipResult
+    policy_ : the policy with the lowest estimated error
+    reward_ : LinearReward of that policy's ``theta`` (``pi^(0)``: the first ``theta``)
+    """
+
+    def __init__(
+        self,
+        estimator: Any,
+        solver: Any,
+        phi: Any,
+        *,
+        method: str = "projection",
+        eps: float = 0.1,
+        max_iter: int = 40,
+        initial_policy: Any = None,
+        evaluator: Any = None,
+        true_theta: np.ndarray | None = None,
+    ) -> None:
+        self.estimator, self.solver, self.phi = estimator, solver, phi
+        self.method, self.eps, self.max_iter = method, eps, max_iter
+        self.initial_policy, self.evaluator, self.true_theta = initial_policy, evaluator, true_theta
+
+    def fit(
+        self, expert_data: Transitions | None, *, expert_policy: Any = None
+    ) -> ApprenticeshipLearner:
+        """Run the loop on the expert's transitions; returns ``self``."""
+        phi = as_feature_map(self.phi)
+        mu_e = self.estimator.expert(expert_data, expert_policy)
+        true_mu_e = None
+        if self.evaluator is not None and expert_policy is not None:
+            true_mu_e = self.evaluator.policy(expert_policy)
+        self.result_ = run_apprenticeship(
+            mu_e,
+            self.estimator.policy,
+            self.solver.solve,
+            phi,
+            method=self.method,
+            eps=self.eps,
+            max_iter=self.max_iter,
+            initial_policy=self.initial_policy,
+            evaluate=None if self.evaluator is None else self.evaluator.policy,
+            true_mu_expert=true_mu_e,
+            true_theta=self.true_theta,
+        )
+        best = self.result_.best_by_estimate
+        self.policy_ = best.policy
+        theta = best.theta
+        if theta is None:
+            theta = next((r.theta for r in self.result_.records if r.theta is not None), None)
+        if theta is None:
+            theta = np.zeros_like(mu_e)
+        self.reward_ = LinearReward(theta, phi)
+        return self
