@@ -1,0 +1,138 @@
+"""Shared fixtures: the GridWorld's exact model, random finite MDPs, small policy helpers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+import lstdmu
+from lstdmu import exact
+from lstdmu.policies import TabularPolicy
+
+lstdmu.register_envs()
+
+GRID_ID = "lstdmu/GridWorld-v0"
+PENDULUM_ID = "lstdmu/InvertedPendulum-v0"
+
+
+@dataclass(frozen=True)
+class FiniteMDP:
+    """A finite MDP with state features and a target policy (deterministic or stochastic)."""
+
+    p: np.ndarray  # (S, A, S)
+    terminal: np.ndarray  # (S,) bool
+    phi: np.ndarray  # (S, k)
+    gamma: float
+    policy: np.ndarray  # (S,) int or (S, A) probabilities
+    state_weights: np.ndarray  # (S,) > 0
+    behaviour: np.ndarray  # (S, A) probabilities, full support
+
+    @property
+    def n_states(self) -> int:
+        return self.p.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.p.shape[1]
+
+    @property
+    def probs(self) -> np.ndarray:
+        return exact.policy_probabilities(self.policy, self.n_states, self.n_actions)
+
+
+class StochasticTablePolicy:
+    """A stochastic policy over integer states given by a table ``probs[s, a]``."""
+
+    def __init__(self, probs: np.ndarray) -> None:
+        self.table = np.asarray(probs, dtype=np.float64)
+        self.n_actions = self.table.shape[1]
+
+    def probabilities(self, observations: np.ndarray) -> np.ndarray:
+        return self.table[np.asarray(observations).reshape(-1)]
+
+    def sample(self, observations: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        p = self.probabilities(observations)
+        u = rng.random(len(p))[:, None]
+        return np.minimum((u > np.cumsum(p, axis=1)).sum(axis=1), p.shape[1] - 1).astype(np.int64)
+
+
+def as_policy(policy: np.ndarray, n_actions: int):
+    """A table (S,) or (S, A) as an lstdmu policy object."""
+    policy = np.asarray(policy)
+    if policy.ndim == 1:
+        return TabularPolicy(policy, n_actions)
+    return StochasticTablePolicy(policy)
+
+
+def _probability_rows(draw, n_rows: int, n_cols: int, low: float) -> np.ndarray:
+    raw = draw(hnp.arrays(np.float64, (n_rows, n_cols), elements=st.floats(low, 1.0, width=64)))
+    raw[raw.sum(axis=1) < 1e-3] = 1.0  # a row of (near) zeros: uniform instead
+    return raw / raw.sum(axis=1, keepdims=True)
+
+
+@st.composite
+def _finite_mdps(draw, deterministic: bool | None = None) -> FiniteMDP:
+    n_s = draw(st.integers(2, 6))
+    n_a = draw(st.integers(2, 3))
+    p = _probability_rows(draw, n_s * n_a, n_s, 0.01).reshape(n_s, n_a, n_s)
+    terminal = draw(hnp.arrays(np.bool_, n_s))
+    if terminal.all():
+        terminal[draw(st.integers(0, n_s - 1))] = False
+    k = draw(st.integers(1, 3))
+    phi = draw(hnp.arrays(np.float64, (n_s, k), elements=st.floats(-1.0, 1.0, width=64)))
+    gamma = draw(st.floats(0.5, 0.95))
+    if deterministic is None:
+        deterministic = draw(st.booleans())
+    if deterministic:
+        policy = draw(hnp.arrays(np.int64, n_s, elements=st.integers(0, n_a - 1)))
+    else:
+        policy = _probability_rows(draw, n_s, n_a, 0.0)  # zeros allowed: partial support
+    weights = draw(hnp.arrays(np.float64, n_s, elements=st.floats(0.2, 1.0, width=64)))
+    behaviour = _probability_rows(draw, n_s, n_a, 0.2)
+    return FiniteMDP(p, terminal, phi, gamma, policy, weights, behaviour)
+
+
+def finite_mdps(deterministic: bool | None = None) -> st.SearchStrategy[FiniteMDP]:
+    return _finite_mdps(deterministic)
+
+
+@dataclass(frozen=True)
+class Grid:
+    env: gym.Env  # the unwrapped GridWorldEnv
+    p: np.ndarray
+    terminal: np.ndarray
+    rewards: np.ndarray
+    gamma: float
+    v_star: np.ndarray
+    q_star: np.ndarray
+    pi_star: np.ndarray
+
+    @property
+    def expert(self) -> TabularPolicy:
+        return TabularPolicy(self.pi_star, 4)
+
+    def reward(self, obs: np.ndarray) -> np.ndarray:
+        return self.rewards[np.asarray(obs)]
+
+
+@pytest.fixture(scope="session")
+def grid() -> Grid:
+    env = gym.make(GRID_ID).unwrapped
+    p, term, r = env.transition_matrix(), env.terminal_states(), env.state_rewards()
+    v, q, pi = exact.value_iteration(p, r, 0.9, term)
+    return Grid(env, p, term, r, 0.9, v, q, pi)
+
+
+@pytest.fixture(scope="session")
+def draw_mdp():
+    """``draw_mdp(data, deterministic=None)`` draws a FiniteMDP inside a ``@given(st.data())``."""
+
+    def draw(data: st.DataObject, deterministic: bool | None = None) -> FiniteMDP:
+        return data.draw(finite_mdps(deterministic), label="mdp")
+
+    return draw
