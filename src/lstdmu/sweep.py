@@ -1,0 +1,682 @@
+"""Sweeps of many seeded runs: resumable, parallel, bit-for-bit reproducible.
+
+An experiment is a list of :class:`Task` s, one per run. :func:`run_sweep` runs every
+task that is not already done and returns the long-form result rows of all of them::
+
+    tasks = [Task(f"fig1/lstd/x={x}/run={r:03d}", "lstdmu.experiments:fig1_run",
+                  {"x": x, "run": r}, seed=1000 * x + r) for x in xs for r in range(100)]
+    rows = run_sweep(tasks, "results/fig1", jobs=-1)
+    write_table(rows, "results/fig1/table.csv", "results/fig1/table.parquet")
+
+Contract of a task function
+    ``fn`` names a module-level function as ``"package.module:function"``; it must be
+    importable in the worker processes (so not ``__main__`` or a test folder that is
+    not on the workers' ``sys.path``). It is called as ``fn(params, seed)`` and returns
+    a list of flat row dicts (values ``str``, ``int``, ``float``, ``bool`` or ``None``;
+    NumPy scalars are converted with ``.item()``). The rows are used as returned:
+    ``run_sweep`` adds no column. ``params`` is handed to the function as a fresh copy
+    decoded from its JSON text (tuples arrive as lists), the very value recorded on
+    disk, so a run depends on nothing but what its run file records.
+
+Layout of the output folder
+    Each finished run is ``out_dir/runs/<key>.json``; the ``/`` of a key become
+    sub-folders (``"fig1/lstd/x=10/run=003"`` -> ``runs/fig1/lstd/x=10/run=003.json``).
+    A key is one or more ``/``-separated segments of ``A-Z a-z 0-9 . _ = + , @ -``;
+    a segment does not start or end with ``.`` (at most 200 characters). The file holds
+    ``{"key", "fn", "params", "seed", "rows", "elapsed_s", "finished_at"}`` (UTC, ISO
+    8601). It is written to ``.<name>.<random>.tmp`` in the same folder, fsynced and
+    renamed with :func:`os.replace`, so a kill at any moment leaves either no run file
+    or a complete one; a leftover ``.*.tmp`` never counts as done and may be deleted.
+
+Resuming
+    A rerun with the same tasks and folder loads the finished runs instead of running
+    them. A run file whose ``fn``, ``params`` (compared as canonical JSON, so ``10`` and
+    ``10.0`` differ) or ``seed`` differ from the task's is never reused:
+    :class:`~lstdmu.errors.DataError` is raised before anything runs, naming the key
+    and the differing fields. Delete the folder (or use another one) to recompute.
+
+Backends
+    ``jobs == 1`` and no ``scheduler``: in this process, in task order. ``jobs > 1`` (or
+    negative, joblib's convention: ``-1`` = all cores): joblib's ``loky`` processes.
+    ``scheduler`` (an address such as ``"tcp://host:8786"``, or a
+    ``distributed.Client``): tasks are submitted to that Dask cluster and ``jobs`` is
+    ignored. In every case the run files are written by this process as the results
+    arrive, and the returned rows are in task order, identical whatever the backend.
+
+BLAS threads
+    Runs are parallel across processes, so each run should use one BLAS thread (also
+    the condition for bit-for-bit equal results across backends, as a multi-threaded
+    BLAS may sum in another order). ``blas_threads=1`` (the default) sets
+    ``OMP/OPENBLAS/MKL/BLIS/VECLIB/NUMEXPR_NUM_THREADS`` in joblib's workers before they
+    import NumPy (joblib's ``inner_max_num_threads``); Dask's nannies set
+    ``OMP/MKL/OPENBLAS_NUM_THREADS=1`` in their workers by default
+    (``distributed.nanny.pre-spawn-environ``). When ``threadpoolctl`` is installed,
+    every run (serial ones too) is also wrapped in ``threadpool_limits(blas_threads)``.
+    Without it, a serial sweep uses the BLAS threads of the calling process: set
+    ``OMP_NUM_THREADS=1`` before starting Python to compare serial results bit for bit
+    with parallel ones on a machine whose BLAS is not deterministic across threads.
+
+Failures
+    An exception in a task stops the sweep (pending tasks are cancelled) and is raised
+    again as :class:`TaskError`, whose message names the task key; the original
+    exception is its ``__cause__`` and the worker's traceback is added as a note.
+    Finished runs stay on disk, so the next call resumes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import functools
+import importlib
+import io
+import json
+import math
+import os
+import pickle
+import re
+import tempfile
+import time
+import traceback
+import uuid
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import DataError, LstdmuError
+
+__all__ = [
+    "TABLE_COLUMNS",
+    "Task",
+    "TaskError",
+    "read_table",
+    "run_path",
+    "run_sweep",
+    "validate_tasks",
+    "write_table",
+]
+
+#: Leading columns of a tidy table, in this order, when present; the others follow sorted.
+TABLE_COLUMNS = ("figure", "variant", "x", "run", "seed", "metric", "value")
+
+_RUN_FIELDS = ("key", "fn", "params", "seed", "rows", "elapsed_s", "finished_at")
+_SEGMENT = re.compile(r"[A-Za-z0-9_=+,@-](?:[A-Za-z0-9._=+,@-]{0,198}[A-Za-z0-9_=+,@-])?")
+_FN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+@dataclass(frozen=True)
+class Task:
+    """One seeded run of a sweep.
+
+    ``key``: unique, filesystem-safe id (``/`` make sub-folders), e.g.
+    ``"fig1/lstd/x=10/run=003"``. ``fn``: ``"module:function"`` of a module-level
+    function importable in the workers. ``params``: JSON-serialisable configuration of
+    the run. ``seed``: the run's seed (a non-negative ``int``), recorded with it.
+    """
+
+    key: str
+    fn: str
+    params: dict[str, Any]
+    seed: int
+
+
+class TaskError(LstdmuError, RuntimeError):
+    """A task of a sweep raised; ``key`` names it and ``__cause__`` is the original error."""
+
+    def __init__(self, message: str, key: str = "", fn: str = "") -> None:
+        super().__init__(message)
+        self.key = key
+        self.fn = fn
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (str(self), self.key, self.fn))
+
+
+# ----------------------------------------------------------------------------- validation
+def _check_json(value: Any, where: str) -> None:
+    """A JSON value: dict with str keys, list/tuple, str, int, float, bool or None."""
+    if value is None or isinstance(value, str | int | float):  # bool is an int
+        return
+    if isinstance(value, Mapping):
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise DataError(f"{where}: expected str keys, got key {k!r}")
+            _check_json(v, f"{where}[{k!r}]")
+        return
+    if isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            _check_json(v, f"{where}[{i}]")
+        return
+    raise DataError(
+        f"{where}: expected a JSON value (dict, list, str, int, float, bool, None), got "
+        f"{type(value).__name__} {value!r:.80}"
+    )
+
+
+@functools.cache
+def _resolve(fn: str) -> Callable[..., Any]:
+    """The function named by ``"module:function"`` (``function`` may be dotted)."""
+    module_name, sep, attr = fn.partition(":")
+    if not sep or not _FN.fullmatch(module_name) or not _FN.fullmatch(attr):
+        raise DataError(f"expected fn as 'package.module:function', got {fn!r}")
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except Exception as exc:  # ImportError, or any error raised while importing it
+        raise DataError(f"fn {fn!r}: cannot import module {module_name!r}: {exc}") from exc
+    for part in attr.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError as exc:
+            raise DataError(f"fn {fn!r}: module {module_name!r} has no {attr!r}") from exc
+    if not callable(obj):
+        raise DataError(f"fn {fn!r}: expected a function, got {type(obj).__name__}")
+    return obj
+
+
+def _canonical(params: Mapping[str, Any]) -> str:
+    return json.dumps(params, sort_keys=True, separators=(",", ":"))
+
+
+def validate_tasks(tasks: Sequence[Task]) -> None:
+    """Check every task (key, fn, params, seed; keys unique) without running anything.
+
+    Raises :class:`~lstdmu.errors.DataError` (a ``ValueError``) naming the task.
+    """
+    seen: dict[str, str] = {}
+    for i, task in enumerate(tasks):
+        if not isinstance(task, Task):
+            raise DataError(f"tasks[{i}]: expected a Task, got {type(task).__name__}")
+        name = f"task {task.key!r} (tasks[{i}])"
+        if not isinstance(task.key, str) or not task.key:
+            raise DataError(f"tasks[{i}]: expected a non-empty str key, got {task.key!r}")
+        for segment in task.key.split("/"):
+            if not _SEGMENT.fullmatch(segment):
+                raise DataError(
+                    f"{name}: key is not filesystem-safe: segment {segment!r}; expected "
+                    "'/'-separated segments of A-Z a-z 0-9 . _ = + , @ - (1-200 characters, "
+                    "not starting or ending with '.')"
+                )
+        folded = task.key.casefold()
+        if folded in seen:
+            other = seen[folded]
+            what = (
+                "duplicate key" if other == task.key else f"key differs only in case from {other!r}"
+            )
+            raise DataError(f"{name}: {what} (keys name run files, so they must be unique)")
+        seen[folded] = task.key
+        if not isinstance(task.fn, str):
+            raise DataError(f"{name}: expected fn as a 'module:function' str, got {task.fn!r}")
+        try:
+            _resolve(task.fn)
+        except DataError as exc:
+            raise DataError(f"{name}: unknown fn: {exc}") from exc
+        if not isinstance(task.params, Mapping):
+            raise DataError(f"{name}: expected params as a dict, got {type(task.params).__name__}")
+        try:
+            _check_json(task.params, "params")
+            json.dumps(task.params)
+        except (DataError, TypeError, ValueError) as exc:
+            raise DataError(f"{name}: params are not JSON-serialisable: {exc}") from exc
+        if type(task.seed) is not int or task.seed < 0:
+            raise DataError(f"{name}: expected seed as a non-negative int, got {task.seed!r}")
+
+
+# ----------------------------------------------------------------------------- files
+def run_path(out_dir: str | os.PathLike[str], key: str) -> Path:
+    """The run file of ``key`` in ``out_dir``: ``out_dir/runs/<key>.json``."""
+    *folders, name = key.split("/")
+    return Path(out_dir, "runs", *folders, name + ".json")
+
+
+def _fsync_dir(folder: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+@contextlib.contextmanager
+def _atomic_open(path: Path, mode: str = "w") -> Iterator[Any]:
+    """A temporary file next to ``path``, fsynced and renamed onto it on success."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        kwargs = {"encoding": "utf-8", "newline": ""} if "b" not in mode else {}
+        with os.fdopen(fd, mode, **kwargs) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+
+
+def _load_done(out_dir: Path, path: Path, task: Task) -> list[dict[str, Any]]:
+    """Rows of a finished run, after checking that it is the run of ``task``."""
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(
+            f"run file {path} of task {task.key!r} is not valid JSON ({exc}); it was not "
+            "written by lstdmu.sweep: delete it to recompute the run"
+        ) from exc
+    if not isinstance(record, dict) or any(f not in record for f in _RUN_FIELDS):
+        raise DataError(
+            f"run file {path} of task {task.key!r}: expected the fields {list(_RUN_FIELDS)}, "
+            f"got {sorted(record) if isinstance(record, dict) else type(record).__name__}"
+        )
+    diffs = []
+    if record["key"] != task.key:
+        diffs.append(f"key: stored {record['key']!r}, task {task.key!r}")
+    if record["fn"] != task.fn:
+        diffs.append(f"fn: stored {record['fn']!r}, task {task.fn!r}")
+    if _canonical(record["params"]) != _canonical(task.params):
+        stored = record["params"] if isinstance(record["params"], dict) else {}
+        wanted = json.loads(json.dumps(task.params))
+        diffs.extend(_param_diffs(stored, wanted, "params"))
+    if record["seed"] != task.seed or type(record["seed"]) is not int:
+        diffs.append(f"seed: stored {record['seed']!r}, task {task.seed!r}")
+    if diffs:
+        raise DataError(
+            f"{out_dir} holds results of another config: run {task.key!r} ({path}) was done "
+            f"with different {', '.join(d.split(':', 1)[0] for d in diffs)}: "
+            + "; ".join(diffs)
+            + ". Use another output folder, or delete this one to recompute."
+        )
+    return record["rows"]
+
+
+def _param_diffs(stored: dict[str, Any], wanted: dict[str, Any], prefix: str) -> list[str]:
+    out = []
+    for k in sorted(set(stored) | set(wanted)):
+        name = f"{prefix}.{k}"
+        if k not in wanted:
+            out.append(f"{name}: stored {stored[k]!r}, absent from the task")
+        elif k not in stored:
+            out.append(f"{name}: absent from the run file, task {wanted[k]!r}")
+        elif isinstance(stored[k], dict) and isinstance(wanted[k], dict):
+            out.extend(_param_diffs(stored[k], wanted[k], name))
+        elif json.dumps(stored[k], sort_keys=True) != json.dumps(wanted[k], sort_keys=True):
+            out.append(f"{name}: stored {stored[k]!r}, task {wanted[k]!r}")
+    return out or [f"{prefix}: stored {stored!r}, task {wanted!r}"]
+
+
+def _write_run(path: Path, task: Task, rows: list[dict[str, Any]], elapsed: float) -> list:
+    """Write the run file atomically; return the rows as read back from its text."""
+    record = {
+        "key": task.key,
+        "fn": task.fn,
+        "params": task.params,
+        "seed": task.seed,
+        "rows": rows,
+        "elapsed_s": elapsed,
+        "finished_at": datetime.now(UTC).isoformat(timespec="milliseconds"),
+    }
+    text = json.dumps(record, indent=1) + "\n"
+    with _atomic_open(path) as fh:
+        fh.write(text)
+    return json.loads(text)["rows"]
+
+
+# ----------------------------------------------------------------------------- execution
+try:  # optional: limits BLAS threads inside a process that already loaded them
+    from threadpoolctl import threadpool_limits as _threadpool_limits
+except ImportError:  # pragma: no cover - depends on the environment
+    _threadpool_limits = None
+
+
+def _normalise_rows(result: Any) -> list[dict[str, Any]]:
+    if not isinstance(result, list | tuple):
+        raise DataError(f"expected the task to return a list of row dicts, got {type(result)}")
+    rows = []
+    for i, row in enumerate(result):
+        if not isinstance(row, Mapping):
+            raise DataError(f"row {i}: expected a dict, got {type(row).__name__}")
+        clean = {}
+        for k, v in row.items():
+            if not isinstance(k, str):
+                raise DataError(f"row {i}: expected str column names, got {k!r}")
+            if isinstance(v, np.generic):
+                v = v.item()
+            if v is not None and type(v) not in (str, bool, int, float):
+                raise DataError(
+                    f"row {i}, column {k!r}: expected str, int, float, bool or None, "
+                    f"got {type(v).__name__} {v!r:.80}"
+                )
+            clean[k] = v
+        rows.append(clean)
+    return rows
+
+
+def _execute(fn: str, params_json: str, seed: int, blas_threads: int | None) -> tuple:
+    """Run one task (in a worker); never raises: returns ``("ok", rows, s)`` or an error."""
+    start = time.perf_counter()
+    try:
+        func = _resolve(fn)
+        limits = (
+            _threadpool_limits(limits=blas_threads)
+            if _threadpool_limits is not None and blas_threads is not None
+            else contextlib.nullcontext()
+        )
+        with limits:
+            rows = _normalise_rows(func(json.loads(params_json), seed))
+        return ("ok", rows, time.perf_counter() - start)
+    except Exception as exc:  # reported with the task key by the caller
+        tb = "".join(traceback.format_exception(exc))
+        try:
+            pickle.loads(pickle.dumps(exc))
+        except Exception:  # an exception that does not travel between processes
+            exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+        return ("error", exc, tb)
+
+
+def _raise_task_error(task: Task, exc: BaseException, tb: str | None = None) -> None:
+    err = TaskError(
+        f"task {task.key!r} ({task.fn}, seed {task.seed}) failed: {type(exc).__name__}: {exc}",
+        key=task.key,
+        fn=task.fn,
+    )
+    if tb:
+        err.add_note(f"Traceback of the failed task {task.key!r}:\n{tb.rstrip()}")
+    raise err from exc
+
+
+def _serial(jobs_: list[tuple[int, Task, str]], blas_threads: int | None) -> Iterator[tuple]:
+    for index, task, params_json in jobs_:
+        yield index, _execute(task.fn, params_json, task.seed, blas_threads)
+
+
+def _indexed(index: int, *args: Any) -> tuple[int, tuple]:
+    return index, _execute(*args)
+
+
+def _joblib(
+    jobs_: list[tuple[int, Task, str]], n_jobs: int, blas_threads: int | None
+) -> Iterator[tuple]:
+    from joblib import Parallel, delayed, parallel_config
+
+    with parallel_config(backend="loky", inner_max_num_threads=blas_threads):
+        results = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
+            delayed(_indexed)(i, t.fn, p, t.seed, blas_threads) for i, t, p in jobs_
+        )
+        try:
+            yield from results
+        finally:
+            with warnings.catch_warnings():  # "n tasks ... have been cancelled": on purpose
+                warnings.simplefilter("ignore", UserWarning)
+                results.close()  # on an error or an interrupt: abort the pending tasks
+
+
+def _dask(
+    jobs_: list[tuple[int, Task, str]], scheduler: Any, blas_threads: int | None
+) -> Iterator[tuple]:
+    from distributed import Client, as_completed
+
+    own = not isinstance(scheduler, Client)
+    client = Client(scheduler) if own else scheduler
+    token = uuid.uuid4().hex[:8]
+    futures = {}
+    try:
+        for i, task, params_json in jobs_:
+            future = client.submit(
+                _execute,
+                task.fn,
+                params_json,
+                task.seed,
+                blas_threads,
+                key=f"lstdmu-{token}-{i}-{task.key}",
+                pure=False,
+            )
+            futures[future] = i
+        for future in as_completed(list(futures)):
+            index = futures.pop(future)
+            try:
+                outcome = future.result()
+            except Exception as exc:  # the worker died, could not unpickle, ...
+                outcome = ("error", exc, None)
+            future.release()
+            yield index, outcome
+    finally:
+        if futures:
+            client.cancel(list(futures))
+        if own:
+            client.close()
+
+
+def _progress_bar(enabled: bool) -> Any:
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(
+        TextColumn("[progress.description]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("elapsed"),
+        TimeElapsedColumn(),
+        TextColumn("eta"),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        disable=not enabled,
+    )
+
+
+def run_sweep(
+    tasks: Sequence[Task],
+    out_dir: str | os.PathLike[str],
+    *,
+    jobs: int = 1,
+    scheduler: Any = None,
+    progress: bool = True,
+    description: str = "runs",
+    blas_threads: int | None = 1,
+) -> list[dict[str, Any]]:
+    """Run every task not already done; return all rows of all tasks, in task order.
+
+    ``jobs``: 1 runs in this process; > 1 (or -1 = all cores) runs in joblib/loky
+    processes. ``scheduler``: address of a Dask scheduler (or a ``distributed.Client``)
+    to run on instead; ``jobs`` is then ignored. ``progress``: show a rich progress bar
+    on stderr (runs already done count as done from the start). ``blas_threads``: BLAS
+    threads per run (``None`` leaves them alone). See the module docstring for the
+    layout of ``out_dir``, resuming and failures.
+
+    Raises :class:`~lstdmu.errors.DataError` for invalid tasks or an output folder that
+    holds results of another config (before running anything), :class:`TaskError` when
+    a task fails.
+    """
+    tasks = list(tasks)
+    validate_tasks(tasks)
+    if type(jobs) is not int or jobs == 0:
+        raise DataError(f"jobs: expected a non-zero int (-1 = all cores), got {jobs!r}")
+    if blas_threads is not None and (type(blas_threads) is not int or blas_threads < 1):
+        raise DataError(f"blas_threads: expected a positive int or None, got {blas_threads!r}")
+    out_dir = Path(out_dir)
+
+    results: list[list[dict[str, Any]] | None] = [None] * len(tasks)
+    pending: list[tuple[int, Task, str]] = []
+    for i, task in enumerate(tasks):
+        path = run_path(out_dir, task.key)
+        if path.is_file():
+            results[i] = _load_done(out_dir, path, task)
+        else:
+            pending.append((i, task, json.dumps(task.params)))
+
+    if pending:
+        if scheduler is not None:
+            stream = _dask(pending, scheduler, blas_threads)
+        elif jobs == 1:
+            stream = _serial(pending, blas_threads)
+        else:
+            stream = _joblib(pending, jobs, blas_threads)
+        with _progress_bar(progress) as bar:
+            bar_task = bar.add_task(
+                description, total=len(tasks), completed=len(tasks) - len(pending)
+            )
+            try:
+                for index, outcome in stream:
+                    task = tasks[index]
+                    if outcome[0] != "ok":
+                        _raise_task_error(task, outcome[1], outcome[2])
+                    _, rows, elapsed = outcome
+                    results[index] = _write_run(run_path(out_dir, task.key), task, rows, elapsed)
+                    bar.advance(bar_task)
+            finally:
+                stream.close()
+
+    return [row for rows in results for row in rows]  # type: ignore[union-attr]
+
+
+# ----------------------------------------------------------------------------- tables
+_INT = re.compile(r"[+-]?[0-9]+")
+_FLOAT = re.compile(
+    r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?(?:nan|inf|infinity)",
+    re.IGNORECASE,
+)
+
+
+def _columns(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    names: set[str] = set()
+    for row in rows:
+        names.update(row)
+    first = [c for c in TABLE_COLUMNS if c in names]
+    return first + sorted(names - set(first))
+
+
+def _cell(value: Any, where: str) -> str:
+    if isinstance(value, np.generic):
+        value = value.item()
+    if value is None:
+        return ""
+    if type(value) is float:
+        return repr(value)
+    if type(value) in (str, bool, int):
+        return str(value)
+    raise DataError(f"{where}: expected str, int, float, bool or None, got {type(value).__name__}")
+
+
+def _arrow_column(values: list[Any], name: str) -> Any:
+    import pyarrow as pa
+
+    values = [v.item() if isinstance(v, np.generic) else v for v in values]
+    kinds = {type(v) for v in values if v is not None}
+    if kinds == {bool}:
+        return pa.array(values, pa.bool_())
+    if kinds == {int}:
+        if all(v is None or -(2**63) <= v < 2**63 for v in values):
+            return pa.array(values, pa.int64())
+    elif kinds and kinds <= {int, float}:
+        return pa.array([None if v is None else float(v) for v in values], pa.float64())
+    return pa.array([None if v is None else _cell(v, name) for v in values], pa.string())
+
+
+def write_table(
+    rows: Sequence[Mapping[str, Any]],
+    path_csv: str | os.PathLike[str],
+    path_parquet: str | os.PathLike[str] | None = None,
+) -> list[str]:
+    """Write the tidy table atomically as CSV (and Parquet if ``path_parquet`` is given).
+
+    Columns: the union of the rows' keys, first those of ``TABLE_COLUMNS`` that are
+    present (``figure, variant, x, run, seed, metric, value``), then the others sorted.
+    CSV cells: floats as ``repr`` (exact round trip; ``nan``, ``inf``), ints and bools as
+    ``str``, ``None`` (or a missing key) as an empty cell. Parquet column types: bool,
+    int64, float64 (ints and floats mixed), else string (text, mixed types, ints beyond
+    int64, cells written as in the CSV). Returns the columns.
+    """
+    columns = _columns(rows)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(columns)
+    for i, row in enumerate(rows):
+        writer.writerow([_cell(row.get(c), f"row {i}, column {c!r}") for c in columns])
+    with _atomic_open(Path(path_csv)) as fh:
+        fh.write(buf.getvalue())
+    if path_parquet is not None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.table({c: _arrow_column([row.get(c) for row in rows], c) for c in columns})
+        with _atomic_open(Path(path_parquet), "wb") as fh:
+            pq.write_table(table, fh)
+    return columns
+
+
+def _parse_column(cells: list[str]) -> list[Any]:
+    filled = [c for c in cells if c != ""]
+    if filled and all(_FLOAT.fullmatch(c) for c in filled):
+        return [
+            None if c == "" else int(c) if _INT.fullmatch(c) else float(c)
+            for c in cells  # ints stay ints, floats (written with repr) round-trip exactly
+        ]
+    if filled and all(c in ("True", "False") for c in filled):
+        return [None if c == "" else c == "True" for c in cells]
+    return [None if c == "" else c for c in cells]
+
+
+def read_table(path_csv: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """Read a table written by :func:`write_table` back into rows.
+
+    A column whose non-empty cells all look numeric is parsed cell by cell (``int`` when
+    the cell is an integer, else ``float``); one of only ``True``/``False`` as bools;
+    others stay ``str``. Empty cells are ``None`` (so an empty string reads back as
+    ``None``, and a text column of digits only reads back as numbers).
+    """
+    with open(path_csv, encoding="utf-8", newline="") as fh:
+        lines = list(csv.reader(fh))
+    if not lines:
+        return []
+    header, body = lines[0], lines[1:]
+    for n, line in enumerate(body, start=2):
+        if len(line) != len(header):
+            raise DataError(f"{path_csv}, line {n}: expected {len(header)} cells, got {len(line)}")
+    parsed = [_parse_column([line[j] for line in body]) for j in range(len(header))]
+    return [dict(zip(header, values, strict=True)) for values in zip(*parsed, strict=True)]
+
+
+# ----------------------------------------------------------------------------- demo task
+def _demo_task(params: dict[str, Any], seed: int) -> list[dict[str, Any]]:
+    """A small seeded NumPy run, for the tests and for smoke checks of a cluster.
+
+    params (all optional): ``n`` (size of the linear system, 30), ``figure``, ``variant``,
+    ``x``, ``run`` (copied into the rows), ``sleep`` (seconds), ``fail`` (raise),
+    ``calls_dir`` (a folder where each call leaves a file, to count calls across
+    processes), ``env`` (names of environment variables reported as extra rows).
+    """
+    if params.get("calls_dir"):
+        Path(params["calls_dir"]).mkdir(parents=True, exist_ok=True)
+        Path(params["calls_dir"], f"{seed}-{os.getpid()}-{uuid.uuid4().hex}").touch()
+    if params.get("sleep"):
+        time.sleep(float(params["sleep"]))
+    if params.get("fail"):
+        raise RuntimeError(f"demo task asked to fail (seed {seed})")
+    rng = np.random.default_rng(seed)
+    n = int(params.get("n", 30))
+    a = rng.standard_normal((n, n))
+    b = rng.standard_normal(n)
+    sol = np.linalg.solve(a @ a.T + n * np.eye(n), b)
+    metrics: list[tuple[str, Any]] = [
+        ("norm", float(np.linalg.norm(sol))),
+        ("mean", float(sol.mean())),
+        ("max_abs", float(np.abs(sol).max())),
+        ("draws", int(rng.integers(0, 2**62))),
+        ("third", math.fsum(sol.tolist()) / 3.0),
+    ]
+    metrics += [(f"env:{name}", os.environ.get(name)) for name in params.get("env", ())]
+    base = {k: params.get(k, d) for k, d in (("figure", "demo"), ("variant", "demo"))}
+    base |= {"x": params.get("x", 0), "run": params.get("run", 0), "seed": seed}
+    return [base | {"metric": m, "value": v} for m, v in metrics]
