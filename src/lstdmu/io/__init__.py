@@ -1,0 +1,39 @@
+"""Data in and out: files (``.npz``, Parquet), Minari datasets, other libraries' types.
+
+- :func:`load` / :func:`save`: by extension, ``.npz`` or ``.parquet`` (or ``"minari:ID"``).
+- :func:`read_chunks`: a re-iterable source of chunks for data larger than memory.
+- :func:`from_minari` / :func:`to_minari`: local Minari datasets (extra ``lstd-mu[minari]``).
+- :func:`from_imitation`, :func:`from_d3rlpy`, :func:`to_imitation_trajectories`:
+  duck-typed conversions; neither library is imported.
+"""
+
+from __future__ import annotations
+
+from ._common import NoTerminalInfoWarning, atomic_path, check_transitions
+from .adapters import (
+    ImitationTrajectory,
+    from_d3rlpy,
+    from_imitation,
+    to_imitation_trajectories,
+)
+from .files import ChunkReader, load, read_chunks, save, save_parquet
+from .minari import from_minari, to_minari
+from .summary import summarize
+
+__all__ = [
+    "ChunkReader",
+    "ImitationTrajectory",
+    "NoTerminalInfoWarning",
+    "atomic_path",
+    "check_transitions",
+    "from_d3rlpy",
+    "from_imitation",
+    "from_minari",
+    "load",
+    "read_chunks",
+    "save",
+    "save_parquet",
+    "summarize",
+    "to_imitation_trajectories",
+    "to_minari",
+]

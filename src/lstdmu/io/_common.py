@@ -1,0 +1,133 @@
+"""Shared checks and the atomic writer of the loaders and savers."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+import warnings
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..data import Transitions
+from ..errors import DataError
+
+__all__ = ["NoTerminalInfoWarning", "atomic_path", "check_transitions", "expected_n_actions"]
+
+
+class NoTerminalInfoWarning(UserWarning):
+    """A dataset came without any termination or truncation information."""
+
+
+def warn_no_terminal_info(source: str, interpretation: str) -> None:
+    warnings.warn(
+        f"{source}: no terminal information (neither terminations nor truncations); "
+        f"{interpretation}",
+        NoTerminalInfoWarning,
+        stacklevel=3,
+    )
+
+
+def expected_n_actions(n_actions: int | None, action_space: Any) -> int | None:
+    """``n_actions``, or the size of a Discrete ``action_space``."""
+    if action_space is not None:
+        n = getattr(action_space, "n", None)
+        if n is None:
+            raise DataError(f"action_space: expected a Discrete space, got {action_space}")
+        if n_actions is not None and int(n_actions) != int(n):
+            raise DataError(
+                f"n_actions={n_actions} and action_space={action_space} disagree: expected one "
+                "number of actions"
+            )
+        return int(n)
+    return None if n_actions is None else int(n_actions)
+
+
+def build(source: str, fields: dict[str, Any], where: str = "") -> Transitions:
+    """``Transitions(**fields)`` with the source named in any error."""
+    try:
+        return Transitions(**fields)
+    except DataError as exc:
+        raise DataError(f"{source}{where}: {exc}") from None
+
+
+def check_transitions(
+    t: Transitions,
+    source: str,
+    *,
+    n_actions: int | None = None,
+    obs_shape: Sequence[int] | None = None,
+    where: str = "",
+) -> Transitions:
+    """Check actions against ``n_actions`` and observations against ``obs_shape``."""
+    if n_actions is not None:
+        try:
+            t.check_actions(int(n_actions))
+        except DataError as exc:
+            raise DataError(f"{source}{where}: {exc}") from None
+    if obs_shape is not None and tuple(t.obs_shape) != tuple(int(d) for d in obs_shape):
+        raise DataError(
+            f"{source}{where}: observations: expected shape (n, {', '.join(map(str, obs_shape))})"
+            f" (obs_shape={tuple(obs_shape)}), got {t.observations.shape}"
+        )
+    return t
+
+
+def starts_from_ends(ends: np.ndarray, first: bool) -> np.ndarray:
+    """Episode starts: after every end; the first one is ``first`` (carried across chunks)."""
+    starts = np.empty(len(ends), dtype=bool)
+    if len(ends):
+        starts[0] = first
+        starts[1:] = ends[:-1]
+    return starts
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path in the target's folder; on success rename it over ``path``.
+
+    A failure at any point leaves the old file (if any) untouched and removes the
+    temporary file: readers see the old file or the new one, never a partial one.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        with open(tmp, "rb+") as fh:  # data on disk before the rename makes it visible
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def episode_bounds(t: Transitions) -> list[tuple[int, int]]:
+    """``(start, end)`` of each run between episode starts (the first one always starts)."""
+    starts = np.flatnonzero(t.episode_starts)
+    if starts.size == 0 or starts[0] != 0:
+        starts = np.concatenate([[0], starts])
+    ends = np.append(starts[1:], len(t))
+    return list(zip(starts.tolist(), ends.tolist(), strict=True))
+
+
+def check_continuous(t: Transitions, who: str, target: str) -> None:
+    """Episodes stored as one observation sequence need ``s'_t == s_{t+1}`` inside them."""
+    inner = np.flatnonzero(~t.episode_starts[1:])
+    if inner.size == 0:
+        return
+    a = t.next_observations[inner].reshape(inner.size, -1)
+    b = t.observations[inner + 1].reshape(inner.size, -1)
+    bad = np.flatnonzero(np.any(a != b, axis=1))
+    if bad.size:
+        i = int(inner[bad[0]])
+        raise DataError(
+            f"{who}: expected next_observations[t] == observations[t + 1] inside every "
+            f"episode ({target} stores one observation sequence per episode), got "
+            f"{t.next_observations[i]!r} != {t.observations[i + 1]!r} at t = {i}; mark "
+            "episode_starts[t + 1] = True to start a new episode there"
+        )

@@ -1,0 +1,665 @@
+"""Transitions in ``.npz`` and Parquet files: whole or in chunks, never unpickled.
+
+``.npz`` (what :meth:`lstdmu.Transitions.save` writes): one array per field,
+named as the ``Transitions`` fields, ``observations`` / ``next_observations`` of
+shape ``(n, *obs_shape)``, the others ``(n,)``. Uncompressed members are
+memory-mapped when read in chunks; compressed ones (``np.savez_compressed``) are
+decompressed as a stream, one chunk after the other.
+
+Parquet, one row per transition (flat columns, so pandas, polars or SQL read it
+as it is):
+
+==================================  =========================  ==========
+column                              type                       required
+==================================  =========================  ==========
+``obs`` / ``next_obs``              integer (finite states)    one layout
+``obs_0 .. obs_{d-1}``,             all one numeric type       or the
+``next_obs_0 .. next_obs_{d-1}``                               other
+``action``                          integer                    yes
+``terminated``, ``truncated``       bool (or 0/1 integers)     see below
+``episode_start``                   bool (or 0/1 integers)     no
+``episode_id``                      integer (read only)        no
+``reward``, ``weight``              numeric                    no
+==================================  =========================  ==========
+
+Observations of more than one dimension are flattened in C order; the schema
+metadata key ``lstdmu.obs_shape`` (JSON list) gives their shape back. Other
+columns are ignored. Episode starts come from ``episode_start``, else from
+changes of ``episode_id``, else from the ends (``terminated | truncated``) of the
+previous rows. Without ``terminated`` and ``truncated`` the file is accepted with
+a :class:`NoTerminalInfoWarning`: nothing terminates, nothing is truncated.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import struct
+import zipfile
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..data import Transitions, concatenate
+from ..errors import DataError
+from ._common import (
+    atomic_path,
+    build,
+    check_transitions,
+    expected_n_actions,
+    starts_from_ends,
+    warn_no_terminal_info,
+)
+
+__all__ = ["ChunkReader", "load", "read_chunks", "save"]
+
+NPZ_SUFFIXES = (".npz",)
+PARQUET_SUFFIXES = (".parquet", ".pq")
+MINARI_PREFIX = "minari:"
+
+_REQUIRED = ("observations", "actions", "next_observations")
+_TERMINAL = ("terminations", "truncations")
+_OPTIONAL = ("episode_starts", "rewards", "weights")
+_NPZ_FIELDS = _REQUIRED + _TERMINAL + _OPTIONAL
+
+_NO_TERMINAL = "read as: no transition terminates or is truncated (every one bootstraps)"
+
+
+def _kind(path: str | os.PathLike) -> str:
+    if isinstance(path, str) and path.startswith(MINARI_PREFIX):
+        return "minari"
+    suffix = Path(path).suffix.lower()
+    if suffix in NPZ_SUFFIXES:
+        return "npz"
+    if suffix in PARQUET_SUFFIXES:
+        return "parquet"
+    raise DataError(
+        f"{path}: expected a path ending in .npz, .parquet or .pq (or 'minari:DATASET_ID'), "
+        f"got the extension {suffix or '(none)'!r}"
+    )
+
+
+def _as_bool(source: str, name: str, arr: np.ndarray) -> np.ndarray:
+    if arr.dtype == bool:
+        return arr
+    if arr.dtype.kind in "iu" and np.all((arr == 0) | (arr == 1)):
+        return arr.astype(bool)
+    found = f"dtype {arr.dtype}" if arr.dtype.kind not in "iu" else "values other than 0 and 1"
+    raise DataError(f"{source}: field {name!r}: expected booleans (or 0/1 integers), got {found}")
+
+
+def _complete(
+    source: str, fields: dict[str, np.ndarray], first_start: bool, where: str
+) -> tuple[Transitions, bool]:
+    """Fill the terminal flags and episode starts of one chunk; also return its last end."""
+    n = len(fields["actions"])
+    for name in _TERMINAL:
+        if name in fields:
+            fields[name] = _as_bool(source, name, np.asarray(fields[name]).reshape(-1))
+            if len(fields[name]) != n:
+                raise DataError(
+                    f"{source}: field {name!r}: expected {n} values (as actions), "
+                    f"got {len(fields[name])}"
+                )
+        else:
+            fields[name] = np.zeros(n, dtype=bool)
+    ends = fields["terminations"] | fields["truncations"]
+    if fields.get("episode_starts") is None:
+        fields["episode_starts"] = starts_from_ends(ends, first_start)
+    t = build(source, fields, where)
+    return t, bool(ends[-1])
+
+
+# ======================================================================== npz
+@dataclass(frozen=True)
+class _Member:
+    key: str
+    name: str
+    shape: tuple[int, ...]
+    dtype: np.dtype
+    fortran: bool
+    offset: int | None  # absolute offset of the array data when stored uncompressed
+
+    @property
+    def row_bytes(self) -> int:
+        return self.dtype.itemsize * math.prod(self.shape[1:])
+
+
+def _read_npy_header(fp: Any, source: str, key: str) -> tuple[tuple[int, ...], bool, np.dtype]:
+    fmt = np.lib.format
+    version = fmt.read_magic(fp)
+    if version == (1, 0):
+        shape, fortran, dtype = fmt.read_array_header_1_0(fp)
+    elif version == (2, 0):
+        shape, fortran, dtype = fmt.read_array_header_2_0(fp)
+    else:
+        raise DataError(f"{source}: field {key!r}: expected .npy format 1.0 or 2.0, got {version}")
+    if dtype.hasobject:
+        raise DataError(
+            f"{source}: field {key!r}: expected a plain numeric array, got dtype {dtype} "
+            "(object arrays would need pickle, which lstdmu never loads)"
+        )
+    return tuple(int(d) for d in shape), bool(fortran), dtype
+
+
+def _npz_index(path: Path) -> tuple[dict[str, _Member], int]:
+    """The members of an ``.npz`` (headers only), checked for the transitions layout."""
+    source = str(path)
+    size = path.stat().st_size
+    members: dict[str, _Member] = {}
+    with zipfile.ZipFile(path) as zf, open(path, "rb") as raw:
+        for info in zf.infolist():
+            if not info.filename.endswith(".npy"):
+                raise DataError(
+                    f"{source}: expected only .npy members in the archive, got {info.filename!r}"
+                )
+            key = info.filename[:-4]
+            if key not in _NPZ_FIELDS:
+                raise DataError(
+                    f"{source}: expected only the fields {list(_NPZ_FIELDS)}, got also {key!r}"
+                )
+            if info.compress_type == zipfile.ZIP_STORED:
+                raw.seek(info.header_offset)
+                local = raw.read(30)
+                if len(local) != 30 or local[:4] != b"PK\x03\x04":
+                    raise DataError(f"{source}: field {key!r}: expected a zip local header")
+                n_name, n_extra = struct.unpack("<HH", local[26:30])
+                start = info.header_offset + 30 + n_name + n_extra
+                raw.seek(start)
+                shape, fortran, dtype = _read_npy_header(raw, source, key)
+                offset: int | None = raw.tell()
+                header_len = offset - start
+            else:
+                with zf.open(info) as fp:
+                    shape, fortran, dtype = _read_npy_header(fp, source, key)
+                    header_len = fp.tell()
+                offset = None
+            nbytes = dtype.itemsize * math.prod(shape)
+            if info.file_size != header_len + nbytes or (
+                offset is not None and offset + nbytes > size
+            ):
+                raise DataError(
+                    f"{source}: field {key!r}: expected {header_len + nbytes} bytes for an array "
+                    f"of shape {shape} and dtype {dtype}, got {info.file_size} (truncated or "
+                    "corrupted file)"
+                )
+            if len(shape) == 0:
+                raise DataError(f"{source}: field {key!r}: expected shape (n, ...), got a scalar")
+            members[key] = _Member(key, info.filename, shape, dtype, fortran, offset)
+    missing = [k for k in _REQUIRED if k not in members]
+    if missing:
+        raise DataError(
+            f"{source}: expected the fields {list(_REQUIRED)}, missing {missing} "
+            f"(found {sorted(members)})"
+        )
+    n = members["observations"].shape[0]
+    for m in members.values():
+        if m.shape[0] != n:
+            raise DataError(
+                f"{source}: field {m.key!r}: expected {n} rows (as observations), got {m.shape[0]}"
+            )
+    if n == 0:
+        raise DataError(f"{source}: expected at least one transition, got an empty dataset")
+    return members, n
+
+
+def _stream_reader(fp: Any, m: _Member, source: str) -> Callable[[int, int], np.ndarray]:
+    """Consecutive row ranges of a compressed member, decompressed as they are asked for."""
+    _read_npy_header(fp, source, m.key)
+    if m.fortran and len(m.shape) > 1:  # column-major rows are not contiguous: read it all
+        whole = np.frombuffer(fp.read(), dtype=m.dtype).reshape(m.shape, order="F")
+        return lambda lo, hi: np.array(whole[lo:hi])
+    position = [0]
+
+    def read(lo: int, hi: int) -> np.ndarray:
+        assert lo == position[0], "rows are read in order"
+        buf = fp.read((hi - lo) * m.row_bytes)
+        if len(buf) != (hi - lo) * m.row_bytes:
+            raise DataError(f"{source}: field {m.key!r}: expected more data, the file is truncated")
+        position[0] = hi
+        return np.frombuffer(buf, dtype=m.dtype).reshape((hi - lo, *m.shape[1:])).copy()
+
+    return read
+
+
+@contextlib.contextmanager
+def _npz_readers(
+    path: Path, members: dict[str, _Member]
+) -> Iterator[dict[str, Callable[[int, int], np.ndarray]]]:
+    source = str(path)
+    with zipfile.ZipFile(path) as zf, contextlib.ExitStack() as stack:
+        readers: dict[str, Callable[[int, int], np.ndarray]] = {}
+        for key, m in members.items():
+            if m.offset is not None and m.row_bytes > 0:
+                mm = np.memmap(
+                    path,
+                    dtype=m.dtype,
+                    mode="r",
+                    offset=m.offset,
+                    shape=m.shape,
+                    order="F" if m.fortran else "C",
+                )
+                readers[key] = lambda lo, hi, mm=mm: np.array(mm[lo:hi])
+            elif m.offset is not None:  # zero-width rows: nothing to map
+                readers[key] = lambda lo, hi, m=m: np.empty((hi - lo, *m.shape[1:]), m.dtype)
+            else:
+                readers[key] = _stream_reader(stack.enter_context(zf.open(m.name)), m, source)
+        yield readers
+
+
+def _wrap_read_errors(source: str, what: str):
+    """Turn anything a corrupted file makes the readers raise into a ``DataError``."""
+
+    @contextlib.contextmanager
+    def guard() -> Iterator[None]:
+        try:
+            yield
+        except (DataError, FileNotFoundError, IsADirectoryError, PermissionError):
+            raise
+        except Exception as exc:  # BadZipFile, zlib.error, ArrowInvalid, struct.error, ...
+            raise DataError(
+                f"{source}: expected {what}, could not read it ({type(exc).__name__}: {exc})"
+            ) from exc
+
+    return guard()
+
+
+_NPZ_WHAT = "an .npz archive of transition arrays"
+_PARQUET_WHAT = "a Parquet file of transitions"
+
+
+# ==================================================================== parquet
+@dataclass(frozen=True)
+class _ParquetLayout:
+    obs: list[str]
+    next_obs: list[str]
+    obs_shape: tuple[int, ...]
+    scalars: dict[str, str]  # column -> Transitions field (or "episode_id")
+
+    @property
+    def columns(self) -> list[str]:
+        return [*self.obs, *self.next_obs, *self.scalars]
+
+
+_PQ_SCALARS = {
+    "action": "actions",
+    "terminated": "terminations",
+    "truncated": "truncations",
+    "episode_start": "episode_starts",
+    "reward": "rewards",
+    "weight": "weights",
+    "episode_id": "episode_id",
+}
+_OBS_SHAPE_KEY = b"lstdmu.obs_shape"
+
+
+def _obs_columns(names: set[str], prefix: str) -> list[str]:
+    idx = sorted(int(c[len(prefix) :]) for c in names if _is_indexed(c, prefix))
+    return [f"{prefix}{i}" for i in idx] if idx == list(range(len(idx))) else []
+
+
+def _is_indexed(name: str, prefix: str) -> bool:
+    return name.startswith(prefix) and name[len(prefix) :].isdigit()
+
+
+def _parquet_layout(schema: Any, source: str) -> _ParquetLayout:
+    import pyarrow as pa
+
+    names = set(schema.names)
+    if "obs" in names or "next_obs" in names:
+        obs, nxt, shape = ["obs"], ["next_obs"], ()
+        if not {"obs", "next_obs"} <= names:
+            raise DataError(
+                f"{source}: expected both columns 'obs' and 'next_obs', found {sorted(names)}"
+            )
+    else:
+        obs, nxt = _obs_columns(names, "obs_"), _obs_columns(names, "next_obs_")
+        if not obs or [c[4:] for c in obs] != [c[9:] for c in nxt]:
+            raise DataError(
+                f"{source}: expected observation columns obs_0..obs_{{d-1}} and the same "
+                f"next_obs_0..next_obs_{{d-1}} (or obs / next_obs), found {sorted(names)}"
+            )
+        shape = (len(obs),)
+        meta = schema.metadata or {}
+        if _OBS_SHAPE_KEY in meta:
+            try:
+                shape = tuple(int(d) for d in json.loads(meta[_OBS_SHAPE_KEY]))
+            except (ValueError, TypeError) as exc:
+                raise DataError(
+                    f"{source}: schema metadata lstdmu.obs_shape: expected a JSON list of "
+                    f"integers, got {meta[_OBS_SHAPE_KEY]!r}"
+                ) from exc
+            if math.prod(shape) != len(obs) or any(d < 1 for d in shape):
+                raise DataError(
+                    f"{source}: schema metadata lstdmu.obs_shape: expected a shape of "
+                    f"{len(obs)} elements (the obs_* columns), got {list(shape)}"
+                )
+    obs_type = schema.field(obs[0]).type
+    for c in obs + nxt:
+        t = schema.field(c).type
+        if not (pa.types.is_integer(t) or pa.types.is_floating(t)):
+            raise DataError(f"{source}: column {c!r}: expected integers or floats, got {t}")
+        if t != obs_type:
+            raise DataError(
+                f"{source}: column {c!r}: expected the type of {obs[0]!r} ({obs_type}) for every "
+                f"observation column, got {t}"
+            )
+    if "action" not in names:
+        raise DataError(f"{source}: expected a column 'action', found {sorted(names)}")
+    scalars = {c: f for c, f in _PQ_SCALARS.items() if c in names}
+    for c in scalars:
+        t = schema.field(c).type
+        if c in ("action", "episode_id"):
+            ok = pa.types.is_integer(t)
+            want = "integers"
+        elif c in ("terminated", "truncated", "episode_start"):
+            ok = pa.types.is_boolean(t) or pa.types.is_integer(t)
+            want = "booleans (or 0/1 integers)"
+        else:
+            ok = pa.types.is_integer(t) or pa.types.is_floating(t)
+            want = "numbers"
+        if not ok:
+            raise DataError(f"{source}: column {c!r}: expected {want}, got {t}")
+    return _ParquetLayout(obs, nxt, shape, scalars)
+
+
+def _batch_fields(batch: Any, layout: _ParquetLayout, source: str, lo: int) -> dict[str, Any]:
+    cols: dict[str, np.ndarray] = {}
+    for c in layout.columns:
+        col = batch.column(c)
+        if col.null_count:
+            row = lo + int(np.flatnonzero(col.is_null().to_numpy(zero_copy_only=False))[0])
+            raise DataError(
+                f"{source}: column {c!r}: expected a value in every row, got null at row {row}"
+            )
+        cols[c] = col.to_numpy(zero_copy_only=False)
+    n = batch.num_rows
+    fields: dict[str, Any] = {}
+    for key, names in (("observations", layout.obs), ("next_observations", layout.next_obs)):
+        if layout.obs_shape == ():
+            fields[key] = cols[names[0]]
+        else:
+            fields[key] = np.column_stack([cols[c] for c in names]).reshape(n, *layout.obs_shape)
+    for c, f in layout.scalars.items():
+        fields[f] = cols[c]
+    return fields
+
+
+def _parquet_chunks(
+    path: Path, chunk_size: int | None, layout: _ParquetLayout
+) -> Iterator[tuple[int, dict[str, Any]]]:
+    import pyarrow.parquet as pq
+
+    with open(path, "rb") as fh:
+        pf = pq.ParquetFile(fh)
+        if chunk_size is None:
+            yield 0, _batch_fields(pf.read(columns=layout.columns), layout, str(path), 0)
+            return
+        lo = 0
+        for batch in pf.iter_batches(batch_size=chunk_size, columns=layout.columns):
+            if batch.num_rows:
+                yield lo, _batch_fields(batch, layout, str(path), lo)
+                lo += batch.num_rows
+
+
+def _parquet_open(path: Path) -> tuple[_ParquetLayout, int]:
+    import pyarrow.parquet as pq
+
+    with open(path, "rb") as fh:
+        pf = pq.ParquetFile(fh)
+        layout = _parquet_layout(pf.schema_arrow, str(path))
+        n = pf.metadata.num_rows
+    if n == 0:
+        raise DataError(f"{path}: expected at least one transition, got an empty dataset")
+    return layout, n
+
+
+def _episode_id_starts(ids: np.ndarray, previous: Any) -> np.ndarray:
+    starts = np.empty(len(ids), dtype=bool)
+    starts[0] = previous is None or ids[0] != previous
+    starts[1:] = ids[1:] != ids[:-1]
+    return starts
+
+
+# ==================================================================== readers
+class ChunkReader:
+    """A re-iterable source of ``Transitions`` chunks read from a file.
+
+    Every ``iter()`` reads the file again from the start (LSPI reads its data once
+    per iteration), holding at most one chunk in memory. Episode starts are those
+    of the whole file: a chunk's first transition starts an episode only if the
+    file says so. The file's layout is checked when the reader is made; values
+    (finite, valid actions) chunk by chunk as they are read.
+
+    Attributes
+    ----------
+    path : Path
+    chunk_size : int
+        At most this many transitions per chunk.
+    n_transitions : int
+        In the whole file.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        chunk_size: int,
+        *,
+        n_actions: int | None = None,
+        action_space: Any = None,
+        obs_shape: Sequence[int] | None = None,
+        _whole: bool = False,
+    ) -> None:
+        if isinstance(chunk_size, bool) or int(chunk_size) < 1:
+            raise DataError(f"chunk_size: expected a positive integer, got {chunk_size}")
+        self.path = Path(path)
+        self.chunk_size = int(chunk_size)
+        self.kind = _kind(self.path)
+        if self.kind == "minari":
+            raise DataError(f"{path}: read_chunks reads .npz and Parquet files, not Minari")
+        self.n_actions = expected_n_actions(n_actions, action_space)
+        self.obs_shape = None if obs_shape is None else tuple(obs_shape)
+        self._whole = _whole
+        self._open()
+
+    def _open(self) -> None:
+        source = str(self.path)
+        if self.kind == "npz":
+            with _wrap_read_errors(source, _NPZ_WHAT):
+                self._members, self.n_transitions = _npz_index(self.path)
+            names = set(self._members)
+        else:
+            with _wrap_read_errors(source, _PARQUET_WHAT):
+                self._layout, self.n_transitions = _parquet_open(self.path)
+            names = set(self._layout.scalars.values())
+        if not names & set(_TERMINAL):
+            warn_no_terminal_info(source, _NO_TERMINAL)
+
+    def __repr__(self) -> str:
+        return (
+            f"ChunkReader({str(self.path)!r}, chunk_size={self.chunk_size}, "
+            f"n_transitions={self.n_transitions})"
+        )
+
+    def _raw_chunks(self) -> Iterator[tuple[int, dict[str, Any]]]:
+        if self.kind == "npz":
+            members, n = _npz_index(self.path)
+            if n != self.n_transitions:
+                raise DataError(
+                    f"{self.path}: expected {self.n_transitions} transitions (as when opened), "
+                    f"got {n}: the file changed"
+                )
+            size = n if self._whole else self.chunk_size
+            with _npz_readers(self.path, members) as readers:
+                for lo in range(0, n, size):
+                    hi = min(n, lo + size)
+                    yield lo, {k: r(lo, hi) for k, r in readers.items()}
+        else:
+            size = None if self._whole else self.chunk_size
+            yield from _parquet_chunks(self.path, size, self._layout)
+
+    def __iter__(self) -> Iterator[Transitions]:
+        source = str(self.path)
+        what = _NPZ_WHAT if self.kind == "npz" else _PARQUET_WHAT
+        first, last_id = True, None
+        raw = self._raw_chunks()
+        while True:
+            with _wrap_read_errors(source, what):
+                item = next(raw, None)
+            if item is None:
+                return
+            lo, fields = item
+            hi = lo + len(fields["actions"])
+            where = "" if hi - lo == self.n_transitions else f" (rows {lo}..{hi - 1})"
+            if "episode_id" in fields:
+                ids = fields.pop("episode_id")
+                if "episode_starts" not in fields:
+                    fields["episode_starts"] = _episode_id_starts(ids, last_id)
+                last_id = ids[-1]
+            t, first = _complete(source, fields, first, where)
+            yield check_transitions(
+                t, source, n_actions=self.n_actions, obs_shape=self.obs_shape, where=where
+            )
+
+    def read_all(self) -> Transitions:
+        """Every chunk joined in memory."""
+        return concatenate(self)
+
+
+def read_chunks(
+    path: str | os.PathLike,
+    chunk_size: int,
+    *,
+    n_actions: int | None = None,
+    action_space: Any = None,
+    obs_shape: Sequence[int] | None = None,
+) -> ChunkReader:
+    """Read a ``.npz`` or Parquet file as a re-iterable source of ``Transitions`` chunks.
+
+    Pass it as ``data`` to any estimator or to :func:`lstdmu.lspi`: memory stays at
+    one chunk whatever the file's size. See :class:`ChunkReader`.
+
+    Parameters
+    ----------
+    path : .npz, .parquet or .pq file
+    chunk_size : int
+        At most this many transitions per chunk (Parquet may give fewer at row
+        group boundaries).
+    n_actions, action_space : optional
+        When given, actions outside ``[0, n_actions)`` raise ``DataError``.
+    obs_shape : optional
+        When given, observations of another shape raise ``DataError``.
+    """
+    return ChunkReader(
+        path, chunk_size, n_actions=n_actions, action_space=action_space, obs_shape=obs_shape
+    )
+
+
+def load(
+    path: str | os.PathLike,
+    *,
+    n_actions: int | None = None,
+    action_space: Any = None,
+    obs_shape: Sequence[int] | None = None,
+) -> Transitions:
+    """Load transitions from a ``.npz``, a Parquet file or ``"minari:DATASET_ID"``.
+
+    The format comes from the extension. Every failure to find transitions of the
+    documented layout raises :class:`lstdmu.DataError` naming the file; a missing
+    file raises ``FileNotFoundError``. ``n_actions`` / ``action_space`` and
+    ``obs_shape``, when given, are checked too.
+    """
+    kind = _kind(path)
+    if kind == "minari":
+        from .minari import from_minari
+
+        t = from_minari(str(path)[len(MINARI_PREFIX) :])
+        return check_transitions(
+            t, str(path), n_actions=expected_n_actions(n_actions, action_space), obs_shape=obs_shape
+        )
+    reader = ChunkReader(
+        path, 1, n_actions=n_actions, action_space=action_space, obs_shape=obs_shape, _whole=True
+    )
+    return next(iter(reader))
+
+
+# ===================================================================== writers
+def _parquet_table(t: Transitions) -> Any:
+    import pyarrow as pa
+
+    n = len(t)
+    cols: dict[str, Any] = {}
+    if t.obs_shape == ():
+        cols["obs"], cols["next_obs"] = t.observations, t.next_observations
+    else:
+        flat, nflat = t.observations.reshape(n, -1), t.next_observations.reshape(n, -1)
+        cols.update({f"obs_{j}": flat[:, j] for j in range(flat.shape[1])})
+        cols.update({f"next_obs_{j}": nflat[:, j] for j in range(nflat.shape[1])})
+    cols["action"] = t.actions
+    cols["terminated"] = t.terminations
+    cols["truncated"] = t.truncations
+    cols["episode_start"] = t.episode_starts
+    if t.rewards is not None:
+        cols["reward"] = t.rewards
+    if t.weights is not None:
+        cols["weight"] = t.weights
+    meta = {b"lstdmu.format": b"transitions/1"}
+    if len(t.obs_shape) > 1:
+        meta[_OBS_SHAPE_KEY] = json.dumps(list(t.obs_shape)).encode()
+    table = pa.table({k: pa.array(np.ascontiguousarray(v)) for k, v in cols.items()})
+    return table.replace_schema_metadata(meta)
+
+
+def save_parquet(data: Transitions | Iterable[Transitions], path: str | os.PathLike) -> Path:
+    """Write transitions (or an iterable of chunks, streamed) to Parquet, atomically."""
+    import pyarrow.parquet as pq
+
+    from ..data import iter_chunks
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        writer = None
+        try:
+            for k, chunk in enumerate(iter_chunks(data)):
+                table = _parquet_table(chunk)
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, table.schema)
+                elif table.schema != writer.schema:
+                    raise DataError(
+                        f"{path}: chunk {k}: expected the columns of the first chunk "
+                        f"({writer.schema.names}), got {table.schema.names}"
+                    )
+                writer.write_table(table)
+        finally:
+            if writer is not None:
+                writer.close()
+    return path
+
+
+def save(data: Transitions | Iterable[Transitions], path: str | os.PathLike, **kwargs: Any) -> Any:
+    """Save transitions by extension: ``.npz``, ``.parquet`` / ``.pq``, or ``"minari:ID"``.
+
+    Every file is written atomically (a temporary file in the same folder, then a
+    rename): an interrupted save leaves the old file or the new one. Parquet
+    accepts an iterable of chunks and streams it; ``.npz`` joins chunks in memory.
+    ``minari:ID`` passes ``kwargs`` to :func:`lstdmu.io.to_minari`.
+    """
+    kind = _kind(path)
+    if kind == "minari":
+        from .minari import to_minari
+
+        return to_minari(_joined(data), str(path)[len(MINARI_PREFIX) :], **kwargs)
+    if kwargs:
+        raise DataError(f"save: expected no options for a {kind} file, got {sorted(kwargs)}")
+    if kind == "parquet":
+        return save_parquet(data, path)
+    return _joined(data).save(path)
+
+
+def _joined(data: Transitions | Iterable[Transitions]) -> Transitions:
+    return data if isinstance(data, Transitions) else concatenate(data)
