@@ -12,11 +12,19 @@ from typing import Any
 
 import numpy as np
 
+from .data import Transitions
 from .errors import DataError
 from .features import FeatureMap, as_feature_map
 from .policies import act
 
-__all__ = ["MonteCarloEstimate", "RolloutBatch", "as_simulator", "montecarlo_mu", "rollout"]
+__all__ = [
+    "MonteCarloEstimate",
+    "RolloutBatch",
+    "as_simulator",
+    "montecarlo_mu",
+    "rollout",
+    "simulate",
+]
 
 
 def as_simulator(sim: Any) -> Any:
@@ -173,3 +181,57 @@ def montecarlo_mu(
     sums = out.feature_sums
     se = sums.std(axis=0, ddof=1) / np.sqrt(len(sums)) if len(sums) > 1 else np.zeros(sums.shape[1])
     return MonteCarloEstimate(sums.mean(axis=0), se, len(sums), out.lengths)
+
+
+def simulate(
+    simulator: Any,
+    policy: Any,
+    *,
+    n_episodes: int,
+    horizon: int,
+    rng: np.random.Generator,
+    start_observations: np.ndarray | None = None,
+) -> Transitions:
+    """Record ``n_episodes`` episodes of at most ``horizon`` steps as ``Transitions``.
+
+    Episodes run in lock-step on the batched simulator; the result is ordered
+    episode by episode. An episode that reaches the horizon without terminating
+    ends with ``truncated=True``.
+    """
+    sim = as_simulator(simulator)
+    n, horizon = int(n_episodes), int(horizon)
+    if n < 1 or horizon < 1:
+        raise DataError(f"simulate: expected n_episodes >= 1 and horizon >= 1, got {n}, {horizon}")
+    if start_observations is None:
+        obs = sim.reset_batch(n, rng)
+    else:
+        starts = np.asarray(start_observations)
+        obs = starts[rng.integers(len(starts), size=n)]
+    n_actions = getattr(getattr(sim, "action_space", None), "n", None)
+    comps = policy.draw(n, rng) if callable(getattr(policy, "draw", None)) else None
+    steps: list[tuple] = []
+    live = np.arange(n)
+    for t in range(horizon):
+        if live.size == 0:
+            break
+        o = obs[live]
+        a = _actions(policy, o, None if comps is None else comps[live], rng, n_actions)
+        nxt, r, term = sim.step_batch(o, a, rng)
+        term = np.asarray(term, dtype=bool)
+        trunc = ~term if t == horizon - 1 else np.zeros_like(term)
+        steps.append((live, t, o, a, nxt, np.asarray(r, float), term, trunc))
+        obs[live] = nxt
+        live = live[~term]
+    ep = np.concatenate([s[0] for s in steps])
+    tt = np.concatenate([np.full(len(s[0]), s[1]) for s in steps])
+    order = np.lexsort((tt, ep))
+    cat = [np.concatenate([s[i] for s in steps])[order] for i in range(2, 8)]
+    return Transitions(
+        observations=cat[0],
+        actions=cat[1],
+        next_observations=cat[2],
+        rewards=cat[3],
+        terminations=cat[4],
+        truncations=cat[5],
+        episode_starts=tt[order] == 0,
+    )

@@ -21,3 +21,5 @@ def main() -> None:
 @app.callback()
 def _root() -> None:
     """Batch, off-policy, model-free apprenticeship learning (LSTD-mu + LSPI)."""
+
+from . import experiments as _experiments  # noqa: E402,F401  (registers reproduce, learn)

@@ -1,0 +1,118 @@
+"""One documented config dataclass per experiment; defaults are SPEC section 4's values."""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from ..errors import DataError
+
+__all__ = ["GridWorldExperiment", "PendulumExperiment", "derive_seed"]
+
+
+def derive_seed(base: int, *keys: Any) -> int:
+    """A 32-bit seed from a base seed and keys (strings hashed stably), independent per key."""
+    ints = [int(base)] + [zlib.crc32(k.encode()) if isinstance(k, str) else int(k) for k in keys]
+    return int(np.random.SeedSequence(ints).generate_state(1)[0])
+
+
+class _Config:
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]):
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise DataError(
+                f"{cls.__name__}: expected fields among {sorted(names)}, got {sorted(unknown)}"
+            )
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+@dataclass(frozen=True)
+class GridWorldExperiment(_Config):
+    """Fig. 1, 4 and 5: the 5x5 GridWorld (paper 4.1; SPEC 3-4).
+
+    Attributes
+    ----------
+    expert_trajectories : numbers of expert episodes in D_E (the x axis of Fig. 1 and 5)
+    runs : independent runs per point
+    gamma, ridge : discount and the ridge of every LSTD system
+    irl_eps, irl_max_iter : projection algorithm's threshold on t and its iteration cap
+    lspi_eps, lspi_max_iter : LSPI's threshold on the weight change and iteration cap
+    horizon : episode time limit (the episodic task of the true errors)
+    mc_rollouts : Monte-Carlo rollouts per feature expectation (MC variant)
+    mc_walks, mc_walk_length : the MC variant's random covering data for LSPI
+    method : "projection" or "max_margin"
+    truncation_as_terminal : treat time-limit truncation as termination (authors' code)
+    fig4_seed_run : which run index Fig. 4 shows
+    """
+
+    expert_trajectories: tuple[int, ...] = (1, 10, 30, 50, 75, 100, 200)
+    runs: int = 100
+    gamma: float = 0.9
+    ridge: float = 0.1
+    irl_eps: float = 0.1
+    irl_max_iter: int = 40
+    lspi_eps: float = 0.1
+    lspi_max_iter: int = 20
+    horizon: int = 20
+    mc_rollouts: int = 500
+    mc_walks: int = 500
+    mc_walk_length: int = 10
+    method: str = "projection"
+    truncation_as_terminal: bool = False
+    fig4_seed_run: int = 0
+
+
+def _suboptimal_default() -> tuple[int, ...]:
+    return (1, *range(200, 2001, 100), 3000)
+
+
+@dataclass(frozen=True)
+class PendulumExperiment(_Config):
+    """Fig. 2 and 3: the inverted pendulum (paper 4.1; SPEC 3-4).
+
+    Attributes
+    ----------
+    suboptimal_samples : N, the first N transitions of the random walks (the x axis)
+    runs : independent runs per point (Fig. 2 shows run 0)
+    gamma : discount of the apprenticeship loop (0.9, the authors' code)
+    expert_gamma, expert_episodes, expert_ridge : the expert: LSPI on this many random
+        episodes with the true reward (Lagoudakis & Parr's 0.95); it must balance 3000 steps
+    ridge : ridge of every LSTD system of the loop
+    irl_eps, irl_max_iter : projection threshold and cap (2 iterations, authors' code)
+    lspi_eps, lspi_max_iter : LSPI threshold and cap
+    expert_steps : length of the single expert trajectory D_E
+    n_start_states : start states sampled to average mu_hat(s0) (LSTD variant)
+    mc_rollouts, mc_horizon : the MC variant's rollouts per feature expectation
+    true_rollouts, true_horizon : rollouts for the true mu used to pick the best policy
+    test_episodes, max_steps : episodes and cap of the balancing-steps evaluation
+    noise : "uniform" (+-10 N) or "integer" ({-1, 0, 1}, the authors' code)
+    """
+
+    suboptimal_samples: tuple[int, ...] = field(default_factory=_suboptimal_default)
+    runs: int = 100
+    gamma: float = 0.9
+    expert_gamma: float = 0.95
+    expert_episodes: int = 1000
+    expert_ridge: float = 0.1
+    ridge: float = 0.1
+    irl_eps: float = 0.01
+    irl_max_iter: int = 2
+    lspi_eps: float = 0.01
+    lspi_max_iter: int = 50
+    expert_steps: int = 100
+    n_start_states: int = 100
+    mc_rollouts: int = 2000
+    mc_horizon: int = 100
+    true_rollouts: int = 2000
+    true_horizon: int = 100
+    test_episodes: int = 20
+    max_steps: int = 3000
+    noise: str = "uniform"
