@@ -377,6 +377,12 @@ def collect(
     """
     import gymnasium as gym
 
+    if isinstance(env, gym.vector.VectorEnv):  # episodes of every sub-environment, contiguous
+        from .collection import collect_vector
+
+        return collect_vector(
+            env, policy, n_transitions=n_transitions, n_episodes=n_episodes, seed=seed
+        )
     if isinstance(env, str):
         env = gym.make(env)
     if (n_transitions is None) == (n_episodes is None):

@@ -1,0 +1,162 @@
+"""Transitions from Gymnasium vector environments (``SyncVectorEnv``, ``AsyncVectorEnv``).
+
+Every sub-environment's episode is recorded contiguously, so the result has the
+same episode structure as :func:`lstdmu.collect` on one environment. All three
+autoreset modes of Gymnasium 1.x are handled:
+
+- ``NEXT_STEP`` (the default): the step after an episode's end only resets that
+  sub-environment (its action is ignored); that step is not a transition.
+- ``SAME_STEP``: the step that ends an episode returns the next episode's first
+  observation; the true next observation comes from ``infos["final_obs"]``.
+- ``DISABLED``: ended sub-environments are reset here with ``reset_mask``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .data import Transitions, concatenate
+from .errors import DataError
+from .policies import check_actions
+
+__all__ = ["collect_vector"]
+
+
+def _mode(envs: Any) -> str:
+    from gymnasium.vector import AutoresetMode
+
+    mode = envs.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+    mode = AutoresetMode(mode) if not isinstance(mode, AutoresetMode) else mode
+    return mode.name
+
+
+def _actions(policy: Any, obs: np.ndarray, rng: np.random.Generator, n_actions: int) -> np.ndarray:
+    if isinstance(policy, str):
+        if policy != "random":
+            raise DataError(f"policy: expected a callable or 'random', got {policy!r}")
+        return rng.integers(n_actions, size=len(obs)).astype(np.int64)
+    sample = getattr(policy, "sample", None)
+    out = sample(obs, rng) if callable(sample) else policy(obs)
+    return check_actions(out, len(obs), n_actions)
+
+
+def collect_vector(
+    envs: Any,
+    policy: Any = "random",
+    *,
+    n_transitions: int | None = None,
+    n_episodes: int | None = None,
+    seed: int | np.random.Generator,
+) -> Transitions:
+    """Record transitions from a ``gymnasium.vector.VectorEnv`` with a Discrete action space.
+
+    Parameters
+    ----------
+    envs : gymnasium.vector.VectorEnv
+        ``single_action_space`` must be Discrete; observations arrays.
+    policy : callable or "random"
+        A callable from a batch of observations ``(k, *obs_shape)`` to ``k``
+        integer actions (it is called on the sub-environments that act at this
+        step only), an object with ``sample(obs, rng)``, or ``"random"``.
+    n_transitions, n_episodes : int
+        Exactly one. With ``n_episodes``, the first episodes to finish are kept
+        and the ones still running are dropped. With ``n_transitions``, the
+        finished episodes then the running ones, cut to exactly that many (a cut
+        episode ends neither terminated nor truncated).
+    seed : int or numpy.random.Generator
+        Seeds the reset (sub-environment ``i`` gets ``seed_0 + i``) and the actions.
+
+    Returns
+    -------
+    Transitions
+        Episodes contiguous, in the order they finished (ties by sub-environment
+        index), then the running ones.
+    """
+    import gymnasium as gym
+
+    if not isinstance(envs, gym.vector.VectorEnv):
+        raise DataError(
+            f"collect_vector: expected a gymnasium VectorEnv, got {type(envs).__name__}"
+        )
+    if (n_transitions is None) == (n_episodes is None):
+        raise DataError(
+            f"collect_vector: expected exactly one of n_transitions and n_episodes, got "
+            f"n_transitions={n_transitions}, n_episodes={n_episodes}"
+        )
+    limit = int(n_transitions if n_transitions is not None else n_episodes)
+    if limit < 1:
+        raise DataError(f"collect_vector: expected a positive count, got {limit}")
+    space = envs.single_action_space
+    if not isinstance(space, gym.spaces.Discrete):
+        raise DataError(f"collect_vector: expected a Discrete action space, got {space}")
+    n_actions, offset = int(space.n), int(space.start)
+    mode = _mode(envs)
+    k = int(envs.num_envs)
+    rng = np.random.default_rng(seed)
+
+    obs, _ = envs.reset(seed=int(rng.integers(2**31)))
+    obs = np.array(obs)
+    if obs.dtype == object or obs.dtype.kind not in "iuf":
+        raise DataError(f"collect_vector: expected array observations, got dtype {obs.dtype}")
+    running: list[list[tuple]] = [[] for _ in range(k)]
+    finished: list[list[tuple]] = []
+    skip = np.zeros(k, dtype=bool)  # NEXT_STEP: this sub-environment's next step is a reset
+    recorded = 0
+
+    def enough() -> bool:
+        if n_episodes is not None:
+            return len(finished) >= n_episodes
+        return recorded >= limit
+
+    while not enough():
+        acting = np.flatnonzero(~skip)
+        actions = np.zeros(k, dtype=np.int64)  # ignored where skip
+        if acting.size:
+            actions[acting] = _actions(policy, obs[acting], rng, n_actions)
+        nxt, rew, term, trunc, info = envs.step(actions + offset)
+        nxt = np.array(nxt)
+        ended = np.zeros(k, dtype=bool)
+        for i in range(k):
+            if skip[i]:
+                skip[i] = False
+                continue
+            done = bool(term[i] or trunc[i])
+            final = nxt[i].copy()  # nxt is written below in DISABLED mode
+            if done and mode == "SAME_STEP":
+                final = np.asarray(info["final_obs"][i])
+            running[i].append(
+                (obs[i], int(actions[i]), final, bool(term[i]), bool(trunc[i]), float(rew[i]))
+            )
+            recorded += 1
+            if done:
+                finished.append(running[i])
+                running[i] = []
+                ended[i] = True
+        if mode == "NEXT_STEP":
+            skip = ended
+        elif mode == "DISABLED" and ended.any():
+            fresh, _ = envs.reset(options={"reset_mask": ended})
+            nxt[ended] = np.asarray(fresh)[ended]
+        obs = nxt
+
+    episodes = finished[:n_episodes] if n_episodes is not None else finished + running
+    parts = [_to_transitions(ep) for ep in episodes if ep]
+    data = concatenate(parts)
+    return data if n_episodes is not None else data[:limit]
+
+
+def _to_transitions(steps: list[tuple]) -> Transitions:
+    o, a, nx, te, tr, r = zip(*steps, strict=True)
+    starts = np.zeros(len(steps), dtype=bool)
+    starts[0] = True
+    return Transitions(
+        observations=np.stack(o),
+        actions=np.asarray(a, dtype=np.int64),
+        next_observations=np.stack(nx).astype(np.asarray(o[0]).dtype, copy=False),
+        terminations=np.asarray(te),
+        truncations=np.asarray(tr),
+        episode_starts=starts,
+        rewards=np.asarray(r),
+    )
