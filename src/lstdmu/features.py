@@ -16,7 +16,7 @@ import numpy as np
 from ._design import Blocks, Dense, OneHot, to_dense
 from .errors import DataError
 
-__all__ = ["RBF", "FeatureMap", "StateAction", "Tabular", "as_feature_map", "grid"]
+__all__ = ["RBF", "FeatureMap", "Fourier", "StateAction", "Tabular", "as_feature_map", "grid"]
 
 
 class FeatureMap:
@@ -114,10 +114,14 @@ class RBF(FeatureMap):
             raise DataError(
                 f"RBF: expected observations of shape (n, {self.centers.shape[1]}), got {x.shape}"
             )
-        z = (x[:, None, :] - self.centers[None]) / self.sigma
-        out = np.exp(-0.5 * np.einsum("nmd,nmd->nm", z, z))
-        if self.bias:
-            out = np.concatenate([np.ones((len(x), 1)), out], axis=1)
+        # one (n, m) pass per dimension: no (n, m, d) temporary
+        d2 = np.zeros((len(x), len(self.centers)))
+        for j in range(self.centers.shape[1]):
+            diff = (x[:, j : j + 1] - self.centers[None, :, j]) / self.sigma[j]
+            d2 += diff * diff
+        out = np.empty((len(x), self.n_features))
+        out[:, : int(self.bias)] = 1.0
+        np.exp(-0.5 * d2, out=out[:, int(self.bias) :])
         return out
 
     def describe(self) -> dict[str, Any]:
@@ -127,6 +131,42 @@ class RBF(FeatureMap):
             "sigma": self.sigma.tolist(),
             "bias": self.bias,
         }
+
+    @classmethod
+    def from_bounds(
+        cls,
+        low: Sequence[float] | np.ndarray,
+        high: Sequence[float] | np.ndarray,
+        n_per_dim: int | Sequence[int],
+        sigma: float | np.ndarray | None = None,
+        bias: bool = True,
+    ) -> RBF:
+        """A grid of ``n_per_dim`` centres per dimension over the box ``[low, high]``.
+
+        ``sigma`` defaults to the grid spacing of each dimension (the whole width
+        when it has one centre, then the centre is the middle).
+        """
+        lo, hi, n = _box(low, high, n_per_dim, "RBF.from_bounds")
+        axes = [
+            np.linspace(a, b, k) if k > 1 else [(a + b) / 2]
+            for a, b, k in zip(lo, hi, n, strict=True)
+        ]
+        if sigma is None:
+            width = np.where(n > 1, (hi - lo) / np.maximum(n - 1, 1), hi - lo)
+            sigma = np.where(width > 0, width, 1.0)
+        return cls(grid(*axes), sigma, bias=bias)
+
+    @classmethod
+    def from_data(
+        cls,
+        observations: np.ndarray,
+        n_per_dim: int | Sequence[int],
+        sigma: float | np.ndarray | None = None,
+        bias: bool = True,
+    ) -> RBF:
+        """:meth:`from_bounds` over the range of ``observations`` (n, d) in each dimension."""
+        lo, hi = _data_range(observations, "RBF.from_data")
+        return cls.from_bounds(lo, hi, n_per_dim, sigma=sigma, bias=bias)
 
     def __repr__(self) -> str:
         return (
@@ -242,4 +282,92 @@ def from_description(desc: dict[str, Any]) -> FeatureMap | StateAction:
         return RBF(np.asarray(desc["centers"]), np.asarray(desc["sigma"]), bias=desc["bias"])
     if kind == "StateAction":
         return StateAction(from_description(desc["base"]), desc["n_actions"])
-    raise DataError(f"feature description: expected type Tabular, RBF or StateAction, got {kind!r}")
+    if kind == "Fourier":
+        return Fourier(desc["low"], desc["high"], desc["order"])
+    raise DataError(
+        f"feature description: expected type Tabular, RBF, Fourier or StateAction, got {kind!r}"
+    )
+
+
+# ------------------------------------------------- bases for Box observations
+def _box(
+    low: Any, high: Any, n_per_dim: Any, who: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    lo = np.atleast_1d(np.asarray(low, dtype=np.float64))
+    hi = np.atleast_1d(np.asarray(high, dtype=np.float64))
+    if lo.ndim != 1 or lo.shape != hi.shape:
+        raise DataError(
+            f"{who}: expected low and high of one shape (d,), got {lo.shape}, {hi.shape}"
+        )
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise DataError(
+            f"{who}: expected finite bounds, got low={lo.tolist()}, high={hi.tolist()}; "
+            "for unbounded dimensions take the range of the data (from_data)"
+        )
+    if np.any(hi < lo):
+        raise DataError(f"{who}: expected high >= low, got low={lo.tolist()}, high={hi.tolist()}")
+    n = np.broadcast_to(np.asarray(n_per_dim), lo.shape)
+    if n.dtype.kind not in "iu" or np.any(n < 1):
+        raise DataError(f"{who}: expected positive integer counts per dimension, got {n_per_dim}")
+    return lo, hi, n.astype(np.int64)
+
+
+def _data_range(observations: Any, who: str) -> tuple[np.ndarray, np.ndarray]:
+    x = np.asarray(observations, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    if x.ndim != 2 or len(x) == 0:
+        raise DataError(f"{who}: expected observations of shape (n, d) with n >= 1, got {x.shape}")
+    return x.min(axis=0), x.max(axis=0)
+
+
+class Fourier(FeatureMap):
+    """Fourier basis (Konidaris, Osentoski & Thomas 2011): ``cos(pi c . x)``, ``c in {0..order}^d``.
+
+    ``x`` is the observation scaled to ``[0, 1]`` by ``(s - low) / (high - low)`` and
+    clipped there (values outside the bounds get the features of the nearest
+    face); ``(order + 1)^d`` features, the first (``c = 0``) the constant 1, all in
+    ``[-1, 1]``. A dimension with ``high == low`` is read as 0.
+
+    Parameters
+    ----------
+    low, high : arrays of shape (d,), finite
+    order : int >= 0
+    """
+
+    def __init__(self, low: Any, high: Any, order: int) -> None:
+        if isinstance(order, bool) or int(order) != order or int(order) < 0:
+            raise DataError(f"Fourier: expected an integer order >= 0, got {order}")
+        self.low, self.high, _ = _box(low, high, 1, "Fourier")
+        self.order = int(order)
+        d = len(self.low)
+        self.coefficients = grid(*[range(self.order + 1)] * d)  # (order+1)^d x d
+        self.n_features = len(self.coefficients)
+
+    @classmethod
+    def from_data(cls, observations: np.ndarray, order: int) -> Fourier:
+        """Bounds from the range of ``observations`` (n, d) in each dimension."""
+        lo, hi = _data_range(observations, "Fourier.from_data")
+        return cls(lo, hi, order)
+
+    def _dense(self, observations: np.ndarray) -> np.ndarray:
+        x = np.asarray(observations, dtype=np.float64)
+        d = len(self.low)
+        if x.ndim == 1 and d == 1:
+            x = x[:, None]
+        if x.ndim != 2 or x.shape[1] != d:
+            raise DataError(f"Fourier: expected observations of shape (n, {d}), got {x.shape}")
+        width = self.high - self.low
+        z = np.divide(x - self.low, width, out=np.zeros_like(x), where=width > 0)
+        return np.cos(np.pi * np.clip(z, 0.0, 1.0) @ self.coefficients.T)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "type": "Fourier",
+            "low": self.low.tolist(),
+            "high": self.high.tolist(),
+            "order": self.order,
+        }
+
+    def __repr__(self) -> str:
+        return f"Fourier(order={self.order}, d={len(self.low)}, {self.n_features} features)"
