@@ -1,0 +1,250 @@
+"""LSPI: optimal on the GridWorld, a textbook policy-iteration loop, and the pendulum."""
+
+from __future__ import annotations
+
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import lstdmu
+from conftest import PENDULUM_ID
+from lstdmu import Transitions, exact, lspi, lstd_q
+from lstdmu.features import RBF, StateAction, Tabular, grid
+from lstdmu.policies import ConstantPolicy, GreedyPolicy
+
+PENDULUM_CENTERS = grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1])
+
+
+def uniform_grid_transitions(env, n: int, seed: int) -> Transitions:
+    """``n`` transitions from uniformly random non-goal cells with uniformly random actions."""
+    rng = np.random.default_rng(seed)
+    s = rng.integers(0, 24, size=n)
+    a = rng.integers(0, 4, size=n)
+    s2, r, term = env.step_batch(s, a, rng)
+    return Transitions(
+        observations=s,
+        actions=a,
+        next_observations=s2,
+        terminations=term,
+        truncations=np.zeros(n, dtype=bool),
+        rewards=r,
+    )
+
+
+def random_pendulum_episodes(sim, n_episodes: int, rng: np.random.Generator) -> Transitions:
+    """Uniformly random actions from the start distribution until failure, batched."""
+    obs = sim.reset_batch(n_episodes, rng)
+    live = np.arange(n_episodes)
+    parts, t = [], 0
+    while live.size:
+        a = rng.integers(0, 3, size=live.size)
+        nxt, r, term = sim.step_batch(obs, a, rng)
+        parts.append((live, np.full(live.size, t), obs, a, nxt, term, r))
+        obs, live, t = nxt[~term], live[~term], t + 1
+
+    def cat(i):
+        return np.concatenate([p[i] for p in parts])
+
+    order = np.lexsort((cat(1), cat(0)))  # episode by episode, in time order
+    return Transitions(
+        observations=cat(2)[order],
+        actions=cat(3)[order],
+        next_observations=cat(4)[order],
+        terminations=cat(5)[order],
+        truncations=np.zeros(len(order), dtype=bool),
+        episode_starts=(cat(1) == 0)[order],
+        rewards=cat(6)[order],
+    )
+
+
+# --------------------------------------------------------------------- GridWorld
+def _q_gap(q: np.ndarray) -> np.ndarray:
+    srt = np.sort(q, axis=1)
+    return srt[:, -1] - srt[:, -2]
+
+
+def test_lspi_on_model_weighted_gridworld_is_value_iteration(grid):
+    """Tabular LSPI on the exact (model-weighted) data is exact policy iteration."""
+    d = exact.model_transitions(grid.p, grid.terminal)  # every (s, a, s'), uniform actions
+    psi_sa = StateAction(Tabular(25), 4)
+    res = lspi(d, grid.reward, psi_sa, gamma=0.9, ridge=1e-10, eps=1e-8, max_iter=30)
+    assert res.converged and res.n_iterations < 30
+    actions = res.policy(np.arange(25))
+    unique = _q_gap(grid.q_star) > 1e-6
+    assert 10 < unique.sum() < 25  # there are ties (diagonal cells) and unique maxima
+    np.testing.assert_array_equal(actions[unique], grid.pi_star[unique])
+    # optimal everywhere, and ties broken to the lowest action as VI does
+    q_of_action = grid.q_star[np.arange(25), actions]
+    np.testing.assert_allclose(q_of_action, grid.v_star, atol=1e-9)
+    np.testing.assert_array_equal(actions, grid.pi_star)
+    # its Q-function is Q*
+    q_hat = res.policy.q_values(np.arange(25))
+    nt = ~grid.terminal
+    np.testing.assert_allclose(q_hat[nt], grid.q_star[nt], atol=1e-8)
+
+
+def test_lspi_on_sampled_uniform_gridworld_is_near_optimal(grid):
+    d = uniform_grid_transitions(grid.env, 30_000, seed=0)
+    psi_sa = StateAction(Tabular(25), 4)
+    res = lspi(d, grid.reward, psi_sa, gamma=0.9, ridge=1e-3, eps=1e-6, max_iter=30)
+    assert res.converged
+    actions = res.policy(np.arange(25))
+    clear = _q_gap(grid.q_star) > 0.01  # maxima that 30000 samples resolve
+    assert clear.sum() >= 8
+    np.testing.assert_array_equal(actions[clear], grid.pi_star[clear])
+    v_pi = exact.values(grid.p, actions, grid.rewards, 0.9, grid.terminal)
+    assert np.max(grid.v_star - v_pi) < 0.01
+
+
+def test_lspi_recorded_rewards_equal_state_rewards_scaled(grid):
+    """GridWorld: R(s) = 1 at the goal (counted once, discounted) vs r = 1 on entering it:
+    the state-reward system's b is gamma times the recorded one, so w_state = gamma w_rec."""
+    d = lstdmu.collect("lstdmu/GridWorld-v0", "random", n_transitions=3000, seed=2)
+    psi_sa = StateAction(Tabular(25), 4)
+    kw = dict(gamma=0.9, ridge=0.1, eps=1e-6, max_iter=20)
+    by_state = lspi(d, grid.reward, psi_sa, **kw)
+    by_record = lspi(d, None, psi_sa, **kw)
+    assert by_state.n_iterations == by_record.n_iterations
+    np.testing.assert_allclose(by_state.weights, 0.9 * by_record.weights, rtol=1e-10, atol=1e-13)
+
+
+# ------------------------------------------------------- textbook policy iteration
+def textbook_lspi(data, reward_fn, gamma, ridge, eps, max_iter, tat=False):
+    """Dense LSTD-Q + greedy improvement, with SPEC 2's conventions, one matrix at a time."""
+    f = RBF(PENDULUM_CENTERS, 1.0)
+    x = StateAction(f, 3)(data.observations, data.actions)
+    fn = f(data.next_observations)
+    w_t = data.sample_weights
+    absorbing = data.terminations | (data.truncations if tat else False)
+    target = reward_fn(data.observations) + gamma * data.terminations * reward_fn(
+        data.next_observations
+    )
+    b = x.T @ (w_t * target)
+    w, history = np.zeros(30), []
+    for _ in range(max_iter):
+        q = fn @ w.reshape(3, 10).T
+        greedy = np.argmax(q >= q.max(axis=1, keepdims=True) - 1e-9, axis=1)
+        xn = np.zeros((len(data), 30))
+        for a in range(3):
+            rows = greedy == a
+            xn[rows, a * 10 : (a + 1) * 10] = fn[rows]
+        xn[absorbing] = 0.0
+        a_mat = (x * w_t[:, None]).T @ (x - gamma * xn) + ridge * np.eye(30)
+        w_new = np.linalg.solve(a_mat, b)
+        history.append(np.linalg.norm(w_new - w))
+        w = w_new
+        if history[-1] < eps:
+            break
+    return w, history
+
+
+@pytest.mark.parametrize("tat", [False, True])
+def test_lspi_equals_textbook_policy_iteration(tat):
+    rng = np.random.default_rng(0)
+    n = 800
+    obs = rng.uniform([-1.5, -2], [1.5, 2], size=(n, 2))
+    flag = rng.integers(0, 6, size=n)
+    d = Transitions(
+        observations=obs,
+        actions=rng.integers(0, 3, size=n),
+        next_observations=obs + rng.normal(scale=0.2, size=(n, 2)),
+        terminations=flag == 0,
+        truncations=flag == 1,
+        weights=rng.uniform(0.5, 1.5, size=n),
+    )
+
+    def reward(o):
+        return -np.abs(o[:, 0]) - 0.1 * o[:, 1] ** 2
+
+    psi_sa = StateAction(RBF(PENDULUM_CENTERS, 1.0), 3)
+    res = lspi(
+        d, reward, psi_sa, gamma=0.9, ridge=1e-2, eps=1e-6, max_iter=15,
+        truncation_as_terminal=tat,
+    )  # fmt: skip
+    w_ref, hist_ref = textbook_lspi(d, reward, 0.9, 1e-2, 1e-6, 15, tat)
+    assert res.n_iterations == len(hist_ref) > 2
+    np.testing.assert_allclose(res.history, hist_ref, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(res.weights, w_ref, rtol=1e-8, atol=1e-10)
+    assert res.converged == (hist_ref[-1] < 1e-6)
+
+
+def test_lspi_sources_agree_and_semantics(grid):
+    d = lstdmu.collect("lstdmu/GridWorld-v0", "random", n_transitions=2000, seed=4)
+    psi_sa = StateAction(Tabular(25), 4)
+    kw = dict(gamma=0.9, ridge=0.1, eps=1e-4, max_iter=20)
+    whole = lspi(d, grid.reward, psi_sa, **kw)
+    chunks = list(d.iter_chunks(300))
+    for src in (chunks, tuple(chunks), lstdmu.prepare(d, psi_sa)):
+        other = lspi(src, grid.reward, psi_sa, **kw)
+        assert other.n_iterations == whole.n_iterations
+        np.testing.assert_allclose(other.weights, whole.weights, rtol=1e-10, atol=1e-12)
+    # history and convergence
+    assert whole.converged and whole.history[-1] < 1e-4
+    assert all(h >= 1e-4 for h in whole.history[:-1])
+    assert len(whole.condition_numbers) == whole.n_iterations
+    assert isinstance(whole.policy, GreedyPolicy)
+    np.testing.assert_array_equal(whole.policy.weights, whole.weights)
+    # max_iter stops without convergence
+    capped = lspi(d, grid.reward, psi_sa, **{**kw, "max_iter": 1})
+    assert capped.n_iterations == 1 and not capped.converged
+    # one iteration = LSTD-Q of pi_0 = action 0 everywhere (the greedy policy of w = 0)
+    q0 = lstd_q(d, ConstantPolicy(0), grid.reward, psi_sa, gamma=0.9, ridge=0.1)
+    np.testing.assert_allclose(capped.weights, q0.weights[:, 0], rtol=1e-12, atol=1e-14)
+    # an explicit initial policy is used
+    init = lspi(d, grid.reward, psi_sa, **{**kw, "max_iter": 1}, initial_policy=grid.expert)
+    q_e = lstd_q(d, grid.expert, grid.reward, psi_sa, gamma=0.9, ridge=0.1)
+    np.testing.assert_allclose(init.weights, q_e.weights[:, 0], rtol=1e-12, atol=1e-14)
+    assert np.abs(init.weights - capped.weights).max() > 1e-3
+
+
+# ---------------------------------------------------------------------- pendulum
+@pytest.fixture(scope="module")
+def pendulum():
+    return gym.make(PENDULUM_ID).unwrapped
+
+
+def _pendulum_lspi(sim, seed: int, ridge: float = 1e-6):
+    rng = np.random.default_rng(seed)
+    data = random_pendulum_episodes(sim, 1000, rng)
+    psi_sa = StateAction(RBF(PENDULUM_CENTERS, 1.0), 3)
+    res = lspi(
+        data, lambda obs: sim.state_rewards(obs), psi_sa,
+        gamma=0.95, ridge=ridge, eps=0.01, max_iter=50,
+    )  # fmt: skip
+    return data, res
+
+
+def test_pendulum_lspi_quick(pendulum):
+    """One training set (fast suite): the learnt policy balances."""
+    data, res = _pendulum_lspi(pendulum, seed=123)
+    assert data.n_episodes == 1000 and data.terminations.sum() == 1000
+    assert res.converged
+    out = lstdmu.rollout(
+        pendulum, res.policy, n_rollouts=20, horizon=3000, rng=np.random.default_rng(0)
+    )
+    assert out.lengths.mean() >= 2500
+
+
+@pytest.mark.slow
+def test_pendulum_lspi_balances_like_lagoudakis_parr(pendulum):
+    """1000 random episodes, 20 independent training sets, 100 evaluation runs each capped
+    at 3000 steps: mean balancing time >= 2500 (Lagoudakis & Parr 2003: about 2850)."""
+    t0 = time.perf_counter()
+    means, iterations = [], []
+    for seed in range(20):
+        data, res = _pendulum_lspi(pendulum, seed)
+        out = lstdmu.rollout(
+            pendulum, res.policy, n_rollouts=100, horizon=3000,
+            rng=np.random.default_rng(10_000 + seed),
+        )  # fmt: skip
+        means.append(out.lengths.mean())
+        iterations.append(res.n_iterations)
+    elapsed = time.perf_counter() - t0
+    print(
+        f"\npendulum LSPI: mean balancing {np.mean(means):.1f} steps "
+        f"(per training set {np.round(means).astype(int).tolist()}), "
+        f"LSPI iterations {iterations}, {elapsed:.1f} s"
+    )
+    assert np.mean(means) >= 2500
