@@ -104,47 +104,198 @@ def _take(x: Design, rows: np.ndarray | None) -> Design:
     return x if rows is None else x.take(rows)
 
 
-def _rows_weight(w: np.ndarray, rows: np.ndarray | None, extra: np.ndarray | None) -> np.ndarray:
-    ww = w if rows is None else w[rows]
-    return ww if extra is None else ww * extra
+def _simplify(x: Design) -> Design:
+    return x.simplify() if isinstance(x, Blocks) else x
 
 
-def _onehot_matrix(x: OneHot, w: np.ndarray) -> sp.csr_matrix:
-    """The ``(size, n)`` sparse matrix ``X^T diag(w)``."""
-    n = x.n_rows
-    return sp.csr_matrix((w, (x.index, np.arange(n))), shape=(x.size, n))
+def _grouped(x: Design) -> bool:
+    """Blocks with one action per row (and a dense base): products go block by block."""
+    return isinstance(x, Blocks) and x.actions is not None
 
 
-def cross(x: Design, y: Design, w: np.ndarray) -> np.ndarray:
-    """``X^T diag(w) Y`` as a dense ``(x.size, y.size)`` array."""
-    if isinstance(x, Blocks):
-        x = x.simplify()
-    if isinstance(y, Blocks):
-        y = y.simplify()
+def _gather(x: Design, idx: np.ndarray) -> Design:
+    """Rows ``idx`` of ``x``, with ``np.take`` (faster than fancy indexing for 2-D rows)."""
+    if isinstance(x, Dense):
+        return Dense(np.take(x.values, idx, axis=0))
+    if isinstance(x, OneHot):
+        return OneHot(np.take(x.index, idx), x.size)
+    return Blocks(
+        _gather(x.base, idx),
+        x.n_actions,
+        None if x.actions is None else np.take(x.actions, idx),
+        None if x.probs is None else np.take(x.probs, idx, axis=0),
+    )
+
+
+def _scaled(w: np.ndarray | None, extra: np.ndarray) -> np.ndarray:
+    return extra if w is None else w * extra
+
+
+def _column_bincount(index: np.ndarray, values: np.ndarray, w: np.ndarray | None, size: int):
+    """``OneHot(index)^T diag(w) values`` as ``(size, k)``: one bincount per column."""
+    vals = values if w is None else values * w[:, None]
+    out = np.empty((size, vals.shape[1]))
+    for j in range(vals.shape[1]):
+        out[:, j] = np.bincount(index, weights=vals[:, j], minlength=size)
+    return out
+
+
+def _accumulate(out: np.ndarray, x: Design, y: Design, w: np.ndarray | None) -> None:
+    """``out += X^T diag(w) Y`` for operands that need no grouping of rows.
+
+    ``x`` and ``y`` are ``Dense``, ``OneHot`` or ``Blocks`` with a distribution over
+    actions (one weighted product per action with mass); ``w=None`` is unit weights.
+    """
     if isinstance(x, Blocks):
         k = x.base.size
-        out = np.zeros((x.size, y.size))
-        for a, rows, extra in x.parts():
-            out[a * k : (a + 1) * k] = cross(
-                _take(x.base, rows), _take(y, rows), _rows_weight(w, rows, extra)
-            )
-        return out
+        for a in range(x.n_actions):
+            p = x.probs[:, a]
+            if p.any():
+                _accumulate(out[a * k : (a + 1) * k], x.base, y, _scaled(w, p))
+        return
     if isinstance(y, Blocks):
         k = y.base.size
-        out = np.zeros((x.size, y.size))
-        for b, rows, extra in y.parts():
-            out[:, b * k : (b + 1) * k] = cross(
-                _take(x, rows), _take(y.base, rows), _rows_weight(w, rows, extra)
-            )
-        return out
+        for b in range(y.n_actions):
+            p = y.probs[:, b]
+            if p.any():
+                _accumulate(out[:, b * k : (b + 1) * k], x, y.base, _scaled(w, p))
+        return
     if isinstance(x, Dense) and isinstance(y, Dense):
-        return (x.values * w[:, None]).T @ y.values
-    if isinstance(x, OneHot) and isinstance(y, OneHot):
-        flat = x.index * y.size + y.index
-        return np.bincount(flat, weights=w, minlength=x.size * y.size).reshape(x.size, y.size)
-    if isinstance(x, OneHot):
-        return np.asarray(_onehot_matrix(x, w) @ y.values)
-    return np.asarray(_onehot_matrix(y, w) @ x.values).T
+        xv = x.values if w is None else x.values * w[:, None]
+        out += xv.T @ y.values
+    elif isinstance(x, OneHot) and isinstance(y, OneHot):
+        if x.size == y.size and (x is y or x.index is y.index):
+            d = np.arange(x.size)
+            out[d, d] += np.bincount(x.index, weights=w, minlength=x.size)
+        else:
+            flat = x.index * y.size + y.index
+            counts = np.bincount(flat, weights=w, minlength=x.size * y.size)
+            out += counts.reshape(x.size, y.size)
+    elif isinstance(x, OneHot):
+        if y.size <= _BINCOUNT_COLUMNS:
+            out += _column_bincount(x.index, y.values, w, x.size)
+        else:
+            out += np.asarray(_onehot_matrix(x, w) @ y.values)
+    elif x.size <= _BINCOUNT_COLUMNS:
+        out += _column_bincount(y.index, x.values, w, y.size).T
+    else:
+        out += np.asarray(_onehot_matrix(y, w) @ x.values).T
+
+
+def _onehot_matrix(x: OneHot, w: np.ndarray | None) -> sp.csr_matrix:
+    """The ``(size, n)`` sparse matrix ``X^T diag(w)``."""
+    n = x.n_rows
+    data = np.ones(n) if w is None else w
+    return sp.csr_matrix((data, (x.index, np.arange(n))), shape=(x.size, n))
+
+
+_BINCOUNT_COLUMNS = 64  # OneHot x Dense: per-column bincounts up to this width, else sparse
+_BLOCK_BYTES = 1 << 19  # rows are gathered and multiplied in blocks of about this size
+
+
+def _block_rows(x: Design, y: Design) -> int:
+    width = max(getattr(x, "base", x).size, getattr(y, "base", y).size)
+    return int(np.clip(_BLOCK_BYTES // (8 * width), 2048, 1 << 16))
+
+
+def _key_dtype(n_groups: int) -> type:
+    # 8- and 16-bit keys sort by radix sort (kind="stable"): linear in the rows
+    return np.uint8 if n_groups <= 1 << 8 else np.uint16 if n_groups <= 1 << 16 else np.int64
+
+
+def cross(
+    x: Design,
+    y: Design,
+    w: np.ndarray | None = None,
+    rows: np.ndarray | None = None,
+) -> np.ndarray:
+    """``X[rows]^T diag(w[rows]) Y`` as a dense ``(x.size, y.size)`` array.
+
+    ``w=None`` means unit weights; ``rows`` (indices into ``x`` and ``w``, one per row of
+    ``y``) selects the rows of ``x`` without copying ``x`` first. Block features with
+    one action per row are multiplied block by block: the rows of each pair of
+    action blocks are gathered (a radix sort on the pair, one ``np.take``) into
+    cache-sized pieces and one ``k x k`` product is made per pair present, never a
+    product over zero-padded rows. Tabular (one-hot) products are ``np.bincount``
+    over the pair index.
+    """
+    x, y = _simplify(x), _simplify(y)
+    n = y.n_rows
+    if rows is None and x.n_rows != n:
+        raise ValueError(f"cross: expected operands with equal rows, got {x.n_rows} and {n}")
+    if rows is not None and len(rows) != n:
+        raise ValueError(f"cross: expected {n} rows (as y), got {len(rows)}")
+    out = np.zeros((x.size, y.size))
+    if n == 0:
+        return out
+    gx, gy = _grouped(x), _grouped(y)
+    if not (gx or gy):
+        if rows is not None and not isinstance(x, OneHot):
+            _blocked_flat(out, x, y, w, rows)
+        else:
+            if rows is not None:
+                x, w = x.take(rows), None if w is None else w[rows]
+            _accumulate(out, x, y, w)
+        return out
+    _blocked_grouped(out, x, y, w, rows)
+    return out
+
+
+def _blocked_flat(
+    out: np.ndarray, x: Design, y: Design, w: np.ndarray | None, rows: np.ndarray
+) -> None:
+    step = _block_rows(x, y)
+    for lo in range(0, y.n_rows, step):
+        r = rows[lo : lo + step]
+        ys = y.take(slice(lo, lo + step))
+        _accumulate(out, _gather(x, r), ys, None if w is None else np.take(w, r))
+
+
+def _blocked_grouped(
+    out: np.ndarray, x: Design, y: Design, w: np.ndarray | None, rows: np.ndarray | None
+) -> None:
+    gx, gy = _grouped(x), _grouped(y)
+    xb = x.base if gx else x
+    yb = y.base if gy else y
+    kx = xb.size if gx else x.size
+    ky = yb.size if gy else y.size
+    na_x = x.n_actions if gx else 1
+    na_y = y.n_actions if gy else 1
+    n_groups = na_x * na_y
+    dtype = _key_dtype(n_groups)
+    same = rows is None and (
+        yb is xb or (isinstance(xb, Dense) and isinstance(yb, Dense) and yb.values is xb.values)
+    )
+    n = y.n_rows
+    step = _block_rows(x, y)
+    for lo in range(0, n, step):
+        hi = min(lo + step, n)
+        r = slice(lo, hi) if rows is None else rows[lo:hi]
+        key = np.zeros(hi - lo, dtype=np.int64)
+        if gx:
+            key += x.actions[r] * na_y
+        if gy:
+            key += y.actions[lo:hi]
+        order = np.argsort(key.astype(dtype), kind="stable")
+        bounds = np.cumsum(np.bincount(key, minlength=n_groups)).tolist()
+        iy = order + lo
+        ix = iy if rows is None else np.take(rows[lo:hi], order)
+        xs = _gather(xb, ix)
+        ys = xs if same else _gather(yb, iy)
+        ws = None if w is None else np.take(w, ix)
+        start = 0
+        for g, stop in enumerate(bounds):
+            if stop > start:
+                a, b = divmod(g, na_y)
+                sl = slice(start, stop)
+                part = xs.take(sl)
+                _accumulate(
+                    out[a * kx : (a + 1) * kx, b * ky : (b + 1) * ky],
+                    part,
+                    part if same else ys.take(sl),
+                    None if ws is None else ws[sl],
+                )
+            start = stop
 
 
 def matmul(x: Design, m: np.ndarray) -> np.ndarray:
@@ -179,4 +330,4 @@ def to_dense(x: Design) -> np.ndarray:
     if probs is None:
         probs = np.zeros((x.n_rows, x.n_actions))
         probs[np.arange(x.n_rows), x.actions] = 1.0
-    return (probs[:, :, None] * base[:, None, :]).reshape(x.n_rows, -1)
+    return (probs[:, :, None] * base[:, None, :]).reshape(x.n_rows, x.size)

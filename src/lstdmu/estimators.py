@@ -39,6 +39,7 @@ from .policies import GreedyPolicy, check_actions, greedy_actions
 
 __all__ = [
     "FeatureExpectation",
+    "LSTDStatistics",
     "PreparedData",
     "prepare",
     "QEstimate",
@@ -48,6 +49,7 @@ __all__ = [
     "lstd_mu",
     "lstd_mu_q",
     "lstd_q",
+    "lstd_statistics",
     "solve_system",
 ]
 
@@ -90,21 +92,57 @@ def solve_system(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 # --------------------------------------------------------------------- systems
-@dataclass
-class _Accumulator:
+@dataclass(frozen=True, eq=False)
+class LSTDStatistics:
+    """The sums over transitions that an LSTD system is made of (what :func:`lstd_statistics`
+    returns for one chunk, and what chunks, files or Dask partitions add up to).
+
+    Attributes
+    ----------
+    a : ndarray of shape (q, q)
+        ``sum_t w_t psi_t (psi_t - gamma c_t psi'_t)^T``, without the ridge.
+    b : ndarray of shape (q, p)
+        ``sum_t w_t psi_t (phi(s_t) + gamma term_t phi(s'_t))^T`` (``p = 0`` when not asked for).
+    n : int
+        Number of transitions.
+    start_observations : ndarray or None
+        The first observations of the episodes, in data order (None if there are none).
+    """
+
     a: np.ndarray
     b: np.ndarray
-    n: int = 0
-    starts: list[np.ndarray] | None = None
+    n: int
+    start_observations: np.ndarray | None
 
-    @classmethod
-    def zeros(cls, q: int, p: int) -> _Accumulator:
-        return cls(np.zeros((q, q)), np.zeros((q, p)), 0, [])
-
-    def finish(self, ridge: float) -> tuple[np.ndarray, np.ndarray]:
-        if self.n == 0:
+    @staticmethod
+    def total(parts: Iterable[LSTDStatistics]) -> LSTDStatistics:
+        """The sum of statistics in order (start observations concatenated in that order)."""
+        a = b = None
+        n = 0
+        starts: list[np.ndarray] = []
+        for part in parts:
+            if a is None:
+                a, b = part.a.copy(), part.b.copy()
+            else:
+                a += part.a
+                b += part.b
+            n += part.n
+            if part.start_observations is not None and len(part.start_observations):
+                starts.append(part.start_observations)
+        if a is None or n == 0:
             raise DataError("data: expected at least one transition, got none")
+        return LSTDStatistics(a, b, n, np.concatenate(starts) if starts else None)
+
+    def __add__(self, other: LSTDStatistics) -> LSTDStatistics:
+        return LSTDStatistics.total([self, other])
+
+    def system(self, ridge: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(A + ridge I, B)``."""
         return self.a + ridge * np.eye(self.a.shape[0]), self.b
+
+    def solve(self, ridge: float) -> tuple[np.ndarray, float]:
+        """``Xi = (A + ridge I)^{-1} B`` and the condition number (see :func:`solve_system`)."""
+        return solve_system(*self.system(ridge))
 
 
 def _absorbing(chunk: Transitions, truncation_as_terminal: bool) -> np.ndarray:
@@ -114,17 +152,31 @@ def _absorbing(chunk: Transitions, truncation_as_terminal: bool) -> np.ndarray:
 
 
 def _target_parts(
-    chunk: Transitions, x: Any, targets: FeatureMap | None, w: np.ndarray, gamma: float
+    chunk: Transitions,
+    x: Any,
+    targets: FeatureMap | None,
+    w: np.ndarray | None,
+    gamma: float,
+    own: tuple[Any, Any, Any] | None = None,
 ) -> np.ndarray:
-    """``sum_t w_t psi_t (phi(s_t) + gamma term_t phi(s'_t))^T`` (or ``r_t`` if no map)."""
+    """``sum_t w_t psi_t (phi(s_t) + gamma term_t phi(s'_t))^T`` (or ``r_t`` if no map).
+
+    ``own = (feature map, its design on chunk.observations, a function of no argument
+    giving X^T diag(w) that design)``: when ``targets`` is that map (``phi`` is ``psi``, or
+    the base of the state-action basis), the first term comes from the Gram matrix already
+    computed instead of evaluating the features and multiplying again.
+    """
     if targets is None:
         if chunk.rewards is None:
             raise DataError("reward=None: expected recorded rewards in the data, got none")
         return cross(x, Dense(chunk.rewards[:, None]), w)
-    out = cross(x, targets.design(chunk.observations), w)
+    if own is not None and own[0] is targets and own[1] is not None:
+        out = own[2]()
+    else:
+        out = cross(x, targets.design(chunk.observations), w)
     term = np.flatnonzero(chunk.terminations)
     if term.size:
-        out += gamma * cross(x.take(term), targets.design(chunk.next_observations[term]), w[term])
+        out += gamma * cross(x, targets.design(chunk.next_observations[term]), w, rows=term)
     return out
 
 
@@ -159,12 +211,30 @@ def _reward_targets(reward: Reward) -> FeatureMap | None:
     return _RewardFeature(reward)
 
 
-def _n_targets(targets: FeatureMap | None, chunk: Transitions) -> int:
-    if targets is None:
-        return 1
-    if getattr(targets, "n_features", None) is None:
-        targets.design(chunk.observations[:1])  # callables learn their width on first use
-    return int(targets.n_features)
+def _state_chunk(
+    chunk: Transitions,
+    psi: FeatureMap,
+    targets: FeatureMap | None,
+    gamma: float,
+    truncation_as_terminal: bool,
+    with_b: bool = True,
+) -> LSTDStatistics:
+    """One chunk's state-form statistics (``w=None``: unit weights, no array of ones)."""
+    w = chunk.weights
+    x = psi.design(chunk.observations)
+    gram = cross(x, x, w)
+    a = gram.copy()
+    alive = np.flatnonzero(~_absorbing(chunk, truncation_as_terminal))
+    if alive.size == len(chunk):  # nothing absorbing: no subset to gather
+        a -= gamma * cross(x, psi.design(chunk.next_observations), w)
+    elif alive.size:
+        xn = psi.design(chunk.next_observations[alive])
+        a -= gamma * cross(x, xn, w, rows=alive)
+    if with_b:
+        b = _target_parts(chunk, x, targets, w, gamma, own=(psi, x, gram.copy))
+    else:
+        b = np.zeros((x.size, 0))
+    return LSTDStatistics(a, b, len(chunk), chunk.start_observations)
 
 
 def _state_system(
@@ -173,22 +243,11 @@ def _state_system(
     targets: FeatureMap | None,
     gamma: float,
     truncation_as_terminal: bool,
-) -> _Accumulator:
-    acc: _Accumulator | None = None
-    for chunk in iter_chunks(source):
-        w = chunk.sample_weights
-        x = psi.design(chunk.observations)
-        if acc is None:
-            acc = _Accumulator.zeros(x.size, _n_targets(targets, chunk))
-        alive = np.flatnonzero(~_absorbing(chunk, truncation_as_terminal))
-        acc.a += cross(x, x, w)
-        if alive.size:
-            xn = psi.design(chunk.next_observations[alive])
-            acc.a -= gamma * cross(x.take(alive), xn, w[alive])
-        acc.b += _target_parts(chunk, x, targets, w, gamma)
-        acc.n += len(chunk)
-        acc.starts.append(chunk.start_observations)
-    return acc
+) -> LSTDStatistics:
+    return LSTDStatistics.total(
+        _state_chunk(chunk, psi, targets, gamma, truncation_as_terminal)
+        for chunk in iter_chunks(source)
+    )
 
 
 def next_design(psi_sa: StateAction, policy: Any, next_obs: np.ndarray) -> Blocks:
@@ -216,22 +275,32 @@ class QChunk:
     """What one chunk contributes to an LSTD-Q system that does not depend on the policy."""
 
     x: Any  # psi(s_t, a_t)
-    w: np.ndarray
+    w: np.ndarray | None  # None: unit weights
     alive: np.ndarray  # indices of non-absorbing transitions
     next_obs: np.ndarray  # s'_t of the alive transitions
     gram: np.ndarray  # sum w psi psi^T
     chunk: Transitions
     next_base: Any = None  # base features of next_obs, filled on first greedy use
+    base: Any = None  # base features of the observations (reused when phi is the base)
+
+    @property
+    def alive_rows(self) -> np.ndarray | None:
+        """``alive``, or None when every transition bootstraps (no subset to gather)."""
+        return None if self.alive.size == len(self.chunk) else self.alive
 
 
 def prepare_q_chunk(
     chunk: Transitions, psi_sa: StateAction, truncation_as_terminal: bool
 ) -> QChunk:
     chunk.check_actions(psi_sa.n_actions)
-    x = psi_sa.design(chunk.observations, actions=chunk.actions).simplify()
-    w = chunk.sample_weights
+    blocks = psi_sa.design(chunk.observations, actions=chunk.actions)
+    x = blocks.simplify()
+    w = chunk.weights
     alive = np.flatnonzero(~_absorbing(chunk, truncation_as_terminal))
-    return QChunk(x, w, alive, chunk.next_observations[alive], cross(x, x, w), chunk)
+    next_obs = chunk.next_observations
+    if alive.size < len(chunk):
+        next_obs = next_obs[alive]
+    return QChunk(x, w, alive, next_obs, cross(x, x, w), chunk, base=blocks.base)
 
 
 def q_chunk_bootstrap(qc: QChunk, psi_sa: StateAction, policy: Any) -> np.ndarray:
@@ -246,7 +315,7 @@ def q_chunk_bootstrap(qc: QChunk, psi_sa: StateAction, policy: Any) -> np.ndarra
         xn = Blocks(qc.next_base, psi_sa.n_actions, actions=greedy_actions(q))
     else:
         xn = next_design(psi_sa, policy, qc.next_obs)
-    return cross(qc.x.take(qc.alive), xn, qc.w[qc.alive])
+    return cross(qc.x, xn, qc.w, rows=qc.alive_rows)
 
 
 @dataclass(frozen=True, eq=False)
@@ -302,6 +371,32 @@ def q_chunks(source: Source | PreparedData, psi_sa: StateAction, truncation_as_t
         yield prepare_q_chunk(chunk, psi_sa, truncation_as_terminal)
 
 
+def _diagonal_blocks(gram: np.ndarray, n_actions: int) -> np.ndarray:
+    """``psi(s, a)^T diag(w) base(s)`` from the Gram matrix of ``psi(s, a) = e_a (x) base(s)``:
+    its ``a``-th row block is the ``(a, a)`` diagonal block of the Gram matrix."""
+    k = gram.shape[0] // n_actions
+    blocks = [gram[a * k : (a + 1) * k, a * k : (a + 1) * k] for a in range(n_actions)]
+    return np.concatenate(blocks)
+
+
+def q_chunk_statistics(
+    qc: QChunk,
+    psi_sa: StateAction,
+    policy: Any,
+    targets: FeatureMap | None,
+    gamma: float,
+    with_b: bool = True,
+) -> LSTDStatistics:
+    """One prepared chunk's state-action statistics for ``policy``."""
+    a = qc.gram - gamma * q_chunk_bootstrap(qc, psi_sa, policy)
+    if with_b:
+        own = (psi_sa.base, qc.base, lambda: _diagonal_blocks(qc.gram, psi_sa.n_actions))
+        b = _target_parts(qc.chunk, qc.x, targets, qc.w, gamma, own=own)
+    else:
+        b = np.zeros((a.shape[0], 0))
+    return LSTDStatistics(a, b, len(qc.chunk), qc.chunk.start_observations)
+
+
 def _q_system(
     source: Source | PreparedData,
     psi_sa: StateAction,
@@ -309,16 +404,63 @@ def _q_system(
     targets: FeatureMap | None,
     gamma: float,
     truncation_as_terminal: bool,
-) -> _Accumulator:
-    acc: _Accumulator | None = None
-    for qc in q_chunks(source, psi_sa, truncation_as_terminal):
-        if acc is None:
-            acc = _Accumulator.zeros(psi_sa.n_features, _n_targets(targets, qc.chunk))
-        acc.a += qc.gram - gamma * q_chunk_bootstrap(qc, psi_sa, policy)
-        acc.b += _target_parts(qc.chunk, qc.x, targets, qc.w, gamma)
-        acc.n += len(qc.chunk)
-        acc.starts.append(qc.chunk.start_observations)
-    return acc
+) -> LSTDStatistics:
+    return LSTDStatistics.total(
+        q_chunk_statistics(qc, psi_sa, policy, targets, gamma)
+        for qc in q_chunks(source, psi_sa, truncation_as_terminal)
+    )
+
+
+def lstd_statistics(
+    data: Source | PreparedData,
+    psi: FeatureMap | StateAction | Callable[[np.ndarray], np.ndarray],
+    phi: FeatureMap | Callable[[np.ndarray], np.ndarray] | None,
+    *,
+    gamma: float,
+    policy: Any = None,
+    truncation_as_terminal: bool = False,
+    with_b: bool = True,
+) -> LSTDStatistics:
+    """The sums ``A`` (without ridge) and ``B`` of an LSTD system over ``data``.
+
+    The one implementation behind :func:`lstd_mu`, :func:`lstd`, :func:`lstd_mu_q`,
+    :func:`lstd_q`, streaming and :mod:`lstdmu.distributed`: statistics of disjoint
+    pieces of data add up (:meth:`LSTDStatistics.total`, ``+``) to those of the whole,
+    and ``LSTDStatistics.solve(ridge)`` gives ``Xi``.
+
+    Parameters
+    ----------
+    data : Transitions, iterable of Transitions, or PreparedData (state-action form)
+    psi : feature map (state form, as :func:`lstd_mu`) or StateAction (with ``policy``,
+        as :func:`lstd_mu_q`)
+    phi : feature map ``(n, p)``, a scalar reward ``obs -> (n,)`` (``p = 1``), or None for
+        the recorded transition rewards
+    gamma : float in [0, 1)
+    policy : the target policy of the state-action form
+    truncation_as_terminal : bool
+    with_b : bool
+        False: ``B`` is left out (shape ``(q, 0)``), as LSPI needs only ``A`` after its
+        first iteration.
+    """
+    gamma, _ = check_params(gamma, 0.0)
+    targets = None if phi is None else as_feature_map(phi)
+    if isinstance(psi, StateAction):
+        if policy is None:
+            raise DataError("lstd_statistics: a StateAction psi needs the target policy")
+        return LSTDStatistics.total(
+            q_chunk_statistics(qc, psi, policy, targets, gamma, with_b)
+            for qc in q_chunks(data, psi, truncation_as_terminal)
+        )
+    if policy is not None:
+        raise DataError(
+            "lstd_statistics: a policy is for the state-action form; expected psi to be a "
+            f"StateAction, got {type(psi).__name__}"
+        )
+    psi = as_feature_map(psi)
+    return LSTDStatistics.total(
+        _state_chunk(chunk, psi, targets, gamma, truncation_as_terminal, with_b)
+        for chunk in iter_chunks(data)
+    )
 
 
 # ------------------------------------------------------------------- estimates
@@ -342,9 +484,8 @@ class _Linear:
         return s
 
 
-def _starts_of(acc: _Accumulator) -> np.ndarray | None:
-    parts = [s for s in acc.starts if len(s)]
-    return np.concatenate(parts) if parts else None
+def _starts_of(acc: LSTDStatistics) -> np.ndarray | None:
+    return acc.start_observations
 
 
 @dataclass(frozen=True, eq=False)
@@ -472,7 +613,7 @@ def lstd_mu(
     gamma, ridge = check_params(gamma, ridge)
     psi = as_feature_map(psi)
     acc = _state_system(data, psi, _targets(phi), gamma, truncation_as_terminal)
-    xi, cond = solve_system(*acc.finish(ridge))
+    xi, cond = solve_system(*acc.system(ridge))
     return FeatureExpectation(xi, psi, gamma, cond, acc.n, _starts_of(acc))
 
 
@@ -495,7 +636,7 @@ def lstd(
     gamma, ridge = check_params(gamma, ridge)
     psi = as_feature_map(psi)
     acc = _state_system(data, psi, _reward_targets(reward), gamma, truncation_as_terminal)
-    xi, cond = solve_system(*acc.finish(ridge))
+    xi, cond = solve_system(*acc.system(ridge))
     return ValueEstimate(xi, psi, gamma, cond, acc.n, _starts_of(acc))
 
 
@@ -526,7 +667,7 @@ def lstd_mu_q(
     gamma, ridge = check_params(gamma, ridge)
     psi_sa = _check_sa(psi_sa)
     acc = _q_system(data, psi_sa, policy, _targets(phi), gamma, truncation_as_terminal)
-    xi, cond = solve_system(*acc.finish(ridge))
+    xi, cond = solve_system(*acc.system(ridge))
     return StateActionFeatureExpectation(xi, psi_sa, policy, gamma, cond, acc.n, _starts_of(acc))
 
 
@@ -544,5 +685,5 @@ def lstd_q(
     gamma, ridge = check_params(gamma, ridge)
     psi_sa = _check_sa(psi_sa)
     acc = _q_system(data, psi_sa, policy, _reward_targets(reward), gamma, truncation_as_terminal)
-    xi, cond = solve_system(*acc.finish(ridge))
+    xi, cond = solve_system(*acc.system(ridge))
     return QEstimate(xi, psi_sa, policy, gamma, cond, acc.n, _starts_of(acc))
