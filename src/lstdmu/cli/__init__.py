@@ -22,4 +22,6 @@ def main() -> None:
 def _root() -> None:
     """Batch, off-policy, model-free apprenticeship learning (LSTD-mu + LSPI)."""
 
+
+from . import data as _data  # noqa: E402,F401  (registers collect, info, convert)
 from . import experiments as _experiments  # noqa: E402,F401  (registers reproduce, learn)
