@@ -6,7 +6,7 @@ feature expectation estimated by LSTD-mu and every intermediate MDP solved by LS
 
 from __future__ import annotations
 
-from . import exact, features, policies
+from . import exact, features, io, policies
 from .data import Transitions, collect, concatenate
 from .envs import register_envs
 from .errors import DataError, LstdmuError, SingularSystemError
@@ -47,6 +47,7 @@ __all__ = [
     "concatenate",
     "exact",
     "features",
+    "io",
     "lspi",
     "lstd",
     "lstd_mu",
