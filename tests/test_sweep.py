@@ -10,6 +10,7 @@ import dataclasses
 import json
 import logging
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -73,7 +74,7 @@ def dask_address():
         n_workers=2,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",
         silence_logs=logging.ERROR,
     ) as cluster:
         yield cluster.scheduler_address
@@ -82,6 +83,8 @@ def dask_address():
 # ----------------------------------------------------------------------------- backends
 def test_backends_give_identical_rows_in_task_order(tmp_path, dask_address):
     tasks = make_tasks()
+    for i in range(0, len(tasks), 2):  # so that parallel runs finish out of task order
+        tasks[i] = dataclasses.replace(tasks[i], params=tasks[i].params | {"sleep": 0.05})
     serial = run_sweep(tasks, tmp_path / "serial", progress=False)
     joblib_ = run_sweep(tasks, tmp_path / "joblib", jobs=2, progress=False)
     dask_ = run_sweep(tasks, tmp_path / "dask", scheduler=dask_address, progress=False)
@@ -111,6 +114,9 @@ def test_workers_run_with_one_blas_thread(tmp_path, dask_address):
         env = [r for r in rows if r["metric"].startswith("env:")]
         assert len(env) == len(names) * len(tasks)
         assert {r["value"] for r in env} == {"1"}, kwargs
+    # the knob reaches joblib's workers (on a 2-core machine joblib's own default is 1 too)
+    rows = run_sweep(tasks, tmp_path / "three", jobs=2, blas_threads=3, progress=False)
+    assert {r["value"] for r in rows if r["metric"].startswith("env:")} == {"3"}
 
 
 def test_run_file_layout_and_contents(tmp_path):
@@ -132,6 +138,27 @@ def test_run_file_layout_and_contents(tmp_path):
     assert record["rows"] == rows
     assert record["elapsed_s"] >= 0
     assert record["finished_at"].endswith("+00:00")
+
+
+def test_interrupted_write_leaves_no_run_file(tmp_path, monkeypatch):
+    tasks = make_tasks(n_runs=3, variants=("v",), xs=(1,))
+    real_replace, calls = os.replace, []
+
+    def interrupted_replace(src, dst):
+        calls.append(dst)
+        if len(calls) == 2:  # the process "dies" between writing and renaming run 2
+            raise KeyboardInterrupt
+        real_replace(src, dst)
+
+    monkeypatch.setattr(sweep.os, "replace", interrupted_replace)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(tasks, tmp_path, progress=False)
+    monkeypatch.undo()
+    assert [json.loads(p.read_text())["key"] for p in done_files(tmp_path)] == [tasks[0].key]
+    assert list(tmp_path.rglob("*.tmp")) == []  # the temporary file was removed
+    assert run_sweep(tasks, tmp_path, progress=False) == run_sweep(
+        tasks, tmp_path / "again", progress=False
+    )
 
 
 # ----------------------------------------------------------------------------- resuming

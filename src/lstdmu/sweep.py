@@ -16,7 +16,9 @@ Contract of a task function
     NumPy scalars are converted with ``.item()``). The rows are used as returned:
     ``run_sweep`` adds no column. ``params`` is handed to the function as a fresh copy
     decoded from its JSON text (tuples arrive as lists), the very value recorded on
-    disk, so a run depends on nothing but what its run file records.
+    disk, so a run depends on nothing but what its run file records. Floats are written
+    with ``repr`` and so round-trip exactly; ``nan`` and ``inf`` are written as Python's
+    ``json`` writes them (``NaN``, ``Infinity``).
 
 Layout of the output folder
     Each finished run is ``out_dir/runs/<key>.json``; the ``/`` of a key become
@@ -357,7 +359,9 @@ def _normalise_rows(result: Any) -> list[dict[str, Any]]:
     return rows
 
 
-def _execute(fn: str, params_json: str, seed: int, blas_threads: int | None) -> tuple:
+def _execute(
+    fn: str, params_json: str, seed: int, blas_threads: int | None, portable: bool = True
+) -> tuple:
     """Run one task (in a worker); never raises: returns ``("ok", rows, s)`` or an error."""
     start = time.perf_counter()
     try:
@@ -372,10 +376,11 @@ def _execute(fn: str, params_json: str, seed: int, blas_threads: int | None) -> 
         return ("ok", rows, time.perf_counter() - start)
     except Exception as exc:  # reported with the task key by the caller
         tb = "".join(traceback.format_exception(exc))
-        try:
-            pickle.loads(pickle.dumps(exc))
-        except Exception:  # an exception that does not travel between processes
-            exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+        if portable:  # the outcome goes back to another process
+            try:
+                pickle.loads(pickle.dumps(exc))
+            except Exception:  # an exception that does not travel between processes
+                exc = RuntimeError(f"{type(exc).__name__}: {exc}")
         return ("error", exc, tb)
 
 
@@ -392,7 +397,7 @@ def _raise_task_error(task: Task, exc: BaseException, tb: str | None = None) -> 
 
 def _serial(jobs_: list[tuple[int, Task, str]], blas_threads: int | None) -> Iterator[tuple]:
     for index, task, params_json in jobs_:
-        yield index, _execute(task.fn, params_json, task.seed, blas_threads)
+        yield index, _execute(task.fn, params_json, task.seed, blas_threads, portable=False)
 
 
 def _indexed(index: int, *args: Any) -> tuple[int, tuple]:
@@ -516,17 +521,15 @@ def run_sweep(
         else:
             pending.append((i, task, json.dumps(task.params)))
 
-    if pending:
-        if scheduler is not None:
-            stream = _dask(pending, scheduler, blas_threads)
-        elif jobs == 1:
-            stream = _serial(pending, blas_threads)
-        else:
-            stream = _joblib(pending, jobs, blas_threads)
-        with _progress_bar(progress) as bar:
-            bar_task = bar.add_task(
-                description, total=len(tasks), completed=len(tasks) - len(pending)
-            )
+    with _progress_bar(progress) as bar:
+        bar_task = bar.add_task(description, total=len(tasks), completed=len(tasks) - len(pending))
+        if pending:
+            if scheduler is not None:
+                stream = _dask(pending, scheduler, blas_threads)
+            elif jobs == 1:
+                stream = _serial(pending, blas_threads)
+            else:
+                stream = _joblib(pending, jobs, blas_threads)
             try:
                 for index, outcome in stream:
                     task = tasks[index]
@@ -538,6 +541,9 @@ def run_sweep(
             finally:
                 stream.close()
 
+    missing = [tasks[i].key for i, rows in enumerate(results) if rows is None]
+    if missing:  # pragma: no cover - a backend that lost results
+        raise LstdmuError(f"run_sweep: no result for {len(missing)} tasks, first {missing[0]!r}")
     return [row for rows in results for row in rows]  # type: ignore[union-attr]
 
 
