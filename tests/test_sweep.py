@@ -235,7 +235,7 @@ def test_rerun_of_a_done_sweep_runs_nothing(tmp_path):
         ({"params": {"x": 10.0}}, "params.x: stored 10, task 10.0"),
         ({"params": {"extra": 1}}, "params.extra"),
         ({"seed": 12345}, "seed: stored"),
-        ({"fn": "test_sweep:other_task"}, "fn: stored 'lstdmu.sweep:_demo_task'"),
+        ({"fn": f"{__name__}:other_task"}, "fn: stored 'lstdmu.sweep:_demo_task'"),
     ],
 )
 def test_changed_config_in_the_same_folder_raises(tmp_path, change, named):
@@ -297,7 +297,7 @@ def test_failing_task_raises_with_its_key_and_finished_runs_stay(tmp_path, backe
 
 
 def test_task_returning_bad_rows_raises_with_its_key(tmp_path):
-    task = Task("bad/run=000", "test_sweep:bad_rows_task", {}, seed=0)
+    task = Task("bad/run=000", f"{__name__}:bad_rows_task", {}, seed=0)
     with pytest.raises(TaskError, match="'bad/run=000'.*ndarray"):
         run_sweep([task], tmp_path, progress=False)
     assert not run_path(tmp_path, task.key).exists()
