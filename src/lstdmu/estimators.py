@@ -195,10 +195,20 @@ class _RewardFeature(FeatureMap):
         return r.reshape(-1, 1)
 
 
+def _state_map(name: str, fmap: Any) -> FeatureMap:
+    """A state feature map; a ``StateAction`` basis is a mistake here (it needs actions)."""
+    if isinstance(fmap, StateAction):
+        raise DataError(
+            f"{name}: expected state features obs -> (n, k), got {fmap!r} (state-action "
+            "features: use lstd_mu_q / lstd_q, or pass its base)"
+        )
+    return as_feature_map(fmap)
+
+
 def _targets(phi: Any) -> FeatureMap:
     if phi is None:
         raise DataError("phi: expected a feature map, got None")
-    return as_feature_map(phi)
+    return _state_map("phi", phi)
 
 
 def _reward_targets(reward: Reward) -> FeatureMap | None:
@@ -262,7 +272,11 @@ def next_design(psi_sa: StateAction, policy: Any, next_obs: np.ndarray) -> Block
                 f"probabilities, got shape {p.shape}"
             )
         if not np.allclose(p.sum(axis=1), 1.0, atol=1e-8):
-            raise DataError("policy.probabilities: expected rows summing to 1")
+            sums = p.sum(axis=1)
+            raise DataError(
+                "policy.probabilities: expected rows summing to 1, got row sums in "
+                f"[{sums.min():.6g}, {sums.max():.6g}]"
+            )
         return psi_sa.design(next_obs, probs=p)
     if not callable(policy):
         raise DataError(f"policy: expected a callable on observations, got {type(policy).__name__}")
@@ -361,8 +375,9 @@ def q_chunks(source: Source | PreparedData, psi_sa: StateAction, truncation_as_t
     if isinstance(source, PreparedData):
         if source.psi_sa is not psi_sa or source.truncation_as_terminal != truncation_as_terminal:
             raise DataError(
-                "prepared data: expected the psi_sa and truncation_as_terminal it was prepared "
-                f"with ({source.psi_sa!r}, {source.truncation_as_terminal}), got ({psi_sa!r}, "
+                "prepared data: expected the psi_sa object and truncation_as_terminal it was "
+                f"prepared with ({source.psi_sa!r} at {id(source.psi_sa):#x}, "
+                f"{source.truncation_as_terminal}), got ({psi_sa!r} at {id(psi_sa):#x}, "
                 f"{truncation_as_terminal})"
             )
         yield from source.chunks
@@ -611,7 +626,7 @@ def lstd_mu(
         Treat time-limit truncation as termination (the authors' code).
     """
     gamma, ridge = check_params(gamma, ridge)
-    psi = as_feature_map(psi)
+    psi = _state_map("psi", psi)
     acc = _state_system(data, psi, _targets(phi), gamma, truncation_as_terminal)
     xi, cond = solve_system(*acc.system(ridge))
     return FeatureExpectation(xi, psi, gamma, cond, acc.n, _starts_of(acc))
@@ -634,7 +649,7 @@ def lstd(
     Equals :func:`lstd_mu` with ``phi = R``.
     """
     gamma, ridge = check_params(gamma, ridge)
-    psi = as_feature_map(psi)
+    psi = _state_map("psi", psi)
     acc = _state_system(data, psi, _reward_targets(reward), gamma, truncation_as_terminal)
     xi, cond = solve_system(*acc.system(ridge))
     return ValueEstimate(xi, psi, gamma, cond, acc.n, _starts_of(acc))

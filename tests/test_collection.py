@@ -1,0 +1,127 @@
+"""Collection from Gymnasium vector environments: autoreset steps are not transitions."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
+
+import lstdmu
+from lstdmu import DataError, Transitions
+from lstdmu.collection import collect_vector
+from lstdmu.policies import UniformPolicy
+
+FIELDS = (
+    "observations",
+    "actions",
+    "next_observations",
+    "terminations",
+    "truncations",
+    "episode_starts",
+    "rewards",
+)
+MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED]
+CARTPOLE_LIMITS = np.array([2.4, np.inf, 0.2095, np.inf])  # termination thresholds (x, theta)
+
+
+def same(a: Transitions, b: Transitions) -> None:
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+
+
+def cartpoles(k: int, mode: AutoresetMode = AutoresetMode.NEXT_STEP) -> SyncVectorEnv:
+    return SyncVectorEnv([lambda: gym.make("CartPole-v1")] * k, autoreset_mode=mode)
+
+
+def check_episodes(t: Transitions) -> None:
+    """Each episode: starts from a reset state, is contiguous, ends once."""
+    inner = ~t.episode_starts[1:]
+    np.testing.assert_array_equal(t.next_observations[:-1][inner], t.observations[1:][inner])
+    # CartPole resets to |s_i| <= 0.05; a recorded reset step would start from a fallen pole.
+    assert np.all(np.abs(t.start_observations) <= 0.05)
+    assert np.all(np.abs(t.observations) <= CARTPOLE_LIMITS)  # no terminal state is acted in
+    ends = t.terminations | t.truncations
+    assert not np.any(ends[:-1] & inner)  # nothing ends inside an episode
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+def test_autoreset_steps_are_not_transitions(mode):
+    t = lstdmu.collect(cartpoles(3, mode), "random", n_episodes=25, seed=0)
+    assert t.n_episodes == 25 and int(t.terminations.sum()) == 25
+    check_episodes(t)
+    # Every terminated transition lands beyond a threshold: the true final observation,
+    # also in SAME_STEP mode where it comes from infos["final_obs"].
+    fallen = np.any(np.abs(t.next_observations[t.terminations]) > CARTPOLE_LIMITS, axis=1)
+    assert fallen.all()
+
+
+def test_all_autoreset_modes_record_the_same_transitions():
+    # One sub-environment: the modes differ only in how the reset is reported.
+    runs = [lstdmu.collect(cartpoles(1, m), "random", n_transitions=500, seed=3) for m in MODES]
+    assert runs[0].n_episodes > 10
+    for other in runs[1:]:
+        same(runs[0], other)
+
+
+def test_one_sub_environment_matches_sequential_collect():
+    a = lstdmu.collect(gym.make("CartPole-v1"), "random", n_transitions=400, seed=5)
+    b = lstdmu.collect(cartpoles(1), "random", n_transitions=400, seed=5)
+    same(a, b)
+
+
+def test_gridworld_truncation_and_counts():
+    envs = SyncVectorEnv([lambda: gym.make("lstdmu/GridWorld-v0")] * 2)
+    t = collect_vector(envs, "random", n_transitions=333, seed=1)
+    assert len(t) == 333
+    lengths = np.diff(np.append(np.flatnonzero(t.episode_starts), len(t)))
+    assert lengths.max() <= 20
+    ends = np.append(np.flatnonzero(t.episode_starts)[1:], len(t)) - 1
+    truncated = t.truncations[ends]
+    np.testing.assert_array_equal(truncated[:-1], (lengths[:-1] == 20) & ~t.terminations[ends[:-1]])
+    assert np.all(t.start_observations == 0)
+    assert not np.any(t.observations == 24)  # the goal is terminal: never acted in
+
+
+def test_async_vector_env_matches_sync():
+    async_envs = AsyncVectorEnv([lambda: gym.make("CartPole-v1")] * 2)
+    try:
+        a = lstdmu.collect(async_envs, "random", n_episodes=6, seed=2)
+    finally:
+        async_envs.close()
+    same(a, lstdmu.collect(cartpoles(2), "random", n_episodes=6, seed=2))
+
+
+def test_policies_see_only_acting_sub_environments():
+    shapes = []
+
+    def lean(obs):
+        shapes.append(obs.shape)
+        return (obs[:, 2] > 0).astype(np.int64)  # push towards the lean
+
+    t = lstdmu.collect(cartpoles(3), lean, n_episodes=5, seed=4)
+    check_episodes(t)
+    assert any(s[0] < 3 for s in shapes)  # after an episode end only the others act
+    np.testing.assert_array_equal(t.actions, (t.observations[:, 2] > 0).astype(int))
+    s = lstdmu.collect(cartpoles(2), UniformPolicy(2), n_transitions=50, seed=4)
+    assert set(np.unique(s.actions)) <= {0, 1}
+
+
+def test_same_seed_same_data_other_seed_other_data():
+    a = lstdmu.collect(cartpoles(2), "random", n_transitions=200, seed=9)
+    same(a, lstdmu.collect(cartpoles(2), "random", n_transitions=200, seed=9))
+    b = lstdmu.collect(cartpoles(2), "random", n_transitions=200, seed=10)
+    assert not np.array_equal(a.observations, b.observations)
+
+
+def test_refusals():
+    with pytest.raises(DataError, match="exactly one of n_transitions and n_episodes"):
+        collect_vector(cartpoles(2), n_transitions=5, n_episodes=5, seed=0)
+    with pytest.raises(DataError, match="expected a positive count"):
+        collect_vector(cartpoles(2), n_episodes=0, seed=0)
+    with pytest.raises(DataError, match="expected a Discrete action space"):
+        collect_vector(gym.make_vec("Pendulum-v1", num_envs=2), n_episodes=1, seed=0)
+    with pytest.raises(DataError, match=r"expected actions in \[0, 2\)"):
+        collect_vector(cartpoles(2), lambda o: np.full(len(o), 5), n_episodes=1, seed=0)
+    with pytest.raises(DataError, match="expected a gymnasium VectorEnv"):
+        collect_vector(gym.make("CartPole-v1"), n_episodes=1, seed=0)
