@@ -16,6 +16,7 @@ from .errors import DataError
 
 __all__ = [
     "ConstantPolicy",
+    "GreedyBank",
     "GreedyPolicy",
     "TabularPolicy",
     "UniformPolicy",
@@ -135,3 +136,33 @@ class UniformPolicy:
 
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         raise DataError("UniformPolicy is stochastic: call sample(observations, rng)")
+
+
+class GreedyBank:
+    """Many greedy policies on one state-action basis, evaluated together.
+
+    Row ``i`` of a batch follows policy ``groups[i]``: one vectorised call acts for
+    every policy, which is what batched evaluation of many runs needs.
+    """
+
+    def __init__(self, policies: list[GreedyPolicy]) -> None:
+        if not policies:
+            raise DataError("GreedyBank: expected at least one GreedyPolicy, got none")
+        psi_sa = policies[0].psi_sa
+        if any(not isinstance(p, GreedyPolicy) or p.psi_sa is not psi_sa for p in policies):
+            raise DataError("GreedyBank: expected GreedyPolicy objects sharing one psi_sa")
+        self.psi_sa, self.n_actions = psi_sa, psi_sa.n_actions
+        self.components = list(policies)
+        # (C, n_actions, k): W[c, a] are the weights of action a's block
+        self.stacked = np.stack([p.weights.reshape(self.n_actions, -1) for p in policies])
+
+    def act_on_features(self, features: np.ndarray, groups: np.ndarray) -> np.ndarray:
+        """Greedy actions from base features ``(n, k)`` with row ``i`` using ``groups[i]``."""
+        return greedy_actions(np.einsum("nk,nak->na", features, self.stacked[groups]))
+
+    def act_grouped(self, observations: np.ndarray, groups: np.ndarray) -> np.ndarray:
+        f = self.psi_sa.base(observations)
+        return self.act_on_features(f, np.asarray(groups))
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        raise DataError("GreedyBank acts per group: use act_grouped(observations, groups)")

@@ -15,7 +15,7 @@ import numpy as np
 from .data import Transitions
 from .errors import DataError
 from .features import FeatureMap, as_feature_map
-from .policies import act
+from .policies import GreedyBank, GreedyPolicy, act, check_actions, greedy_actions
 
 __all__ = [
     "MonteCarloEstimate",
@@ -49,6 +49,8 @@ def _actions(policy: Any, obs: np.ndarray, comps: np.ndarray | None, rng, n_acti
     n_actions = None if n_actions is None else int(n_actions)
     if comps is None:
         return act(policy, obs, rng, n_actions)
+    if callable(getattr(policy, "act_grouped", None)):
+        return check_actions(policy.act_grouped(obs, comps), len(obs), n_actions)
     out = np.empty(len(obs), dtype=np.int64)
     for c in np.unique(comps):
         rows = comps == c
@@ -87,12 +89,24 @@ def rollout(
     gamma: float = 1.0,
     phi: FeatureMap | None = None,
     start_observations: np.ndarray | None = None,
+    groups: np.ndarray | None = None,
 ) -> RolloutBatch:
-    """Run ``n_rollouts`` episodes of ``policy`` in lock-step (only live ones step)."""
+    """Run ``n_rollouts`` episodes of ``policy`` in lock-step (only live ones step).
+
+    ``groups`` (n_rollouts,) gives each rollout's component of a policy bank
+    (:class:`lstdmu.policies.GreedyBank`): many policies evaluated in one batch.
+    """
     sim = as_simulator(simulator)
     n, horizon = int(n_rollouts), int(horizon)
     if n < 1 or horizon < 0:
         raise DataError(f"rollout: expected n_rollouts >= 1 and horizon >= 0, got {n}, {horizon}")
+    if groups is not None:
+        groups = np.asarray(groups)
+        if groups.shape != (n,) or not callable(getattr(policy, "act_grouped", None)):
+            raise DataError(
+                f"rollout: groups needs a policy bank and shape ({n},), got "
+                f"{type(policy).__name__} and shape {groups.shape}"
+            )
     if start_observations is None:
         obs = sim.reset_batch(n, rng)
     else:
@@ -100,34 +114,63 @@ def rollout(
         obs = starts[rng.integers(len(starts), size=n)]
     n_actions = getattr(getattr(sim, "action_space", None), "n", None)
     phi = None if phi is None else as_feature_map(phi)
+    comps = policy.draw(n, rng) if callable(getattr(policy, "draw", None)) else groups
+    # a greedy policy on the reward features' basis reuses them (one evaluation per step)
+    shared = (
+        phi is not None
+        and isinstance(policy, GreedyPolicy | GreedyBank)
+        and policy.psi_sa.base is phi
+    )
+    w_t = (
+        policy.weights.reshape(policy.n_actions, -1).T if isinstance(policy, GreedyPolicy) else None
+    )
     lengths = np.zeros(n, dtype=np.int64)
     terminated = np.zeros(n, dtype=bool)
     returns = np.zeros(n)
     sums = None
-    live = np.arange(n)
+    # the live rollouts are kept compact: rows are dropped when they end, so no step
+    # gathers or scatters over the whole batch
+    idx = np.arange(n)
+    o = obs
+    g = comps
+    ret = np.zeros(n)
+    acc = None
     discount = 1.0
-    # a mixed policy draws its component once per episode
-    comps = policy.draw(n, rng) if callable(getattr(policy, "draw", None)) else None
-    for _ in range(horizon):
-        if live.size == 0:
+    for t in range(horizon):
+        if idx.size == 0:
             break
-        o = obs[live]
         if phi is not None:
             f = phi(o)
-            if sums is None:
+            if acc is None:
+                acc = np.zeros((len(o), f.shape[1]))
                 sums = np.zeros((n, f.shape[1]))
-            sums[live] += discount * f
-        a = _actions(policy, o, None if comps is None else comps[live], rng, n_actions)
+            acc += discount * f
+        if shared and w_t is not None:
+            a = greedy_actions(f @ w_t)
+        elif shared:
+            a = policy.act_on_features(f, g)
+        else:
+            a = _actions(policy, o, g, rng, n_actions)
         nxt, r, term = sim.step_batch(o, a, rng)
-        returns[live] += discount * np.asarray(r, dtype=np.float64)
-        lengths[live] += 1
+        ret += discount * np.asarray(r, dtype=np.float64)
         discount *= gamma
         term = np.asarray(term, dtype=bool)
-        if phi is not None and term.any():
-            sums[live[term]] += discount * phi(nxt[term])
-        terminated[live[term]] = True
-        obs[live] = nxt
-        live = live[~term]
+        if term.any() or t == horizon - 1:
+            done = term if t < horizon - 1 else np.ones_like(term)
+            ended = idx[done]
+            lengths[ended] = t + 1
+            returns[ended] = ret[done]
+            terminated[idx[term]] = True
+            if acc is not None:
+                if term.any():
+                    acc[term] += discount * phi(nxt[term])
+                sums[ended] = acc[done]
+                acc = acc[~done]
+            keep = ~done
+            idx, o, ret = idx[keep], nxt[keep], ret[keep]
+            g = None if g is None else g[keep]
+        else:
+            o = nxt
     if phi is not None and sums is None:
         sums = np.zeros((n, phi.n_features or 0))
     return RolloutBatch(lengths, terminated, returns, sums)

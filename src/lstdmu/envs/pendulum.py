@@ -211,12 +211,10 @@ class InvertedPendulumEnv(gym.Env):
         self, theta: np.ndarray, theta_dot: np.ndarray, force: np.ndarray
     ) -> np.ndarray:
         m, l, a = self.pole_mass, self.pole_length, self.alpha
-        num = (
-            self.gravity * np.sin(theta)
-            - a * m * l * theta_dot**2 * np.sin(2 * theta) / 2
-            - a * np.cos(theta) * force
-        )
-        return num / (4 * l / 3 - a * m * l * np.cos(theta) ** 2)
+        sin, cos = np.sin(theta), np.cos(theta)
+        # sin(2 theta) / 2 = sin cos: one sine and one cosine per step
+        num = self.gravity * sin - a * m * l * theta_dot**2 * sin * cos - a * cos * force
+        return num / (4 * l / 3 - a * m * l * cos * cos)
 
     # Gymnasium API.
 

@@ -94,6 +94,8 @@ class PendulumExperiment(_Config):
     true_rollouts, true_horizon : rollouts for the true mu used to pick the best policy
     test_episodes, max_steps : episodes and cap of the balancing-steps evaluation
     noise : "uniform" (+-10 N) or "integer" ({-1, 0, 1}, the authors' code)
+    runs_per_task : runs grouped in one sweep task, whose policies are evaluated in one
+        batched rollout (each run keeps its own seed; the grouping is part of the config)
     """
 
     suboptimal_samples: tuple[int, ...] = field(default_factory=_suboptimal_default)
@@ -116,3 +118,4 @@ class PendulumExperiment(_Config):
     test_episodes: int = 20
     max_steps: int = 3000
     noise: str = "uniform"
+    runs_per_task: int = 10

@@ -8,6 +8,7 @@ variant, D_E alone in ``lstd_expert_only``).
 
 from __future__ import annotations
 
+import json
 from functools import lru_cache
 from typing import Any
 
@@ -25,7 +26,7 @@ from ..irl import (
     MonteCarloEstimator,
 )
 from ..lspi import lspi
-from ..policies import UniformPolicy
+from ..policies import ConstantPolicy, GreedyBank, UniformPolicy
 from ..rollouts import montecarlo_mu, rollout, simulate
 from .configs import PendulumExperiment, derive_seed
 
@@ -34,6 +35,7 @@ __all__ = ["pendulum_expert", "pendulum_features", "pendulum_run"]
 VARIANTS = ("lstd", "mc", "lstd_expert_only")
 
 
+@lru_cache(maxsize=1)
 def pendulum_features() -> tuple[RBF, StateAction]:
     """Lagoudakis & Parr's basis: [1, 9 Gaussians] per action (SPEC 3)."""
     phi = RBF(grid([-np.pi / 4, 0.0, np.pi / 4], [-1.0, 0.0, 1.0]), sigma=1.0)
@@ -120,16 +122,44 @@ def run_pendulum_variant(
     return learner.result_, env, expert
 
 
-def pendulum_run(params: dict[str, Any], seed: int) -> list[dict[str, Any]]:
-    """Sweep task: one run at one N for one variant."""
-    cfg = PendulumExperiment.from_dict(params["config"])
-    variant, x, run = params["variant"], int(params["x"]), int(params["run"])
-    res, env, expert = run_pendulum_variant(cfg, variant, x, run, params["base_seed"], seed)
-    rng = np.random.default_rng(derive_seed(seed, "evaluation"))
+def _bank_eval(
+    cfg: PendulumExperiment, env, policies: list[Any], rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """True mu(s0) (Monte Carlo) and balancing steps of many greedy policies, batched."""
     phi, _ = pendulum_features()
-    policies = res.policies
+    bank = GreedyBank(policies)
+    c = len(policies)
+    g = np.repeat(np.arange(c), cfg.true_rollouts)
+    sums = rollout(
+        env,
+        bank,
+        n_rollouts=len(g),
+        horizon=cfg.true_horizon,
+        rng=rng,
+        gamma=cfg.gamma,
+        phi=phi,
+        groups=g,
+    ).feature_sums
+    mus = sums.reshape(c, cfg.true_rollouts, -1).mean(axis=1)
+    g = np.repeat(np.arange(c), cfg.test_episodes)
+    lengths = rollout(
+        env, bank, n_rollouts=len(g), horizon=cfg.max_steps, rng=rng, groups=g
+    ).lengths
+    return mus, lengths.reshape(c, cfg.test_episodes).mean(axis=1)
 
-    def true_mu(policy: Any) -> np.ndarray:
+
+@lru_cache(maxsize=4)
+def _shared_evaluations(config_json: str, base_seed: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """True mu of the expert and of pi^(0), and pi^(0)'s balancing steps (fixed seeds)."""
+    cfg = PendulumExperiment.from_dict(json.loads(config_json))
+    env, expert, _ = pendulum_expert(
+        cfg.noise, cfg.expert_gamma, cfg.expert_episodes, cfg.expert_ridge, base_seed, cfg.max_steps
+    )
+    phi, _ = pendulum_features()
+    rng = np.random.default_rng(derive_seed(base_seed, "pendulum-shared-evaluations"))
+    pi0 = ConstantPolicy(0)
+
+    def mu(policy: Any) -> np.ndarray:
         return montecarlo_mu(
             env,
             policy,
@@ -140,38 +170,66 @@ def pendulum_run(params: dict[str, Any], seed: int) -> list[dict[str, Any]]:
             seed=rng,
         ).mean
 
-    mu_e = true_mu(expert)
-    true_err = [float(np.linalg.norm(true_mu(p) - mu_e)) for p in policies]
-    steps = [
-        float(
-            rollout(
-                env, p, n_rollouts=cfg.test_episodes, horizon=cfg.max_steps, rng=rng
-            ).lengths.mean()
+    steps0 = rollout(env, pi0, n_rollouts=cfg.test_episodes, horizon=cfg.max_steps, rng=rng)
+    return mu(expert), mu(pi0), float(steps0.lengths.mean())
+
+
+def run_seed(base_seed: int, variant: str, x: int, run: int) -> int:
+    """The recorded seed of one run (independent of how runs are grouped into tasks)."""
+    return derive_seed(base_seed, "pendulum", variant, x, run)
+
+
+def pendulum_run(params: dict[str, Any], seed: int) -> list[dict[str, Any]]:
+    """Sweep task: the runs ``params["runs"]`` at one N for one variant.
+
+    Each run's loop uses its own seed (:func:`run_seed`); the policies of all the
+    task's runs are then evaluated together in batched rollouts seeded by ``seed``.
+    """
+    cfg = PendulumExperiment.from_dict(params["config"])
+    variant, x, base = params["variant"], int(params["x"]), int(params["base_seed"])
+    runs = [int(r) for r in params["runs"]]
+    results = []
+    for run in runs:
+        res, env, _ = run_pendulum_variant(
+            cfg, variant, x, run, base, run_seed(base, variant, x, run)
         )
-        for p in policies
-    ]
-    by_true = int(np.argmin(true_err))
-    by_est = res.best_by_estimate.iteration
-    first = 1 if len(policies) > 1 else 0
-    metrics = {
-        "balancing_steps": steps[by_true],
-        "balancing_steps_by_estimate": steps[by_est],
-        "balancing_steps_first": steps[first],
-        "best_iteration": by_true,
-        "lspi_transitions": {"lstd": x + cfg.expert_steps, "mc": x}.get(variant, cfg.expert_steps),
-        "test_episodes": cfg.test_episodes,
-    }
-    figures = ["fig3"] + (["fig2"] if run == 0 else [])
-    return [
-        {
-            "figure": f,
-            "variant": variant,
-            "x": x,
-            "run": run,
-            "seed": seed,
-            "metric": m,
-            "value": float(v),
+        results.append(res)
+    # pi^(0) (action 0 everywhere) and the expert are the same in every run: evaluated once
+    mu_e, mu_0, steps_0 = _shared_evaluations(json.dumps(params["config"], sort_keys=True), base)
+    later = [p for res in results for p in res.policies[1:]]
+    rng = np.random.default_rng(derive_seed(seed, "evaluation"))
+    mus, steps = _bank_eval(cfg, env, later, rng) if later else (np.zeros((0, len(mu_e))), [])
+    rows, k = [], 0
+    for run, res in zip(runs, results, strict=True):
+        n_more = len(res.policies) - 1
+        true_err = [float(np.linalg.norm(mu_0 - mu_e))] + [
+            float(np.linalg.norm(m - mu_e)) for m in mus[k : k + n_more]
+        ]
+        run_steps = [steps_0] + [float(v) for v in steps[k : k + n_more]]
+        k += n_more
+        by_true = int(np.argmin(true_err))
+        metrics = {
+            "balancing_steps": run_steps[by_true],
+            "balancing_steps_by_estimate": run_steps[res.best_by_estimate.iteration],
+            "balancing_steps_first": run_steps[1 if n_more else 0],
+            "best_iteration": by_true,
+            "lspi_transitions": {"lstd": x + cfg.expert_steps, "mc": x}.get(
+                variant, cfg.expert_steps
+            ),
+            "test_episodes": cfg.test_episodes,
         }
-        for f in figures
-        for m, v in metrics.items()
-    ]
+        rs = run_seed(base, variant, x, run)
+        for f in ["fig3"] + (["fig2"] if run == 0 else []):
+            rows += [
+                {
+                    "figure": f,
+                    "variant": variant,
+                    "x": x,
+                    "run": run,
+                    "seed": rs,
+                    "metric": m,
+                    "value": float(v),
+                }
+                for m, v in metrics.items()
+            ]
+    return rows

@@ -269,7 +269,9 @@ def claims(rows: list[dict[str, Any]]) -> list[dict[str, str]]:
             _mean(s, "fig1", "mc", "best_true_error", hi),
         )
         worse_few = l_lo > m_lo
-        same_end = abs(l_hi - m_hi) <= max(0.05, 0.5 * max(l_hi, m_hi))
+        # "about the same": within 10% of the error range the curves span
+        tol = 0.1 * max(l_lo, m_lo)
+        same_end = abs(l_hi - m_hi) <= tol
         lower_end = l_hi < m_hi
         v = (
             "confirmed"
@@ -282,7 +284,8 @@ def claims(rows: list[dict[str, Any]]) -> list[dict[str, str]]:
             "same error, LSTD slightly lower",
             v,
             f"mean best true error at {lo:g} trajectories: LSTD {l_lo:.3f}, MC {m_lo:.3f}; at "
-            f"{hi:g}: LSTD {l_hi:.3f}, MC {m_hi:.3f}",
+            f"{hi:g}: LSTD {l_hi:.3f}, MC {m_hi:.3f} (about the same: within {tol:.3f}, 10% of "
+            f"the larger error at {lo:g})",
             "fig1",
         )
         it_l = np.concatenate([s.get("fig1", "lstd", "best_iteration", x) for x in xs])
@@ -356,14 +359,18 @@ def claims(rows: list[dict[str, Any]]) -> list[dict[str, str]]:
         est = _mean(s, "fig5", "lstd", "estimated_error", x5[-1])
         tru = _mean(s, "fig5", "lstd", "true_error", x5[-1])
         tru0 = _mean(s, "fig5", "lstd", "true_error", x5[0])
-        v = "confirmed" if gap <= 0.05 and est <= 0.05 and tru < tru0 else "refuted"
+        # coincide / near zero: within 10% of the largest true error of the MC run
+        scale = max(_mean(s, "fig4", "mc", "true_error", x) for x in it)
+        tol = 0.1 * scale
+        v = "confirmed" if gap <= tol and est <= tol and tru < tru0 else "refuted"
         add(
             "C5",
             "MC variant's estimated and true errors coincide; LSTD variant's estimate is near "
             "zero (blind) although its true error is small",
             v,
             f"MC: max |estimated - true| over iterations {gap:.3f}; LSTD at {x5[-1]:g} "
-            f"trajectories: estimated {est:.4f}, true {tru:.3f} (at {x5[0]:g}: true {tru0:.3f})",
+            f"trajectories: estimated {est:.4f}, true {tru:.3f} (at {x5[0]:g}: true {tru0:.3f}); "
+            f"tolerance {tol:.3f} (10% of the MC run's largest true error)",
             "fig4, fig5",
         )
     return out
@@ -418,9 +425,14 @@ def write_report(rows: list[dict[str, Any]], out: Path, figures: list[str], meta
             cells = []
             for v in s.variants(f):
                 a = s.get(f, v, metric, x)
-                cells.append(
-                    f"{a.mean():.3f} ± {a.std(ddof=1) if a.size > 1 else 0:.3f}" if a.size else ""
+                if not a.size:
+                    cells.append("")
+                    continue
+                lo_ci, hi_ci = (
+                    bootstrap_ci(a) if a.size > 2 and np.ptp(a) > 0 else (a.mean(), a.mean())
                 )
+                sd = a.std(ddof=1) if a.size > 1 else 0.0
+                cells.append(f"{a.mean():.3f} ± {sd:.3f} [{lo_ci:.3f}, {hi_ci:.3f}]")
             lines.append(f"| {x:g} | " + " | ".join(cells) + " |")
         lines.append("")
     path = out / "report.md"

@@ -62,15 +62,17 @@ def build_tasks(
             },
             derive_seed(seed, "grid-fig4", run),
         )
-    runs = range(pendulum.runs) if "fig3" in figures else range(1) if "fig2" in figures else []
+    n_runs = pendulum.runs if "fig3" in figures else 1 if "fig2" in figures else 0
+    size = max(1, int(pendulum.runs_per_task))
     for variant in ("lstd", "mc", "lstd_expert_only"):
         for x in pendulum.suboptimal_samples:
-            for run in runs:
+            for lo in range(0, n_runs, size):
+                runs = list(range(lo, min(lo + size, n_runs)))
                 add(
-                    f"pendulum/{variant}/x={x}/run={run:03d}",
+                    f"pendulum/{variant}/x={x}/runs={runs[0]:03d}-{runs[-1]:03d}",
                     PENDULUM_FN,
-                    {"config": pcfg, "variant": variant, "x": x, "run": run, "base_seed": seed},
-                    derive_seed(seed, "pendulum", variant, x, run),
+                    {"config": pcfg, "variant": variant, "x": x, "runs": runs, "base_seed": seed},
+                    derive_seed(seed, "pendulum-task", variant, x, lo, len(runs)),
                 )
     return list(tasks.values())
 
