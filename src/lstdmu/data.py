@@ -111,7 +111,7 @@ class Transitions:
                 f"Transitions.next_observations: expected shape {obs.shape} (as observations), "
                 f"got {nxt.shape}"
             )
-        if (nxt.dtype.kind == "f") != (obs.dtype.kind == "f"):
+        if nxt.dtype.kind not in "iuf" or (nxt.dtype.kind == "f") != (obs.dtype.kind == "f"):
             raise DataError(
                 f"Transitions.next_observations: expected the dtype kind of observations "
                 f"({obs.dtype}), got {nxt.dtype}"
@@ -337,6 +337,11 @@ def _policy_actions(policy: Any, obs: np.ndarray, rng: np.random.Generator, n_ac
             raise DataError(f"policy: expected a callable or 'random', got {policy!r}")
         return int(rng.integers(n_actions))
     sample = getattr(policy, "sample", None)
+    if not (callable(sample) or callable(policy)):
+        raise DataError(
+            f"policy: expected a callable, an object with sample(obs, rng) or 'random', "
+            f"got {type(policy).__name__}"
+        )
     out = sample(obs[None], rng) if callable(sample) else policy(obs[None])
     action = np.asarray(out).reshape(-1)
     if action.shape != (1,) or action.dtype.kind not in "iu":

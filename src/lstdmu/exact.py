@@ -33,12 +33,24 @@ def _check_model(p: np.ndarray, terminal: np.ndarray | None) -> tuple[np.ndarray
     if p.ndim != 3 or p.shape[0] != p.shape[2]:
         raise DataError(f"P: expected shape (S, A, S), got {p.shape}")
     if np.any(p < 0) or not np.allclose(p.sum(axis=2), 1.0):
-        raise DataError("P: expected non-negative rows P[s, a, :] summing to 1")
+        sums = p.sum(axis=2)
+        raise DataError(
+            f"P: expected non-negative rows P[s, a, :] summing to 1, got entries down to "
+            f"{p.min():.3g} and row sums in [{sums.min():.6g}, {sums.max():.6g}]"
+        )
     s = p.shape[0]
     term = np.zeros(s, dtype=bool) if terminal is None else np.asarray(terminal, dtype=bool)
     if term.shape != (s,):
         raise DataError(f"terminal: expected shape ({s},), got {term.shape}")
     return p, term
+
+
+def _check_phi(phi: np.ndarray, n_states: int, name: str = "phi") -> tuple[np.ndarray, bool]:
+    """``phi`` as ``(S, k)`` float, and whether it was given as ``(S,)``."""
+    arr = np.asarray(phi, dtype=np.float64)
+    if arr.ndim not in (1, 2) or arr.shape[0] != n_states:
+        raise DataError(f"{name}: expected shape ({n_states},) or ({n_states}, k), got {arr.shape}")
+    return arr.reshape(n_states, -1), arr.ndim == 1
 
 
 def policy_probabilities(policy: np.ndarray, n_states: int, n_actions: int) -> np.ndarray:
@@ -52,7 +64,11 @@ def policy_probabilities(policy: np.ndarray, n_states: int, n_actions: int) -> n
         return out
     if pol.shape == (n_states, n_actions):
         if np.any(pol < 0) or not np.allclose(pol.sum(axis=1), 1.0):
-            raise DataError("policy: expected rows of probabilities summing to 1")
+            sums = pol.sum(axis=1)
+            raise DataError(
+                f"policy: expected non-negative rows of probabilities summing to 1, got entries "
+                f"down to {pol.min():.3g} and row sums in [{sums.min():.6g}, {sums.max():.6g}]"
+            )
         return pol.astype(np.float64)
     raise DataError(
         f"policy: expected shape ({n_states},) or ({n_states}, {n_actions}), got {pol.shape}"
@@ -79,9 +95,8 @@ def feature_expectations(
 ) -> np.ndarray:
     """Infinite-horizon ``mu^pi``, shape ``(S, k)``: ``(I - gamma Pt_pi)^{-1} phi``."""
     pt = policy_matrix(p, policy, terminal)
-    phi = np.asarray(phi, dtype=np.float64)
-    squeeze = phi.ndim == 1
-    out = np.linalg.solve(np.eye(len(pt)) - gamma * pt, phi.reshape(len(pt), -1))
+    phi, squeeze = _check_phi(phi, len(pt))
+    out = np.linalg.solve(np.eye(len(pt)) - gamma * pt, phi)
     return out[:, 0] if squeeze else out
 
 
@@ -102,7 +117,7 @@ def state_action_feature_expectations(
     At a terminal ``s`` every action gives ``phi(s)``.
     """
     p, term = _check_model(p, terminal)
-    phi = np.asarray(phi, dtype=np.float64).reshape(p.shape[0], -1)
+    phi, _ = _check_phi(phi, p.shape[0])
     mu = feature_expectations(p, policy, phi, gamma, term)
     out = phi[:, None, :] + gamma * np.einsum("sat,tk->sak", p, mu)
     out[term] = phi[term][:, None, :]
@@ -131,9 +146,7 @@ def feature_expectations_finite_horizon(
     """
     pt = policy_matrix(p, policy, terminal)
     _, term = _check_model(p, terminal)
-    phi = np.asarray(phi, dtype=np.float64)
-    squeeze = phi.ndim == 1
-    phi = phi.reshape(len(pt), -1)
+    phi, squeeze = _check_phi(phi, len(pt))
     mu = np.where(term[:, None], phi, 0.0)
     for _ in range(int(horizon)):
         mu = phi + gamma * pt @ mu
@@ -184,9 +197,15 @@ def model_transitions(
     p, term = _check_model(p, terminal)
     n_s, n_a, _ = p.shape
     d = np.ones(n_s) if state_weights is None else np.asarray(state_weights, dtype=np.float64)
-    pi = np.full((n_s, n_a), 1.0 / n_a) if action_probs is None else np.asarray(action_probs, float)
-    if action_probs is not None and pi.shape == (n_s,):
-        pi = policy_probabilities(np.asarray(action_probs), n_s, n_a)
+    if d.shape != (n_s,) or not np.all(np.isfinite(d)) or np.any(d < 0):
+        raise DataError(
+            f"state_weights: expected finite non-negative weights of shape ({n_s},), "
+            f"got shape {d.shape}" + (f", min {d.min()}" if d.size else "")
+        )
+    if action_probs is None:
+        pi = np.full((n_s, n_a), 1.0 / n_a)
+    else:
+        pi = policy_probabilities(action_probs, n_s, n_a)
     w = d[:, None, None] * pi[:, :, None] * p
     w[term] = 0.0
     s, a, s2 = np.nonzero(w)
