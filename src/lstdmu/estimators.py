@@ -31,11 +31,11 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from ._design import Blocks, Dense, cross, matmul
+from ._design import Blocks, Dense, OneHot, cross, matmul
 from .data import Transitions, iter_chunks
 from .errors import DataError, SingularSystemError
 from .features import FeatureMap, StateAction, as_feature_map
-from .policies import GreedyPolicy, check_actions, greedy_actions
+from .policies import TIE_TOLERANCE, GreedyPolicy, check_actions, greedy_actions
 
 __all__ = [
     "FeatureExpectation",
@@ -317,6 +317,39 @@ def prepare_q_chunk(
     return QChunk(x, w, alive, next_obs, cross(x, x, w), chunk, base=blocks.base)
 
 
+_GREEDY_ROWS = 1 << 14  # rows per block of Q values (kept in cache)
+_GREEDY_COLUMNS = 8  # up to this many actions, the greedy rule goes column by column
+
+
+def _greedy_columns(q: np.ndarray) -> np.ndarray:
+    """:func:`lstdmu.policies.greedy_actions` for a few actions, one column at a time
+    (numpy's row-wise ``max``/``argmax`` over a short last axis are several times slower).
+    The same rule, so the same result: the lowest action within the tolerance of the best."""
+    n_actions = q.shape[1]
+    best = q[:, 0].copy()
+    for j in range(1, n_actions):
+        np.maximum(best, q[:, j], out=best)
+    threshold = best - TIE_TOLERANCE * np.maximum(1.0, np.abs(best))
+    out = np.full(len(q), n_actions - 1, dtype=np.int64)
+    for j in range(n_actions - 2, -1, -1):
+        out[q[:, j] >= threshold] = j
+    return out
+
+
+def _greedy_rows(base: Any, w_by_action: np.ndarray) -> np.ndarray:
+    """``greedy_actions(base @ w_by_action)`` without the ``(n, n_actions)`` array of Q values:
+    once per state for one-hot features, else in cache-sized blocks of rows."""
+    if isinstance(base, OneHot):
+        return greedy_actions(w_by_action)[base.index]
+    greedy = _greedy_columns if w_by_action.shape[1] <= _GREEDY_COLUMNS else greedy_actions
+    n = base.n_rows
+    out = np.empty(n, dtype=np.int64)
+    for lo in range(0, n, _GREEDY_ROWS):
+        block = base.take(slice(lo, lo + _GREEDY_ROWS))
+        out[lo : lo + _GREEDY_ROWS] = greedy(matmul(block, w_by_action))
+    return out
+
+
 def q_chunk_bootstrap(qc: QChunk, psi_sa: StateAction, policy: Any) -> np.ndarray:
     """``sum_t w_t c_t psi(s_t, a_t) psi(s'_t, pi(s'_t))^T`` for one chunk."""
     if qc.alive.size == 0:
@@ -325,8 +358,8 @@ def q_chunk_bootstrap(qc: QChunk, psi_sa: StateAction, policy: Any) -> np.ndarra
         # greedy on the same basis: reuse the next states' base features
         if qc.next_base is None:
             qc.next_base = psi_sa.base.design(qc.next_obs)
-        q = matmul(qc.next_base, policy.weights.reshape(psi_sa.n_actions, -1).T)
-        xn = Blocks(qc.next_base, psi_sa.n_actions, actions=greedy_actions(q))
+        actions = _greedy_rows(qc.next_base, policy.weights.reshape(psi_sa.n_actions, -1).T)
+        xn = Blocks(qc.next_base, psi_sa.n_actions, actions=actions)
     else:
         xn = next_design(psi_sa, policy, qc.next_obs)
     return cross(qc.x, xn, qc.w, rows=qc.alive_rows)
