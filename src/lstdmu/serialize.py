@@ -2,9 +2,11 @@
 
 ``save_policy(policy, "out/expert")`` writes ``out/expert.json`` (the structure:
 type, feature maps as their ``describe()``, references to arrays) and
-``out/expert.npz`` (the arrays, e.g. weights). The JSON records the SHA-256 of
-the ``.npz``, so a pair that does not belong together is refused on loading.
-Both files are written atomically, the ``.npz`` first.
+``out/expert.<sha>.npz`` (the arrays, e.g. weights), named by the first 16 hex
+digits of its SHA-256, which the JSON records and loading checks. The arrays are
+written first, then the JSON replaces the old one atomically, then the old
+arrays file is removed: an interrupted save leaves the old pair or the new one,
+both loadable.
 
 Supported: :class:`~lstdmu.policies.GreedyPolicy` (its ``StateAction`` basis must
 be describable: Tabular, RBF, Fourier), ``TabularPolicy``, ``ConstantPolicy``,
@@ -18,6 +20,7 @@ import hashlib
 import io
 import json
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -33,11 +36,24 @@ __all__ = ["load_policy", "load_reward", "save_policy", "save_reward"]
 _FORMAT_VERSION = 1
 
 
-def _paths(path: str | os.PathLike) -> tuple[Path, Path]:
+def _json_path(path: str | os.PathLike) -> Path:
     p = Path(path)
-    if p.suffix in (".json", ".npz"):
-        p = p.with_suffix("")
-    return p.with_name(p.name + ".json"), p.with_name(p.name + ".npz")
+    return p if p.suffix == ".json" else p.with_name(p.name + ".json")
+
+
+def _is_arrays_of(npz_path: Path, json_path: Path) -> bool:
+    return (
+        re.fullmatch(re.escape(json_path.stem) + r"\.[0-9a-f]{16}\.npz", npz_path.name) is not None
+    )
+
+
+def _referenced_arrays(json_path: Path) -> Path | None:
+    """The arrays file an existing JSON points to (None if there is no readable one)."""
+    try:
+        name = json.loads(json_path.read_text()).get("arrays")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return json_path.with_name(name) if isinstance(name, str) and Path(name).name == name else None
 
 
 def _mixture_type() -> type | None:
@@ -98,27 +114,39 @@ def _write(
 ) -> Path:
     from .io._common import atomic_path
 
-    json_path, npz_path = _paths(path)
+    json_path = _json_path(path)
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     blob = buf.getvalue()
+    sha = hashlib.sha256(blob).hexdigest()
+    npz_path = json_path.with_name(f"{json_path.stem}.{sha[:16]}.npz")
     doc = {
         "format": kind,
         "version": _FORMAT_VERSION,
         "arrays": npz_path.name,
-        "sha256": hashlib.sha256(blob).hexdigest(),
+        "sha256": sha,
         **body,
     }
     text = json.dumps(doc, indent=2)
-    with atomic_path(npz_path) as tmp:
-        tmp.write_bytes(blob)
-    with atomic_path(json_path) as tmp:
-        tmp.write_text(text + "\n")
+    previous = _referenced_arrays(json_path) if json_path.exists() else None
+    fresh = not npz_path.exists()
+    if fresh:
+        with atomic_path(npz_path) as tmp:
+            tmp.write_bytes(blob)
+    try:
+        with atomic_path(json_path) as tmp:
+            tmp.write_text(text + "\n")
+    except BaseException:
+        if fresh:  # the old JSON still points to the old arrays
+            npz_path.unlink(missing_ok=True)
+        raise
+    if previous is not None and previous != npz_path and _is_arrays_of(previous, json_path):
+        previous.unlink(missing_ok=True)
     return json_path
 
 
 def _read(path: str | os.PathLike, kind: str) -> tuple[Path, dict[str, Any], dict[str, np.ndarray]]:
-    json_path, _ = _paths(path)
+    json_path = _json_path(path)
     try:
         doc = json.loads(json_path.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -188,14 +216,14 @@ def _decode_policy(spec: Any, arrays: dict[str, np.ndarray], where: str) -> Any:
 
 
 def save_policy(policy: Any, path: str | os.PathLike) -> Path:
-    """Write ``policy`` to ``PATH.json`` + ``PATH.npz``; return the JSON's path."""
+    """Write ``policy`` to ``PATH.json`` + ``PATH.<sha>.npz``; return the JSON's path."""
     arrays: dict[str, np.ndarray] = {}
     body = {"policy": _encode_policy(policy, arrays, "")}
     return _write(path, "lstdmu.policy", body, arrays)
 
 
 def load_policy(path: str | os.PathLike) -> Any:
-    """Read a policy written by :func:`save_policy` (``PATH``, ``PATH.json`` or ``PATH.npz``)."""
+    """Read a policy written by :func:`save_policy` (give ``PATH`` or ``PATH.json``)."""
     json_path, doc, arrays = _read(path, "lstdmu.policy")
     try:
         return _decode_policy(doc.get("policy"), arrays, f"{json_path}: policy")

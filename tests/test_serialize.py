@@ -1,0 +1,154 @@
+"""Saved rewards and policies: JSON + .npz, never pickled, loaded ones act identically."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import lstdmu
+from lstdmu import DataError, LinearReward
+from lstdmu.features import RBF, Fourier, StateAction, Tabular, grid
+from lstdmu.irl import MixturePolicy
+from lstdmu.policies import ConstantPolicy, GreedyPolicy, TabularPolicy, UniformPolicy
+from lstdmu.serialize import load_policy, load_reward, save_policy, save_reward
+
+RNG = np.random.default_rng(0)
+BOX = RNG.uniform(-1.5, 1.5, size=(300, 2))
+
+
+def bases():
+    return {
+        "rbf": RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1])),
+        "rbf_bounds": RBF.from_bounds([-1, -2], [1, 2], [4, 3], bias=False),
+        "fourier": Fourier([-1.5, -1.5], [1.5, 1.5], 3),
+    }
+
+
+@pytest.mark.parametrize("name", ["rbf", "rbf_bounds", "fourier"])
+def test_greedy_policy_acts_identically(tmp_path, name):
+    psi = StateAction(bases()[name], 3)
+    policy = GreedyPolicy(RNG.normal(size=psi.n_features), psi)
+    json_path = save_policy(policy, tmp_path / "pol")
+    assert json_path == tmp_path / "pol.json"
+    (npz,) = tmp_path.glob("pol.*.npz")
+    assert npz.name == f"pol.{json.loads(json_path.read_text())['sha256'][:16]}.npz"
+    loaded = load_policy(tmp_path / "pol")
+    np.testing.assert_array_equal(loaded(BOX), policy(BOX))
+    np.testing.assert_array_equal(loaded.q_values(BOX), policy.q_values(BOX))
+    np.testing.assert_array_equal(loaded.weights, policy.weights)
+
+
+def test_lspi_policy_round_trip_on_the_pendulum(tmp_path):
+    data = lstdmu.collect("lstdmu/InvertedPendulum-v0", "random", n_episodes=30, seed=1)
+    psi = StateAction(bases()["rbf"], 3)
+    reward = lambda s: -(np.abs(s[:, 0]) > np.pi / 2).astype(float)  # noqa: E731
+    policy = lstdmu.lspi(data, reward, psi, gamma=0.9, max_iter=5).policy
+    loaded = load_policy(save_policy(policy, tmp_path / "lspi.json"))
+    np.testing.assert_array_equal(loaded(data.observations), policy(data.observations))
+    assert len(np.unique(policy(data.observations))) > 1  # a non-trivial policy
+
+
+def test_tabular_constant_uniform_policies(tmp_path):
+    states = np.arange(25)
+    table = TabularPolicy(RNG.integers(0, 4, 25), n_actions=4)
+    t2 = load_policy(save_policy(table, tmp_path / "table"))
+    np.testing.assert_array_equal(t2(states), table(states))
+    assert t2.n_actions == 4
+    const = load_policy(save_policy(ConstantPolicy(2, n_actions=3), tmp_path / "const"))
+    assert isinstance(const, ConstantPolicy) and const.action == 2 and const.n_actions == 3
+    uni = load_policy(save_policy(UniformPolicy(5), tmp_path / "uni"))
+    a = uni.sample(BOX, np.random.default_rng(3))
+    b = UniformPolicy(5).sample(BOX, np.random.default_rng(3))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_mixture_policy(tmp_path):
+    psi = StateAction(Tabular(25), 4)
+    greedy = GreedyPolicy(RNG.normal(size=100), psi)
+    mix = MixturePolicy(
+        [ConstantPolicy(0, 4), greedy, TabularPolicy(np.arange(25) % 4, 4)],
+        np.array([0.25, 0.5, 0.25]),
+    )
+    loaded = load_policy(save_policy(mix, tmp_path / "mix"))
+    np.testing.assert_array_equal(loaded.weights, mix.weights)
+    states = np.arange(25)
+    for got, want in zip(loaded.components, mix.components, strict=True):
+        assert type(got) is type(want)
+        np.testing.assert_array_equal(got(states), want(states))
+    np.testing.assert_array_equal(
+        loaded.draw(50, np.random.default_rng(1)), mix.draw(50, np.random.default_rng(1))
+    )
+
+
+@pytest.mark.parametrize("phi", [Tabular(25), *bases().values()], ids=lambda p: repr(p)[:10])
+def test_reward_round_trip(tmp_path, phi):
+    theta = RNG.normal(size=phi.n_features)
+    reward = LinearReward(theta / np.linalg.norm(theta), phi)
+    loaded = load_reward(save_reward(reward, tmp_path / "reward"))
+    x = np.arange(25) if isinstance(phi, Tabular) else BOX
+    np.testing.assert_array_equal(loaded(x), reward(x))
+    np.testing.assert_array_equal(loaded.theta, reward.theta)
+    assert loaded.phi.describe() == phi.describe()
+
+
+def test_files_are_json_and_plain_arrays(tmp_path):
+    psi = StateAction(Fourier([0, 0], [1, 1], 2), 2)
+    save_policy(GreedyPolicy(RNG.normal(size=psi.n_features), psi), tmp_path / "p")
+    doc = json.loads((tmp_path / "p.json").read_text())
+    assert doc["format"] == "lstdmu.policy" and doc["policy"]["type"] == "GreedyPolicy"
+    assert doc["policy"]["psi_sa"]["base"] == {
+        "type": "Fourier",
+        "low": [0.0, 0.0],
+        "high": [1.0, 1.0],
+        "order": 2,
+    }
+    with np.load(tmp_path / doc["arrays"], allow_pickle=False) as npz:  # would raise on objects
+        assert npz["weights"].dtype == np.float64
+
+
+def test_refusals(tmp_path):
+    with pytest.raises(DataError, match="expected a GreedyPolicy.*got function"):
+        save_policy(lambda obs: np.zeros(len(obs), int), tmp_path / "f")
+    with pytest.raises(DataError, match="cannot be described"):
+        save_reward(LinearReward(np.ones(2), lambda s: np.ones((len(s), 2))), tmp_path / "r")
+    save_reward(LinearReward(np.ones(25), Tabular(25)), tmp_path / "r")
+    with pytest.raises(DataError, match="expected format 'lstdmu.policy', got 'lstdmu.reward'"):
+        load_policy(tmp_path / "r")
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(DataError, match="bad.json: expected a JSON document"):
+        load_policy(tmp_path / "bad.json")
+
+
+def test_a_pair_that_does_not_belong_together_is_refused(tmp_path):
+    a = json.loads(save_policy(TabularPolicy(np.zeros(5, int), 2), tmp_path / "a").read_text())
+    b = json.loads(save_policy(TabularPolicy(np.ones(5, int), 2), tmp_path / "b").read_text())
+    (tmp_path / a["arrays"]).write_bytes((tmp_path / b["arrays"]).read_bytes())
+    with pytest.raises(DataError, match="SHA-256"):
+        load_policy(tmp_path / "a")
+
+
+def test_saving_again_replaces_the_pair(tmp_path):
+    save_policy(TabularPolicy(np.zeros(5, int), 2), tmp_path / "p")
+    save_policy(TabularPolicy(np.ones(5, int), 2), tmp_path / "p")
+    assert len(list(tmp_path.glob("p.*.npz"))) == 1  # the old arrays are removed
+    np.testing.assert_array_equal(load_policy(tmp_path / "p")(np.arange(5)), np.ones(5))
+
+
+@pytest.mark.parametrize("stage", ["arrays", "json"])
+def test_interrupted_save_keeps_the_old_pair(tmp_path, monkeypatch, stage):
+    save_policy(TabularPolicy(np.zeros(5, int), 2), tmp_path / "p")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+
+    def failing(self, *args, **kwargs):
+        raise OSError("disk full")
+
+    # The arrays are written with write_bytes, then the JSON with write_text.
+    monkeypatch.setattr(Path, "write_bytes" if stage == "arrays" else "write_text", failing)
+    with pytest.raises(OSError):
+        save_policy(TabularPolicy(np.ones(5, int), 2), tmp_path / "p")
+    monkeypatch.undo()
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # no temp file left
+    np.testing.assert_array_equal(load_policy(tmp_path / "p")(np.arange(5)), np.zeros(5))
