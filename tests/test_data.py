@@ -92,6 +92,8 @@ BAD = [
     ("next_observations", np.zeros((N, 3)), ["next_observations", f"({N}, 2)", f"({N}, 3)"]),
     ("next_observations", np.zeros((N, 2), dtype=int), ["next_observations", "float64", "int64"]),
     ("next_observations", NAN_OBS, ["next_observations", "finite", "nan", "index 2"]),
+    ("next_observations", np.array([["a", "b"]] * N), ["next_observations", "float64", "<U1"]),
+    ("next_observations", np.zeros((N, 2), dtype=bool), ["next_observations", "float64", "bool"]),
     ("actions", np.zeros(N + 1, dtype=int), ["actions", f"({N},)", f"({N + 1},)"]),
     ("actions", np.zeros(N), ["actions", "integer", "float64"]),
     ("actions", np.array([0, 1, -2, 0]), ["actions", "non-negative", "-2", "index 2"]),

@@ -153,28 +153,33 @@ def _grid_policies(g):
     }
 
 
+@pytest.mark.parametrize("shared", [False, True], ids=["phi-separate", "phi-is-psi"])
 @pytest.mark.parametrize("kind", ["expert", "uniform"])
-def test_gridworld_lstd_mu_equals_exact(grid, kind):
+def test_gridworld_lstd_mu_equals_exact(grid, kind, shared):
     table, _ = _grid_policies(grid)[kind]
     d = exact.model_transitions(grid.p, grid.terminal, action_probs=table)
-    est = lstd_mu(d, Tabular(25), Tabular(25), gamma=0.9, ridge=EXACT_RIDGE)
+    psi = Tabular(25)
+    est = lstd_mu(d, psi if shared else Tabular(25), psi, gamma=0.9, ridge=EXACT_RIDGE)
     mu = exact.feature_expectations(grid.p, table, np.eye(25), 0.9, grid.terminal)
     nt = ~grid.terminal
     np.testing.assert_allclose(est(np.arange(25))[nt], mu[nt], rtol=0, atol=1e-8)
     assert np.abs(mu[0]).sum() > 0.1  # not a vacuous comparison
 
 
+@pytest.mark.parametrize("shared", [False, True], ids=["phi-separate", "phi-is-base"])
 @pytest.mark.parametrize("kind", ["expert", "uniform"])
-def test_gridworld_lstd_mu_q_and_lstd_q_equal_exact(grid, kind):
+def test_gridworld_lstd_mu_q_and_lstd_q_equal_exact(grid, kind, shared):
+    """``shared``: phi is the very object psi_sa.base (B then comes from the Gram matrix)."""
     table, policy = _grid_policies(grid)[kind]
     rng = np.random.default_rng(3)
     behaviour = rng.uniform(0.2, 1.0, size=(25, 4))
     behaviour /= behaviour.sum(axis=1, keepdims=True)
     d = exact.model_transitions(grid.p, grid.terminal, action_probs=behaviour)
     psi_sa = StateAction(Tabular(25), 4)
+    phi = psi_sa.base if shared else Tabular(25)
     states = np.arange(25)
     nt = ~grid.terminal
-    est = lstd_mu_q(d, policy, Tabular(25), psi_sa, gamma=0.9, ridge=EXACT_RIDGE)
+    est = lstd_mu_q(d, policy, phi, psi_sa, gamma=0.9, ridge=EXACT_RIDGE)
     mu_sa = exact.state_action_feature_expectations(grid.p, table, np.eye(25), 0.9, grid.terminal)
     np.testing.assert_allclose(est.all_actions(states)[nt], mu_sa[nt], rtol=0, atol=1e-8)
     q = lstd_q(d, policy, grid.reward, psi_sa, gamma=0.9, ridge=EXACT_RIDGE)
@@ -531,3 +536,30 @@ def test_tabular_estimators_do_not_modify_inputs(grid, grid_random_data):
     lstdmu.lspi(data, grid.reward, StateAction(Tabular(25), 4), gamma=0.9)
     _assert_unchanged(data, snap)
     np.testing.assert_array_equal(policy.table, table)
+
+
+# ------------------------------------------- 2. sampled expert data: convergence
+@pytest.fixture(scope="module")
+def expert_runs(grid):
+    """10 seeds x 10000 expert transitions; shorter data sets are prefixes (same seed)."""
+    return [lstdmu.collect(GRID_ID, grid.expert, n_transitions=10_000, seed=s) for s in range(10)]
+
+
+def test_lstd_mu_from_expert_episodes_converges_to_exact(grid, expert_runs):
+    mu_true = exact.feature_expectations(grid.p, grid.pi_star, np.eye(25), 0.9, grid.terminal)[0]
+    errors = {}
+    for n in (100, 1000, 10_000):
+        errs = [
+            np.linalg.norm(
+                lstd_mu(d[:n], Tabular(25), Tabular(25), gamma=0.9, ridge=1e-3).at_start() - mu_true
+            )
+            for d in expert_runs
+        ]
+        errors[n] = float(np.mean(errs))
+    print(f"\nLSTD-mu mean error over 10 seeds vs n: {errors}")
+    assert errors[100] > errors[1000] > errors[10_000]
+    assert errors[10_000] < 0.05
+    assert errors[100] / errors[10_000] > 5  # about 1/sqrt(n): a factor 10 expected
+    # every run starts in s0 and the expert reaches the goal: the estimate is a real one
+    assert all(np.all(d.start_observations == 0) for d in expert_runs)
+    assert all(d.terminations.sum() > 900 for d in expert_runs)
