@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test test-fast lint bench clean
+.PHONY: install run quickstart test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,7 +14,17 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+RUNS ?= 10
+JOBS ?= 2
+
+# The main job: the paper's five figures at a reduced number of runs (the full 100: RUNS=100).
 run: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/lstdmu reproduce all --runs $(RUNS) --jobs $(JOBS) --out results
+	@echo "Report: results/report.md (figures results/fig*.png, table results/results.csv)."
+	@echo "Full reproduction (100 runs per point): make run RUNS=100, or"
+	@echo "  $(BIN)/lstdmu reproduce all --runs 100 --jobs 2 --out results-100"
+
+quickstart: $(STAMP)
 	$(BIN)/python examples/gridworld_quickstart.py
 
 lint: $(STAMP)
