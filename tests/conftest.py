@@ -17,7 +17,6 @@ from lstdmu.policies import TabularPolicy
 lstdmu.register_envs()
 
 GRID_ID = "lstdmu/GridWorld-v0"
-PENDULUM_ID = "lstdmu/InvertedPendulum-v0"
 
 
 @dataclass(frozen=True)
@@ -43,30 +42,6 @@ class FiniteMDP:
     @property
     def probs(self) -> np.ndarray:
         return exact.policy_probabilities(self.policy, self.n_states, self.n_actions)
-
-
-class StochasticTablePolicy:
-    """A stochastic policy over integer states given by a table ``probs[s, a]``."""
-
-    def __init__(self, probs: np.ndarray) -> None:
-        self.table = np.asarray(probs, dtype=np.float64)
-        self.n_actions = self.table.shape[1]
-
-    def probabilities(self, observations: np.ndarray) -> np.ndarray:
-        return self.table[np.asarray(observations).reshape(-1)]
-
-    def sample(self, observations: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        p = self.probabilities(observations)
-        u = rng.random(len(p))[:, None]
-        return np.minimum((u > np.cumsum(p, axis=1)).sum(axis=1), p.shape[1] - 1).astype(np.int64)
-
-
-def as_policy(policy: np.ndarray, n_actions: int):
-    """A table (S,) or (S, A) as an lstdmu policy object."""
-    policy = np.asarray(policy)
-    if policy.ndim == 1:
-        return TabularPolicy(policy, n_actions)
-    return StochasticTablePolicy(policy)
 
 
 def _probability_rows(draw, n_rows: int, n_cols: int, low: float) -> np.ndarray:

@@ -11,9 +11,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import lstdmu
-from conftest import GRID_ID, PENDULUM_ID
 from lstdmu import DataError, Transitions, collect, concatenate
 from lstdmu.policies import TabularPolicy, UniformPolicy
+
+GRID_ID = "lstdmu/GridWorld-v0"
+PENDULUM_ID = "lstdmu/InvertedPendulum-v0"
 
 FIELDS = (
     "observations",

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 import lstdmu
-from conftest import GRID_ID
 from lstdmu import (
     DataError,
     LinearReward,
@@ -28,6 +27,8 @@ from lstdmu import (
 )
 from lstdmu.features import RBF, StateAction, Tabular, grid
 from lstdmu.policies import ConstantPolicy, GreedyPolicy, TabularPolicy, UniformPolicy, act
+
+GRID_ID = "lstdmu/GridWorld-v0"
 
 RBF10 = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), 1.0)
 
@@ -342,6 +343,10 @@ def test_feature_map_options():
         StateAction(Tabular(5), 0)
     with raises(DataError, "LinearReward: expected theta of shape (5,)", "got (3,)"):
         LinearReward(np.zeros(3), Tabular(5))
+    # a callable phi's width is known only once called
+    reward = LinearReward(np.zeros(3), lambda o: np.ones((len(o), 2)))
+    with raises(DataError, "LinearReward: expected phi with 3 features", "got 2"):
+        reward(np.zeros((4, 1)))
 
 
 # ------------------------------------------------------------ non-callables

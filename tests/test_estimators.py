@@ -8,13 +8,38 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import lstdmu
-from conftest import GRID_ID, StochasticTablePolicy, as_policy
 from lstdmu import Transitions, exact, lstd, lstd_mu, lstd_mu_q, lstd_q
 from lstdmu.features import RBF, StateAction, Tabular, grid
 from lstdmu.policies import ConstantPolicy, GreedyPolicy, TabularPolicy, UniformPolicy
 
+GRID_ID = "lstdmu/GridWorld-v0"
+
 EXACT_RIDGE = 1e-12
 PENDULUM_CENTERS = grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1])
+
+
+class StochasticTablePolicy:
+    """A stochastic policy over integer states given by a table ``probs[s, a]``."""
+
+    def __init__(self, probs: np.ndarray) -> None:
+        self.table = np.asarray(probs, dtype=np.float64)
+        self.n_actions = self.table.shape[1]
+
+    def probabilities(self, observations: np.ndarray) -> np.ndarray:
+        return self.table[np.asarray(observations).reshape(-1)]
+
+    def sample(self, observations: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        p = self.probabilities(observations)
+        u = rng.random(len(p))[:, None]
+        return np.minimum((u > np.cumsum(p, axis=1)).sum(axis=1), p.shape[1] - 1).astype(np.int64)
+
+
+def as_policy(policy: np.ndarray, n_actions: int):
+    """A table (S,) or (S, A) as an lstdmu policy object."""
+    policy = np.asarray(policy)
+    if policy.ndim == 1:
+        return TabularPolicy(policy, n_actions)
+    return StochasticTablePolicy(policy)
 
 
 # ------------------------------------------------------------------ textbook loop
@@ -386,6 +411,7 @@ def test_lstd_mu_q_rbf_equals_textbook_loop(seed, n, weighted, truncation_as_ter
 def test_tabular_estimators_equal_textbook_loop(
     seed, n, weighted, truncation_as_terminal, stochastic
 ):
+
     rng = np.random.default_rng(seed)
     n_s, n_a = 7, 3
     flag = rng.integers(0, 4, size=n)
@@ -563,3 +589,50 @@ def test_lstd_mu_from_expert_episodes_converges_to_exact(grid, expert_runs):
     # every run starts in s0 and the expert reaches the goal: the estimate is a real one
     assert all(np.all(d.start_observations == 0) for d in expert_runs)
     assert all(d.terminations.sum() > 900 for d in expert_runs)
+
+
+# ------------------------------------------------------- linearity and statistics
+@settings(max_examples=20, deadline=None)
+@given(theta=st.lists(st.floats(-1, 1), min_size=10, max_size=10), seed=st.integers(0, 1000))
+def test_lstd_of_a_linear_reward_is_lstd_mu_dotted_with_theta(theta, seed):
+    """LSTD is linear in the reward: V_theta = Xi theta (the identity the IRL loop uses)."""
+    data = random_pendulum_data(seed, 80, weighted=True)
+    rbf = RBF(PENDULUM_CENTERS, 1.0)
+    theta = np.array(theta)
+    reward = lstdmu.LinearReward(theta, rbf)
+    np.testing.assert_allclose(reward(data.observations), rbf(data.observations) @ theta)
+    mu = lstd_mu(data, rbf, rbf, gamma=0.9, ridge=0.1)
+    v = lstd(data, reward, rbf, gamma=0.9, ridge=0.1)
+    rel_close(v.weights[:, 0], mu.weights @ theta, 1e-10)
+    psi_sa = StateAction(rbf, 3)
+    mq = lstd_mu_q(data, SignStochasticPolicy(), rbf, psi_sa, gamma=0.9, ridge=0.1)
+    q = lstd_q(data, SignStochasticPolicy(), reward, psi_sa, gamma=0.9, ridge=0.1)
+    rel_close(q.weights[:, 0], mq.weights @ theta, 1e-10)
+
+
+def test_lstd_statistics_add_up_over_pieces():
+    data = random_pendulum_data(8, 300, weighted=True)
+    rbf = RBF(PENDULUM_CENTERS, 1.0)
+    psi_sa = StateAction(rbf, 3)
+    pieces = [data[:120], data[120:121], data[121:]]
+    for psi, policy in ((rbf, None), (psi_sa, SignStochasticPolicy())):
+        whole = lstdmu.estimators.lstd_statistics(data, psi, rbf, gamma=0.9, policy=policy)
+        parts = [
+            lstdmu.estimators.lstd_statistics(p, psi, rbf, gamma=0.9, policy=policy) for p in pieces
+        ]
+        total = lstdmu.estimators.LSTDStatistics.total(parts)
+        rel_close(total.a, whole.a, 1e-12)
+        rel_close(total.b, whole.b, 1e-12)
+        rel_close((parts[0] + parts[1] + parts[2]).a, whole.a, 1e-12)
+        assert total.n == whole.n == 300
+        xi, _ = whole.solve(0.1)
+        if policy is None:
+            rel_close(xi, lstd_mu(data, rbf, rbf, gamma=0.9, ridge=0.1).weights, 1e-12)
+        else:
+            est = lstd_mu_q(data, policy, rbf, psi_sa, gamma=0.9, ridge=0.1)
+            rel_close(xi, est.weights, 1e-12)
+        no_b = lstdmu.estimators.lstd_statistics(
+            data, psi, rbf, gamma=0.9, policy=policy, with_b=False
+        )
+        rel_close(no_b.a, whole.a, 1e-12)
+        assert no_b.b.shape == (whole.a.shape[0], 0)

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 import lstdmu
-from conftest import PENDULUM_ID
 from lstdmu import Transitions, exact, lspi, lstd_q
 from lstdmu.features import RBF, StateAction, Tabular, grid
 from lstdmu.policies import ConstantPolicy, GreedyPolicy
+
+PENDULUM_ID = "lstdmu/InvertedPendulum-v0"
 
 PENDULUM_CENTERS = grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1])
 

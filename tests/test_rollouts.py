@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 
 import lstdmu
-from conftest import GRID_ID, PENDULUM_ID
 from lstdmu import exact, montecarlo_mu, rollout
 from lstdmu.features import RBF, Tabular, grid
 from lstdmu.policies import UniformPolicy
+
+GRID_ID = "lstdmu/GridWorld-v0"
+PENDULUM_ID = "lstdmu/InvertedPendulum-v0"
 
 HORIZON = 20
 
@@ -190,3 +192,17 @@ def test_rollout_does_not_modify_start_observations(grid):
 
 def test_lstdmu_module_exports_rollout_tools():
     assert lstdmu.rollout is rollout and lstdmu.montecarlo_mu is montecarlo_mu
+
+
+def test_rollout_greedy_policy_sharing_phi_equals_unshared():
+    """A greedy policy on phi's own basis reuses phi's values: same actions, same outcome."""
+    sim = gym.make(PENDULUM_ID).unwrapped
+    rbf = RBF(grid_centres(), 1.0)
+    psi_sa = lstdmu.features.StateAction(rbf, 3)
+    policy = lstdmu.policies.GreedyPolicy(np.random.default_rng(0).normal(size=30), psi_sa)
+    kw = dict(n_rollouts=50, horizon=100, gamma=0.9)
+    shared = rollout(sim, policy, rng=np.random.default_rng(1), phi=rbf, **kw)
+    other = rollout(sim, policy, rng=np.random.default_rng(1), phi=RBF(grid_centres(), 1.0), **kw)
+    np.testing.assert_array_equal(shared.lengths, other.lengths)
+    np.testing.assert_array_equal(shared.feature_sums, other.feature_sums)
+    assert shared.lengths.min() < 100  # not a vacuous comparison: some episodes fail

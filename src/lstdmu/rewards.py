@@ -33,7 +33,13 @@ class LinearReward:
         self.theta = t
 
     def __call__(self, observations: np.ndarray) -> np.ndarray:
-        return matmul(self.phi.design(observations), self.theta)
+        x = self.phi.design(observations)
+        if x.size != self.theta.shape[0]:  # a callable phi learns its width on first use
+            raise DataError(
+                f"LinearReward: expected phi with {self.theta.shape[0]} features (as theta), "
+                f"got {x.size}"
+            )
+        return matmul(x, self.theta)
 
     def __repr__(self) -> str:
         return f"LinearReward(theta={np.array2string(self.theta, precision=3)}, phi={self.phi!r})"
