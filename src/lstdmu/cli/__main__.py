@@ -1,0 +1,5 @@
+"""``python -m lstdmu.cli``: the same as the ``lstdmu`` command."""
+
+from . import main
+
+main()
