@@ -24,7 +24,7 @@ memory then does not grow with the number of transitions.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -247,6 +247,25 @@ def _state_chunk(
     return LSTDStatistics(a, b, len(chunk), chunk.start_observations)
 
 
+_BLOCK_ROWS = 1 << 14  # large chunks are processed in pieces of at least this many rows
+
+
+def row_blocks(source: Source, n_features: int | None) -> Iterator[Transitions]:
+    """The chunks of ``source``, a large one cut into consecutive pieces (views, no copy).
+
+    Statistics are sums, so the pieces give the same system; but the features and
+    products of a piece of ``max(2**14, 8 q^2)`` rows stay in the CPU cache, which
+    makes a large in-memory batch about twice as fast as in one piece (for ``q``
+    features; the ``8 q^2`` keeps the per-piece ``q x q`` work small).
+    """
+    rows = None if not n_features else max(_BLOCK_ROWS, 8 * int(n_features) ** 2)
+    for chunk in iter_chunks(source):
+        if rows is None or len(chunk) <= 2 * rows:
+            yield chunk
+        else:
+            yield from chunk.iter_chunks(rows)
+
+
 def _state_system(
     source: Source,
     psi: FeatureMap,
@@ -256,7 +275,7 @@ def _state_system(
 ) -> LSTDStatistics:
     return LSTDStatistics.total(
         _state_chunk(chunk, psi, targets, gamma, truncation_as_terminal)
-        for chunk in iter_chunks(source)
+        for chunk in row_blocks(source, getattr(psi, "n_features", None))
     )
 
 
@@ -388,10 +407,18 @@ def prepare(
     """Compute once what every LSTD-Q system on ``data`` with ``psi_sa`` shares."""
     psi_sa = _check_sa(psi_sa)
     return PreparedData(
-        [prepare_q_chunk(c, psi_sa, truncation_as_terminal) for c in iter_chunks(data)],
+        [
+            prepare_q_chunk(c, psi_sa, truncation_as_terminal)
+            for c in row_blocks(data, _sa_features(psi_sa))
+        ],
         psi_sa,
         bool(truncation_as_terminal),
     )
+
+
+def _sa_features(psi_sa: StateAction) -> int | None:
+    k = getattr(psi_sa.base, "n_features", None)  # None: a callable not evaluated yet
+    return None if k is None else k * psi_sa.n_actions
 
 
 def _check_sa(psi_sa: Any) -> StateAction:
@@ -415,7 +442,7 @@ def q_chunks(source: Source | PreparedData, psi_sa: StateAction, truncation_as_t
             )
         yield from source.chunks
         return
-    for chunk in iter_chunks(source):
+    for chunk in row_blocks(source, _sa_features(psi_sa)):
         yield prepare_q_chunk(chunk, psi_sa, truncation_as_terminal)
 
 
@@ -507,7 +534,7 @@ def lstd_statistics(
     psi = as_feature_map(psi)
     return LSTDStatistics.total(
         _state_chunk(chunk, psi, targets, gamma, truncation_as_terminal, with_b)
-        for chunk in iter_chunks(data)
+        for chunk in row_blocks(data, getattr(psi, "n_features", None))
     )
 
 
