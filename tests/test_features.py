@@ -174,6 +174,8 @@ def test_cross_and_matmul_equal_dense(seed, n, kx, ky, weighted):
         cross(x.take(rows), y.take(rows), w[rows]),
         dx[rows].T @ (w[rows, None] * dy[rows]), rtol=1e-12, atol=1e-12,
     )  # fmt: skip
+    # unit weights given as None (no array of ones)
+    np.testing.assert_allclose(cross(x, y, None), dx.T @ dy, rtol=1e-12, atol=1e-12)
     m = rng.normal(size=(x.size, 2))
     np.testing.assert_allclose(matmul(x, m), dx @ m, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(matmul(x, m[:, 0]), dx @ m[:, 0], rtol=1e-12, atol=1e-12)
@@ -197,6 +199,8 @@ def test_cross_on_many_rows_equals_dense():
         np.testing.assert_allclose(
             cross(x, y, w), want, rtol=1e-10, atol=1e-8, err_msg=f"{kx} {ky}"
         )
+        unit = to_dense(x).T @ to_dense(y)
+        np.testing.assert_allclose(cross(x, y), unit, rtol=1e-10, atol=1e-8, err_msg=f"{kx} {ky}")
 
 
 @pytest.mark.skipif(
