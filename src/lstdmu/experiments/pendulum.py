@@ -62,8 +62,15 @@ def pendulum_expert(
     raise DataError("pendulum expert: no LSPI policy balanced 3000 steps in 20 attempts")
 
 
-def run_data(cfg: PendulumExperiment, env, expert, base_seed: int, run: int):
-    """D_E and the random walks of run ``run`` (independent of variant and N)."""
+@lru_cache(maxsize=512)
+def run_data(cfg: PendulumExperiment, base_seed: int, run: int):
+    """D_E, the random walks and the start-state sample of run ``run``.
+
+    Independent of the variant and of N, so computed once per process and run.
+    """
+    env, expert, _ = pendulum_expert(
+        cfg.noise, cfg.expert_gamma, cfg.expert_episodes, cfg.expert_ridge, base_seed, cfg.max_steps
+    )
     rng = np.random.default_rng(derive_seed(base_seed, "pendulum-data", run))
     d_e = simulate(env, expert, n_episodes=1, horizon=cfg.expert_steps, rng=rng)
     n_max = max(cfg.suboptimal_samples)
@@ -94,7 +101,7 @@ def run_pendulum_variant(
         cfg.noise, cfg.expert_gamma, cfg.expert_episodes, cfg.expert_ridge, base_seed, cfg.max_steps
     )
     phi, sa = pendulum_features()
-    d_e, walks, starts = run_data(cfg, env, expert, base_seed, run)
+    d_e, walks, starts = run_data(cfg, base_seed, run)
     sub = walks[:n_sub]
     rng = np.random.default_rng(seed)
     if variant == "lstd":

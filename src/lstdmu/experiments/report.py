@@ -18,6 +18,11 @@ LABELS = {
 }
 COLORS = {"lstd": "tab:blue", "mc": "tab:orange", "lstd_expert_only": "tab:green"}
 SUCCESS = 3000.0  # balancing steps of a success (the evaluation cap)
+PICKS = {
+    "balancing_steps": "lowest true error",
+    "balancing_steps_by_estimate": "lowest estimated error",
+    "balancing_steps_first": "first policy",
+}
 
 
 class Summary:
@@ -162,7 +167,7 @@ def plot_fig23(s: Summary, out: Path, figure: str) -> list[Path]:
                     share,
                     style,
                     color=COLORS[v],
-                    label=f"{LABELS[v]}: {metric.replace('balancing_steps', 'pick') or ''}",
+                    label=f"{LABELS[v]}: {PICKS[metric]}",
                 )
         ax2.set_xlabel("sub-optimal transitions given to LSPI")
         ax2.set_ylabel("share of runs balancing 3000 steps")
