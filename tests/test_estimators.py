@@ -636,3 +636,66 @@ def test_lstd_statistics_add_up_over_pieces():
         )
         rel_close(no_b.a, whole.a, 1e-12)
         assert no_b.b.shape == (whole.a.shape[0], 0)
+
+
+# ---------------------------------------------------- large batches = dense algebra
+def _dense_reference(data, x, xn, phi_s, phi_next, gamma, ridge, tat=False):
+    """``A``, ``B`` by dense matrix algebra over all rows at once (SPEC 2)."""
+    w = data.sample_weights
+    absorbing = data.terminations | (data.truncations if tat else False)
+    xn = np.where(absorbing[:, None], 0.0, xn)
+    target = phi_s + gamma * data.terminations[:, None] * phi_next
+    a = (x * w[:, None]).T @ (x - gamma * xn) + ridge * np.eye(x.shape[1])
+    b = (x * w[:, None]).T @ target
+    return np.linalg.solve(a, b)
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+def test_large_batch_equals_dense_algebra(weighted):
+    """Past the size at which in-memory batches are cut into row blocks (2 x 2**14 rows)."""
+    n = 40_000
+    data = random_pendulum_data(9, n, weighted)
+    rbf = RBF(PENDULUM_CENTERS, 1.0)
+    psi_sa = StateAction(rbf, 3)
+    f, fn = rbf(data.observations), rbf(data.next_observations)
+    for tat in (False, True):
+        kw = dict(gamma=0.9, ridge=1e-3, truncation_as_terminal=tat)
+        ref = _dense_reference(data, f, fn, f, fn, 0.9, 1e-3, tat)
+        est = lstd_mu(data, rbf, rbf, **kw)
+        rel_close(est.weights, ref, 1e-9)
+        policy = SignStochasticPolicy()
+        x = psi_sa(data.observations, data.actions)
+        p = policy.probabilities(data.next_observations)
+        xn = sum(p[:, [b]] * psi_sa(data.next_observations, np.full(n, b)) for b in range(3))
+        ref_q = _dense_reference(data, x, xn, f, fn, 0.9, 1e-3, tat)
+        rel_close(lstd_mu_q(data, policy, rbf, psi_sa, **kw).weights, ref_q, 1e-9)
+    # the default start sample is every episode start, across the blocks
+    np.testing.assert_array_equal(est.start_observations, data.start_observations)
+    assert est.n_transitions == n
+
+
+def test_large_tabular_batch_equals_dense_algebra(grid):
+    n = 40_000
+    rng = np.random.default_rng(0)
+    s = rng.integers(0, 24, size=n)
+    a = rng.integers(0, 4, size=n)
+    s2, _, term = grid.env.step_batch(s, a, rng)
+    data = Transitions(
+        observations=s,
+        actions=a,
+        next_observations=s2,
+        terminations=term,
+        truncations=rng.random(n) < 0.05,
+        weights=rng.uniform(0, 1, size=n),
+    )
+    eye = np.eye(25)
+    ref = _dense_reference(data, eye[s], eye[s2], eye[s], eye[s2], 0.9, 1e-6)
+    rel_close(lstd_mu(data, Tabular(25), Tabular(25), gamma=0.9, ridge=1e-6).weights, ref, 1e-9)
+    psi_sa = StateAction(Tabular(25), 4)
+    sa_eye = np.eye(100)
+    x = sa_eye[a * 25 + s]
+    xn = sa_eye[grid.pi_star[s2] * 25 + s2]
+    ref_q = _dense_reference(data, x, xn, grid.rewards[s][:, None], grid.rewards[s2][:, None],
+                             0.9, 1e-6)  # fmt: skip
+    q = lstd_q(data, grid.expert, grid.reward, psi_sa, gamma=0.9, ridge=1e-6)
+    rel_close(q.weights, ref_q, 1e-9)

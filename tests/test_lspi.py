@@ -141,10 +141,10 @@ def textbook_lspi(data, reward_fn, gamma, ridge, eps, max_iter, tat=False):
     return w, history
 
 
-@pytest.mark.parametrize("tat", [False, True])
-def test_lspi_equals_textbook_policy_iteration(tat):
+@pytest.mark.parametrize(("tat", "n"), [(False, 800), (True, 800), (False, 40_000)])
+def test_lspi_equals_textbook_policy_iteration(tat, n):
+    """n = 40000: past the size at which batches are processed in row blocks."""
     rng = np.random.default_rng(0)
-    n = 800
     obs = rng.uniform([-1.5, -2], [1.5, 2], size=(n, 2))
     flag = rng.integers(0, 6, size=n)
     d = Transitions(
