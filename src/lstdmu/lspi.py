@@ -21,11 +21,9 @@ from .estimators import (
     Source,
     _check_sa,
     _reward_targets,
-    _target_parts,
     check_params,
+    lstd_statistics,
     prepare,
-    q_chunk_bootstrap,
-    q_chunks,
     solve_system,
 )
 from .features import StateAction
@@ -122,15 +120,19 @@ def lspi(
     b_total: np.ndarray | None = None
     converged = False
     for _ in range(int(max_iter)):
-        a = np.eye(q) * ridge
-        b = np.zeros((q, 1))
-        for qc in q_chunks(source, psi_sa, truncation_as_terminal):
-            a += qc.gram - gamma * q_chunk_bootstrap(qc, psi_sa, policy)
-            if b_total is None:
-                b += _target_parts(qc.chunk, qc.x, targets, qc.w, gamma)
+        # one LSTD-Q system: A for the current policy; B (policy-free) on the first pass only
+        stats = lstd_statistics(
+            source,
+            psi_sa,
+            targets,
+            gamma=gamma,
+            policy=policy,
+            truncation_as_terminal=truncation_as_terminal,
+            with_b=b_total is None,
+        )
         if b_total is None:
-            b_total = b
-        w_new, cond = solve_system(a, b_total)
+            b_total = stats.b
+        w_new, cond = solve_system(stats.system(ridge)[0], b_total)
         w_new = w_new[:, 0]
         delta = float(np.linalg.norm(w_new - w))
         history.append(delta)
