@@ -249,3 +249,25 @@ def test_pendulum_lspi_balances_like_lagoudakis_parr(pendulum):
         f"LSPI iterations {iterations}, {elapsed:.1f} s"
     )
     assert np.mean(means) >= 2500
+
+
+def test_lspi_stops_at_the_first_change_below_eps():
+    """``||w_{k+1} - w_k|| < eps`` stops; ``>= eps`` goes on (SPEC 2), checked for several eps."""
+    rng = np.random.default_rng(3)
+    sim = gym.make(PENDULUM_ID).unwrapped
+    data = random_pendulum_episodes(sim, 200, rng)
+    psi_sa = StateAction(RBF(PENDULUM_CENTERS, 1.0), 3)
+    kw = dict(gamma=0.95, ridge=1e-3, max_iter=12)
+    full = lspi(data, None, psi_sa, eps=0.0, **kw)
+    hist = np.array(full.history)
+    assert len(hist) == 12 and not full.converged
+    for k in range(1, 6):
+        eps = float(hist[k]) * (1 + 1e-9)  # just above the k-th change
+        stop = int(np.flatnonzero(hist < eps)[0]) + 1
+        res = lspi(data, None, psi_sa, eps=eps, **kw)
+        assert res.converged and res.n_iterations == stop
+        np.testing.assert_allclose(res.history, hist[:stop], rtol=1e-10)
+        # eps equal to that change: not below it, so LSPI goes on to the next smaller one
+        at = lspi(data, None, psi_sa, eps=float(hist[stop - 1]), **kw)
+        later = np.flatnonzero(hist < hist[stop - 1])
+        assert at.n_iterations == (int(later[0]) + 1 if later.size else 12) > stop
