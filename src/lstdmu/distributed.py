@@ -1,0 +1,431 @@
+"""LSTD statistics sharded over a Dask cluster (extra ``lstd-mu[dask]``).
+
+The matrices of every LSTD system are sums over transitions, so a dataset split
+into partitions gives, partition by partition, pieces ``A_i`` and ``B_i`` (computed
+by :func:`lstdmu.estimators.lstd_statistics`, the implementation behind every
+serial estimator too) that add up to ``A`` and ``B``. Here each partition's
+pieces are computed by a task on the worker that holds the partition (Dask places
+a task where its input future lives), only the small ``q x q`` and ``q x p``
+matrices travel, and the client adds them in partition order and solves. The
+result equals the single-process one on the partitions joined in order (to
+rounding: about 1e-15 relative in ``A`` and ``B``), start states included.
+
+Partitions may be
+
+- ``distributed.Future`` objects (data already on the workers, e.g. from
+  ``client.submit(load, ...)`` or ``client.scatter``), each giving ``Transitions``
+  or an iterable of them;
+- ``dask.delayed`` objects producing them (computed once, kept on the workers);
+- file paths (``.npz`` / Parquet), read on the workers in chunks with
+  :func:`lstdmu.io.read_chunks` (the files must be visible to every worker);
+- in-memory ``Transitions``, scattered to the workers first.
+
+:func:`lspi_distributed` runs LSPI with, at every iteration, one task per
+partition computing that partition's ``A`` for the current greedy policy; with
+``persist=True`` (default) each partition's policy-independent part (features,
+Gram matrix) is computed once and kept in the worker's memory, as
+:func:`lstdmu.prepare` does in one process; with ``persist=False`` partitions (file
+paths) are streamed again at each iteration, so worker memory stays at one chunk.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from .data import Transitions
+from .errors import DataError
+from .estimators import (
+    FeatureExpectation,
+    LSTDStatistics,
+    PreparedData,
+    QEstimate,
+    Reward,
+    StateActionFeatureExpectation,
+    ValueEstimate,
+    _check_sa,
+    _reward_targets,
+    _targets,
+    check_params,
+    lstd_statistics,
+    prepare,
+    solve_system,
+)
+from .features import FeatureMap, StateAction, as_feature_map
+from .lspi import LSPIResult
+from .policies import GreedyPolicy
+
+__all__ = [
+    "DEFAULT_CHUNK_SIZE",
+    "lspi_distributed",
+    "lstd_distributed",
+    "lstd_mu_distributed",
+    "lstd_mu_q_distributed",
+    "lstd_q_distributed",
+    "statistics_distributed",
+]
+
+DEFAULT_CHUNK_SIZE = 1 << 16  # transitions per chunk when a worker reads a file
+
+Partition = Any  # Future | Delayed | str | os.PathLike | Transitions
+
+
+# ----------------------------------------------------------- on the workers
+def _load(part: Any, chunk_size: int) -> Any:
+    """A partition as a data source: a file path is read in chunks, anything else is data."""
+    if isinstance(part, str | os.PathLike):
+        from .io import read_chunks
+
+        return read_chunks(part, chunk_size)
+    return part
+
+
+def _partition_statistics(
+    part: Any,
+    psi: Any,
+    targets: FeatureMap | None,
+    gamma: float,
+    policy: Any,
+    truncation_as_terminal: bool,
+    chunk_size: int,
+    with_b: bool,
+) -> LSTDStatistics:
+    return lstd_statistics(
+        _load(part, chunk_size),
+        psi,
+        targets,
+        gamma=gamma,
+        policy=policy,
+        truncation_as_terminal=truncation_as_terminal,
+        with_b=with_b,
+    )
+
+
+def _prepare_partition(
+    part: Any, psi_sa: StateAction, truncation_as_terminal: bool, chunk_size: int
+) -> PreparedData:
+    return prepare(_load(part, chunk_size), psi_sa, truncation_as_terminal=truncation_as_terminal)
+
+
+def _lspi_partition(
+    part: Any,
+    weights: np.ndarray | None,
+    policy: Any,
+    psi_sa: StateAction,
+    targets: FeatureMap | None,
+    gamma: float,
+    truncation_as_terminal: bool,
+    chunk_size: int,
+    with_b: bool,
+) -> LSTDStatistics:
+    """One partition's share of an LSPI iteration: the greedy policy in ``weights`` (or
+    ``policy``) is rebuilt on the worker's own copy of the basis, the one the prepared
+    partition was made with, so the prepared features are reused."""
+    if isinstance(part, PreparedData):
+        psi_sa = part.psi_sa
+    else:
+        part = _load(part, chunk_size)
+    pol = GreedyPolicy(weights, psi_sa) if policy is None else policy
+    return lstd_statistics(
+        part,
+        psi_sa,
+        targets,
+        gamma=gamma,
+        policy=pol,
+        truncation_as_terminal=truncation_as_terminal,
+        with_b=with_b,
+    )
+
+
+# --------------------------------------------------------------- on the client
+def _futures(client: Any, partitions: Sequence[Partition]) -> list[Any]:
+    """Futures (or file paths) for the partitions, in order; data is never pulled to the client."""
+    from dask import is_dask_collection
+    from distributed import Future
+
+    if isinstance(partitions, Transitions | str | os.PathLike) or not isinstance(
+        partitions, Sequence
+    ):
+        raise DataError(
+            "partitions: expected a list of futures, delayed objects, file paths or Transitions, "
+            f"got {type(partitions).__name__}"
+        )
+    if len(partitions) == 0:
+        raise DataError("partitions: expected at least one partition, got none")
+    out: list[Any] = [None] * len(partitions)
+    to_scatter: list[int] = []
+    for i, part in enumerate(partitions):
+        if isinstance(part, Future):
+            out[i] = part
+        elif is_dask_collection(part):
+            out[i] = client.compute(part)
+        elif isinstance(part, str | os.PathLike):
+            out[i] = os.fspath(part)
+        elif isinstance(part, Transitions):
+            to_scatter.append(i)
+        else:
+            raise DataError(
+                f"partitions[{i}]: expected a distributed.Future, a dask.delayed object, a file "
+                f"path or Transitions, got {type(part).__name__}"
+            )
+    if to_scatter:
+        scattered = client.scatter([partitions[i] for i in to_scatter])
+        for i, fut in zip(to_scatter, scattered, strict=True):
+            out[i] = fut
+    return out
+
+
+def _sum(client: Any, futures: list[Any]) -> LSTDStatistics:
+    """Gather the partitions' statistics (small matrices) and add them in partition order."""
+    return LSTDStatistics.total(client.gather(futures))
+
+
+def statistics_distributed(
+    client: Any,
+    partitions: Sequence[Partition],
+    psi: FeatureMap | StateAction | Callable[[np.ndarray], np.ndarray],
+    phi: FeatureMap | Callable[[np.ndarray], np.ndarray] | None,
+    *,
+    gamma: float,
+    policy: Any = None,
+    truncation_as_terminal: bool = False,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    with_b: bool = True,
+) -> LSTDStatistics:
+    """:func:`lstdmu.estimators.lstd_statistics` over partitions, one task per partition.
+
+    Parameters
+    ----------
+    client : distributed.Client
+    partitions : list of futures, delayed objects, file paths or Transitions
+    psi, phi, gamma, policy, truncation_as_terminal, with_b
+        As in :func:`lstdmu.estimators.lstd_statistics`.
+    chunk_size : int
+        Transitions per chunk when a worker reads a file.
+    """
+    gamma, _ = check_params(gamma, 0.0)
+    targets = None if phi is None else as_feature_map(phi)
+    parts = _futures(client, partitions)
+    futures = client.map(
+        _partition_statistics,
+        parts,
+        psi=psi,
+        targets=targets,
+        gamma=gamma,
+        policy=policy,
+        truncation_as_terminal=bool(truncation_as_terminal),
+        chunk_size=int(chunk_size),
+        with_b=with_b,
+        pure=False,
+    )
+    return _sum(client, futures)
+
+
+def lstd_mu_distributed(
+    client: Any,
+    partitions: Sequence[Partition],
+    phi: FeatureMap | Callable[[np.ndarray], np.ndarray],
+    psi: FeatureMap | Callable[[np.ndarray], np.ndarray],
+    *,
+    gamma: float,
+    ridge: float = 0.1,
+    truncation_as_terminal: bool = False,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+) -> FeatureExpectation:
+    """:func:`lstdmu.lstd_mu` over partitions held by (or read on) the workers."""
+    gamma, ridge = check_params(gamma, ridge)
+    psi = as_feature_map(psi)
+    stats = statistics_distributed(
+        client,
+        partitions,
+        psi,
+        _targets(phi),
+        gamma=gamma,
+        truncation_as_terminal=truncation_as_terminal,
+        chunk_size=chunk_size,
+    )
+    xi, cond = stats.solve(ridge)
+    return FeatureExpectation(xi, psi, gamma, cond, stats.n, stats.start_observations)
+
+
+def lstd_distributed(
+    client: Any,
+    partitions: Sequence[Partition],
+    reward: Reward,
+    psi: FeatureMap | Callable[[np.ndarray], np.ndarray],
+    *,
+    gamma: float,
+    ridge: float = 0.1,
+    truncation_as_terminal: bool = False,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+) -> ValueEstimate:
+    """:func:`lstdmu.lstd` over partitions held by (or read on) the workers."""
+    gamma, ridge = check_params(gamma, ridge)
+    psi = as_feature_map(psi)
+    stats = statistics_distributed(
+        client,
+        partitions,
+        psi,
+        _reward_targets(reward),
+        gamma=gamma,
+        truncation_as_terminal=truncation_as_terminal,
+        chunk_size=chunk_size,
+    )
+    xi, cond = stats.solve(ridge)
+    return ValueEstimate(xi, psi, gamma, cond, stats.n, stats.start_observations)
+
+
+def lstd_mu_q_distributed(
+    client: Any,
+    partitions: Sequence[Partition],
+    policy: Any,
+    phi: FeatureMap | Callable[[np.ndarray], np.ndarray],
+    psi_sa: StateAction,
+    *,
+    gamma: float,
+    ridge: float = 0.1,
+    truncation_as_terminal: bool = False,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+) -> StateActionFeatureExpectation:
+    """:func:`lstdmu.lstd_mu_q` over partitions held by (or read on) the workers."""
+    gamma, ridge = check_params(gamma, ridge)
+    psi_sa = _check_sa(psi_sa)
+    stats = statistics_distributed(
+        client,
+        partitions,
+        psi_sa,
+        _targets(phi),
+        gamma=gamma,
+        policy=policy,
+        truncation_as_terminal=truncation_as_terminal,
+        chunk_size=chunk_size,
+    )
+    xi, cond = stats.solve(ridge)
+    return StateActionFeatureExpectation(
+        xi, psi_sa, policy, gamma, cond, stats.n, stats.start_observations
+    )
+
+
+def lstd_q_distributed(
+    client: Any,
+    partitions: Sequence[Partition],
+    policy: Any,
+    reward: Reward,
+    psi_sa: StateAction,
+    *,
+    gamma: float,
+    ridge: float = 0.1,
+    truncation_as_terminal: bool = False,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+) -> QEstimate:
+    """:func:`lstdmu.lstd_q` over partitions held by (or read on) the workers."""
+    gamma, ridge = check_params(gamma, ridge)
+    psi_sa = _check_sa(psi_sa)
+    stats = statistics_distributed(
+        client,
+        partitions,
+        psi_sa,
+        _reward_targets(reward),
+        gamma=gamma,
+        policy=policy,
+        truncation_as_terminal=truncation_as_terminal,
+        chunk_size=chunk_size,
+    )
+    xi, cond = stats.solve(ridge)
+    return QEstimate(xi, psi_sa, policy, gamma, cond, stats.n, stats.start_observations)
+
+
+def lspi_distributed(
+    client: Any,
+    partitions: Sequence[Partition],
+    reward: Reward,
+    psi_sa: StateAction,
+    *,
+    gamma: float,
+    ridge: float = 0.1,
+    eps: float = 0.1,
+    max_iter: int = 20,
+    initial_policy: Any = None,
+    truncation_as_terminal: bool = False,
+    persist: bool = True,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+) -> LSPIResult:
+    """:func:`lstdmu.lspi` with every iteration's statistics mapped over the partitions.
+
+    Per iteration, each worker computes its partitions' ``A`` for the current greedy
+    policy (only its weights travel), the client adds them and solves; ``B`` is
+    computed once, in the first iteration. Same stopping rule and result as
+    :func:`lstdmu.lspi` on the partitions joined in order.
+
+    Parameters
+    ----------
+    persist : bool
+        Keep each partition's prepared features and Gram matrix in the workers' memory
+        across iterations (fast; memory of :func:`lstdmu.prepare` on each worker). False:
+        read and prepare every partition again at each iteration (file paths: memory of
+        one chunk).
+    Other parameters
+        As in :func:`lstdmu.lspi` and :func:`statistics_distributed`.
+    """
+    gamma, ridge = check_params(gamma, ridge)
+    psi_sa = _check_sa(psi_sa)
+    if not (np.isfinite(eps) and eps >= 0):
+        raise DataError(f"lspi: expected eps >= 0, got {eps}")
+    if int(max_iter) < 1:
+        raise DataError(f"lspi: expected max_iter >= 1, got {max_iter}")
+    targets = _reward_targets(reward)
+    tat = bool(truncation_as_terminal)
+    parts = _futures(client, partitions)
+    prepared = None
+    if persist:
+        prepared = client.map(
+            _prepare_partition,
+            parts,
+            psi_sa=psi_sa,
+            truncation_as_terminal=tat,
+            chunk_size=int(chunk_size),
+            pure=False,
+        )
+    sources = parts if prepared is None else prepared
+    q = psi_sa.n_features
+    w = np.zeros(q)
+    policy = initial_policy
+    history: list[float] = []
+    conds: list[float] = []
+    b_total: np.ndarray | None = None
+    converged = False
+    try:
+        for _ in range(int(max_iter)):
+            futures = client.map(
+                _lspi_partition,
+                sources,
+                weights=w,
+                policy=policy,
+                psi_sa=psi_sa,
+                targets=targets,
+                gamma=gamma,
+                truncation_as_terminal=tat,
+                chunk_size=int(chunk_size),
+                with_b=b_total is None,
+                pure=False,
+            )
+            stats = _sum(client, futures)
+            if b_total is None:
+                b_total = stats.b
+            w_new, cond = solve_system(stats.system(ridge)[0], b_total)
+            w_new = w_new[:, 0]
+            delta = float(np.linalg.norm(w_new - w))
+            history.append(delta)
+            conds.append(cond)
+            w = w_new
+            policy = None  # from now on: greedy in w, rebuilt on the workers
+            if delta < eps:
+                converged = True
+                break
+    finally:
+        if prepared is not None:
+            client.cancel(prepared)
+    return LSPIResult(GreedyPolicy(w, psi_sa), w, history, converged, conds)
