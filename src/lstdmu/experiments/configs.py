@@ -84,7 +84,8 @@ class PendulumExperiment(_Config):
     runs : independent runs per point (Fig. 2 shows run 0)
     gamma : discount of the apprenticeship loop (0.9, the authors' code)
     expert_gamma, expert_episodes, expert_ridge : the expert: LSPI on this many random
-        episodes with the true reward (Lagoudakis & Parr's 0.95); it must balance 3000 steps
+        episodes with the true reward (Lagoudakis & Parr's 0.95); it must balance 3000 steps.
+        The ridge is tiny: at gamma 0.95 a ridge of 0.1 makes LSPI oscillate (most seeds fail)
     ridge : ridge of every LSTD system of the loop
     irl_eps, irl_max_iter : projection threshold and cap (2 iterations, authors' code)
     lspi_eps, lspi_max_iter : LSPI threshold and cap
@@ -103,7 +104,7 @@ class PendulumExperiment(_Config):
     gamma: float = 0.9
     expert_gamma: float = 0.95
     expert_episodes: int = 1000
-    expert_ridge: float = 0.1
+    expert_ridge: float = 1e-6
     ridge: float = 0.1
     irl_eps: float = 0.01
     irl_max_iter: int = 2
