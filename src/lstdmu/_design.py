@@ -277,25 +277,26 @@ def _blocked_grouped(
         if gy:
             key += y.actions[lo:hi]
         order = np.argsort(key.astype(dtype), kind="stable")
-        bounds = np.cumsum(np.bincount(key, minlength=n_groups)).tolist()
+        counts = np.bincount(key, minlength=n_groups)
+        ends = np.cumsum(counts)
+        present = np.flatnonzero(counts)
         iy = order + lo
         ix = iy if rows is None else np.take(rows[lo:hi], order)
         xs = _gather(xb, ix)
         ys = xs if same else _gather(yb, iy)
         ws = None if w is None else np.take(w, ix)
-        start = 0
-        for g, stop in enumerate(bounds):
-            if stop > start:
-                a, b = divmod(g, na_y)
-                sl = slice(start, stop)
-                part = xs.take(sl)
-                _accumulate(
-                    out[a * kx : (a + 1) * kx, b * ky : (b + 1) * ky],
-                    part,
-                    part if same else ys.take(sl),
-                    None if ws is None else ws[sl],
-                )
-            start = stop
+        for g, stop, size in zip(
+            present.tolist(), ends[present].tolist(), counts[present].tolist(), strict=True
+        ):
+            a, b = divmod(g, na_y)
+            sl = slice(stop - size, stop)
+            part = xs.take(sl)
+            _accumulate(
+                out[a * kx : (a + 1) * kx, b * ky : (b + 1) * ky],
+                part,
+                part if same else ys.take(sl),
+                None if ws is None else ws[sl],
+            )
 
 
 def matmul(x: Design, m: np.ndarray) -> np.ndarray:
