@@ -315,11 +315,19 @@ class QChunk:
     chunk: Transitions
     next_base: Any = None  # base features of next_obs, filled on first greedy use
     base: Any = None  # base features of the observations (reused when phi is the base)
+    starts: np.ndarray | None = None  # the chunk's start observations, computed once
+    x_alive: Any = None  # (x, w) on the alive rows, for one-hot x (cheap to keep)
 
     @property
     def alive_rows(self) -> np.ndarray | None:
         """``alive``, or None when every transition bootstraps (no subset to gather)."""
         return None if self.alive.size == len(self.chunk) else self.alive
+
+    @property
+    def start_observations(self) -> np.ndarray:
+        if self.starts is None:
+            self.starts = self.chunk.start_observations
+        return self.starts
 
 
 def prepare_q_chunk(
@@ -381,7 +389,13 @@ def q_chunk_bootstrap(qc: QChunk, psi_sa: StateAction, policy: Any) -> np.ndarra
         xn = Blocks(qc.next_base, psi_sa.n_actions, actions=actions)
     else:
         xn = next_design(psi_sa, policy, qc.next_obs)
-    return cross(qc.x, xn, qc.w, rows=qc.alive_rows)
+    rows = qc.alive_rows
+    if rows is not None and isinstance(qc.x, OneHot):  # keep the alive rows' pair index
+        if qc.x_alive is None:
+            qc.x_alive = (qc.x.take(rows), None if qc.w is None else qc.w[rows])
+        x_alive, w_alive = qc.x_alive
+        return cross(x_alive, xn, w_alive)
+    return cross(qc.x, xn, qc.w, rows=rows)
 
 
 @dataclass(frozen=True, eq=False)
@@ -469,7 +483,7 @@ def q_chunk_statistics(
         b = _target_parts(qc.chunk, qc.x, targets, qc.w, gamma, own=own)
     else:
         b = np.zeros((a.shape[0], 0))
-    return LSTDStatistics(a, b, len(qc.chunk), qc.chunk.start_observations)
+    return LSTDStatistics(a, b, len(qc.chunk), qc.start_observations)
 
 
 def _q_system(
