@@ -125,3 +125,48 @@ def test_refusals():
         collect_vector(cartpoles(2), lambda o: np.full(len(o), 5), n_episodes=1, seed=0)
     with pytest.raises(DataError, match="expected a gymnasium VectorEnv"):
         collect_vector(gym.make("CartPole-v1"), n_episodes=1, seed=0)
+
+
+def lean(obs):
+    return (obs[:, 2] > 0).astype(np.int64)  # falls after a varying number of steps
+
+
+def test_n_episodes_keeps_the_first_episodes_started_not_the_first_finished():
+    seed, k, n = 2, 3, 7  # a seed where the first started and first finished differ
+    # DISABLED: no reset steps, so an episode starts at the step its predecessor ended.
+    t = lstdmu.collect(cartpoles(k, AutoresetMode.DISABLED), lean, n_episodes=n, seed=seed)
+    assert t.n_episodes == n
+    # Each sub-environment's own episode sequence, replayed alone (lean is deterministic).
+    s0 = int(np.random.default_rng(seed).integers(2**31))
+    sequences = []
+    for i in range(k):
+        env = gym.make("CartPole-v1")
+        obs, _ = env.reset(seed=s0 + i)
+        episodes = []
+        for _ in range(n):
+            steps = []
+            while True:
+                steps.append(obs)
+                obs, _, term, trunc, _ = env.step(int(lean(obs[None])[0]))
+                if term or trunc:
+                    break
+            episodes.append(np.array(steps))
+            obs, _ = env.reset()
+        sequences.append(episodes)
+    starts = np.append(np.flatnonzero(t.episode_starts), len(t))
+    recorded = [t.observations[a:b] for a, b in zip(starts[:-1], starts[1:], strict=True)]
+    used = [0] * k
+    for ep in recorded:  # episodes of one sub-environment come in its own order
+        matches = [i for i in range(k) if np.array_equal(ep, sequences[i][used[i]])]
+        assert matches, "an episode that its sub-environment did not produce next"
+        used[matches[0]] += 1
+    # They are the n episodes that started first (start step, then sub-environment index).
+    begin = [(sum(len(e) for e in sequences[i][:j]), i) for i in range(k) for j in range(n)]
+    finish = [(sum(len(e) for e in sequences[i][: j + 1]), i) for i in range(k) for j in range(n)]
+
+    def counts(pairs):
+        return [sum(1 for _, i in sorted(pairs)[:n] if i == env) for env in range(k)]
+
+    assert counts(begin) != counts(finish)  # so the check below can fail
+    assert used == counts(begin)
+    assert len(set(np.diff(starts).tolist())) > 1  # episodes of different lengths: a real check

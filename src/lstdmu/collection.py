@@ -61,10 +61,12 @@ def collect_vector(
         integer actions (it is called on the sub-environments that act at this
         step only), an object with ``sample(obs, rng)``, or ``"random"``.
     n_transitions, n_episodes : int
-        Exactly one. With ``n_episodes``, the first episodes to finish are kept
-        and the ones still running are dropped. With ``n_transitions``, the
-        finished episodes then the running ones, cut to exactly that many (a cut
-        episode ends neither terminated nor truncated).
+        Exactly one. With ``n_episodes``, the first ``n_episodes`` episodes to
+        start are each recorded to their end (sub-environments with nothing left
+        to do idle, their steps discarded), so long episodes are not
+        under-represented. With ``n_transitions``, the finished episodes then the
+        running ones, cut to exactly that many (a cut episode ends neither
+        terminated nor truncated).
     seed : int or numpy.random.Generator
         Seeds the reset (sub-environment ``i`` gets ``seed_0 + i``) and the actions.
 
@@ -103,6 +105,13 @@ def collect_vector(
     running: list[list[tuple]] = [[] for _ in range(k)]
     finished: list[list[tuple]] = []
     skip = np.zeros(k, dtype=bool)  # NEXT_STEP: this sub-environment's next step is a reset
+    # With n_episodes, the first n_episodes episodes *started* are each run to their end:
+    # keeping the first ones to *finish* would favour short episodes.
+    active = np.ones(k, dtype=bool)
+    started = k
+    if n_episodes is not None and n_episodes < k:
+        active[n_episodes:] = False
+        started = n_episodes
     recorded = 0
 
     def enough() -> bool:
@@ -111,15 +120,15 @@ def collect_vector(
         return recorded >= limit
 
     while not enough():
-        acting = np.flatnonzero(~skip)
-        actions = np.zeros(k, dtype=np.int64)  # ignored where skip
+        acting = np.flatnonzero(~skip & active)
+        actions = np.zeros(k, dtype=np.int64)  # ignored where skip; anything valid elsewhere
         if acting.size:
             actions[acting] = _actions(policy, obs[acting], rng, n_actions)
         nxt, rew, term, trunc, info = envs.step(actions + offset)
         nxt = np.array(nxt)
         ended = np.zeros(k, dtype=bool)
         for i in range(k):
-            if skip[i]:
+            if skip[i] or not active[i]:
                 skip[i] = False
                 continue
             done = bool(term[i] or trunc[i])
@@ -134,11 +143,16 @@ def collect_vector(
                 finished.append(running[i])
                 running[i] = []
                 ended[i] = True
+                if n_episodes is not None:
+                    active[i] = started < n_episodes
+                    started += int(active[i])
         if mode == "NEXT_STEP":
             skip = ended
-        elif mode == "DISABLED" and ended.any():
-            fresh, _ = envs.reset(options={"reset_mask": ended})
-            nxt[ended] = np.asarray(fresh)[ended]
+        elif mode == "DISABLED":
+            reset = np.asarray(term, dtype=bool) | np.asarray(trunc, dtype=bool)  # idle ones too
+            if reset.any():
+                fresh, _ = envs.reset(options={"reset_mask": reset})
+                nxt[reset] = np.asarray(fresh)[reset]
         obs = nxt
 
     episodes = finished[:n_episodes] if n_episodes is not None else finished + running
