@@ -244,3 +244,15 @@ def test_learn_rejects_bad_files(expert_file, tmp_path, defect):
     assert "bad.npz" in res.output
     expected = {"missing": "actions", "dtype": "integer", "nan": "finite"}[defect]
     assert expected in res.output
+
+
+def test_report_command_rebuilds_from_the_table(tmp_path):
+    _small(tmp_path, ["fig1", "fig4", "fig5"])
+    for f in tmp_path.glob("fig*.png"):
+        f.unlink()
+    (tmp_path / "report.md").unlink()
+    res = runner.invoke(app, ["report", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "report.md").exists() and (tmp_path / "fig4.png").exists()
+    res = runner.invoke(app, ["report", str(tmp_path / "nothing")])
+    assert res.exit_code == 2 and "results.csv" in res.output

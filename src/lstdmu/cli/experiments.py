@@ -62,6 +62,22 @@ def reproduce(
     console.print(f"report: [bold]{report}[/bold]")
 
 
+@app.command()
+def report(
+    out: Annotated[Path, typer.Argument(help="Folder written by lstdmu reproduce.")],
+) -> None:
+    """Rebuild the figures and report.md of a reproduction from its results.csv."""
+    from ..errors import LstdmuError
+    from ..experiments.reproduce import rebuild_report
+
+    try:
+        path = rebuild_report(out)
+    except LstdmuError as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from exc
+    console.print(f"report: [bold]{path}[/bold]")
+
+
 def _feature_map(spec: str, data: Any) -> Any:
     from ..errors import DataError
     from ..experiments.pendulum import pendulum_features

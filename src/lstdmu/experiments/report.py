@@ -252,6 +252,16 @@ def _mean(s: Summary, f: str, v: str, m: str, x: float) -> float:
     return float(a.mean()) if a.size else float("nan")
 
 
+def _verdict(parts: dict[str, bool]) -> str:
+    """All parts hold: confirmed; some: partly confirmed; none: refuted."""
+    held = sum(parts.values())
+    return "confirmed" if held == len(parts) else "partly confirmed" if held else "refuted"
+
+
+def _parts_text(parts: dict[str, bool]) -> str:
+    return "; ".join(f"{k}: {'yes' if v else 'no'}" for k, v in parts.items())
+
+
 def claims(rows: list[dict[str, Any]]) -> list[dict[str, str]]:
     """Verdicts on C1-C5 from the measured numbers (only for figures present)."""
     s = summarise(rows)
@@ -273,24 +283,21 @@ def claims(rows: list[dict[str, Any]]) -> list[dict[str, str]]:
             _mean(s, "fig1", "lstd", "best_true_error", hi),
             _mean(s, "fig1", "mc", "best_true_error", hi),
         )
-        worse_few = l_lo > m_lo
-        # "about the same": within 10% of the error range the curves span
+        # "about the same": within 10% of the larger error with one trajectory
         tol = 0.1 * max(l_lo, m_lo)
-        same_end = abs(l_hi - m_hi) <= tol
-        lower_end = l_hi < m_hi
-        v = (
-            "confirmed"
-            if worse_few and same_end and lower_end
-            else ("partly confirmed" if worse_few and same_end else "refuted")
-        )
+        parts = {
+            "LSTD worse with 1 trajectory": l_lo > m_lo,
+            "about the same at the end": abs(l_hi - m_hi) <= tol,
+            "LSTD lower at the end": l_hi < m_hi,
+        }
         add(
             "C1",
             "LSTD worse than MC with very few expert samples; both converge to about the "
             "same error, LSTD slightly lower",
-            v,
+            _verdict(parts),
             f"mean best true error at {lo:g} trajectories: LSTD {l_lo:.3f}, MC {m_lo:.3f}; at "
             f"{hi:g}: LSTD {l_hi:.3f}, MC {m_hi:.3f} (about the same: within {tol:.3f}, 10% of "
-            f"the larger error at {lo:g})",
+            f"the larger error at {lo:g}); {_parts_text(parts)}",
             "fig1",
         )
         it_l = np.concatenate([s.get("fig1", "lstd", "best_iteration", x) for x in xs])
@@ -299,17 +306,17 @@ def claims(rows: list[dict[str, Any]]) -> list[dict[str, str]]:
         )
         share1 = float(np.mean(it_l == 1))
         med_m = float(np.median(it_m))
-        v = (
-            "confirmed"
-            if share1 >= 0.9 and med_m >= 10
-            else ("partly confirmed" if share1 >= 0.9 or med_m >= 10 else "refuted")
-        )
+        parts = {
+            "LSTD best at iteration 1 (>= 90% of runs)": share1 >= 0.9,
+            "MC best after about 10 (median >= 10)": med_m >= 10,
+        }
         add(
             "C2",
             "LSTD variant's best policy at iteration 1, MC variant's after about 10 or more",
-            v,
+            _verdict(parts),
             f"LSTD runs with best at iteration 1: {share1:.0%}; MC best iteration median "
-            f"{med_m:g} (IQR {np.percentile(it_m, 25):g}-{np.percentile(it_m, 75):g})",
+            f"{med_m:g} (IQR {np.percentile(it_m, 25):g}-{np.percentile(it_m, 75):g}); "
+            f"{_parts_text(parts)}",
             "fig1",
         )
     fig = "fig3" if s.xs("fig3", "mc", "balancing_steps") else "fig2"
@@ -323,15 +330,18 @@ def claims(rows: list[dict[str, Any]]) -> list[dict[str, str]]:
         eo = [succ("lstd_expert_only", x) for x in s.xs(fig, "lstd_expert_only", "balancing_steps")]
         eo_mean = float(np.nanmean(eo)) if eo else float("nan")
         mc_best = max(succ("mc", x) for x in nx)
-        v = "confirmed" if eo_mean <= 0.05 and mc_best >= 0.5 else "refuted"
+        parts = {
+            "D_E alone fails (<= 5% successes)": eo_mean <= 0.05,
+            "MC succeeds from one trajectory (>= 50% at some N)": mc_best >= 0.5,
+        }
         add(
             "C3",
             "pendulum: LSTD variant with D_E alone fails; MC variant succeeds from one expert "
             "trajectory",
-            v,
+            _verdict(parts),
             f"success share (3000 steps), LSTD with D_E only: {eo_mean:.0%} "
             f"(mean over N); MC variant: best over N {mc_best:.0%} (at N={nx[-1]:g}: "
-            f"{succ('mc', nx[-1]):.0%})",
+            f"{succ('mc', nx[-1]):.0%}); {_parts_text(parts)}",
             fig,
         )
         lx = s.xs(fig, "lstd", "balancing_steps")
@@ -340,15 +350,18 @@ def claims(rows: list[dict[str, Any]]) -> list[dict[str, str]]:
         )
         middle = float(np.mean((allv > 300) & (allv < SUCCESS - 300))) if allv.size else np.nan
         top, low = succ("lstd", lx[-1]), succ("lstd", 200.0) if 200.0 in lx else float("nan")
-        ok = middle <= 0.1 and top >= 0.9 and 0 < low < 0.9
-        v = "confirmed" if ok else ("partly confirmed" if middle <= 0.1 else "refuted")
+        parts = {
+            "no middle ground (at most 10% of runs between 300 and 2700 steps)": middle <= 0.1,
+            "almost always with 3000 (>= 90%)": top >= 0.9,
+            "sometimes with 200 (between 0 and 90%)": 0 < low < 0.9,
+        }
         add(
             "C4",
             "all or nothing (about 3000 steps or an early fall); the share of successes grows "
             "with N: almost always with 3000, sometimes with 200",
-            v,
-            f"runs with 300-2700 steps: {middle:.1%}; LSTD success share at N={lx[-1]:g}: "
-            f"{top:.0%}, at N=200: {low:.0%}",
+            _verdict(parts),
+            f"runs with 300-2700 steps (mean over the test episodes): {middle:.1%}; LSTD success "
+            f"share at N={lx[-1]:g}: {top:.0%}, at N=200: {low:.0%}; {_parts_text(parts)}",
             fig,
         )
     if s.xs("fig4", "mc", "true_error") and s.xs("fig5", "lstd", "estimated_error"):
@@ -367,15 +380,19 @@ def claims(rows: list[dict[str, Any]]) -> list[dict[str, str]]:
         # coincide / near zero: within 10% of the largest true error of the MC run
         scale = max(_mean(s, "fig4", "mc", "true_error", x) for x in it)
         tol = 0.1 * scale
-        v = "confirmed" if gap <= tol and est <= tol and tru < tru0 else "refuted"
+        parts = {
+            "MC estimate = true error (within tol)": gap <= tol,
+            "LSTD estimate near zero (within tol)": est <= tol,
+            "LSTD true error small (below its value at the fewest samples)": tru < tru0,
+        }
         add(
             "C5",
             "MC variant's estimated and true errors coincide; LSTD variant's estimate is near "
             "zero (blind) although its true error is small",
-            v,
+            _verdict(parts),
             f"MC: max |estimated - true| over iterations {gap:.3f}; LSTD at {x5[-1]:g} "
             f"trajectories: estimated {est:.4f}, true {tru:.3f} (at {x5[0]:g}: true {tru0:.3f}); "
-            f"tolerance {tol:.3f} (10% of the MC run's largest true error)",
+            f"tol {tol:.3f} (10% of the MC run's largest true error); {_parts_text(parts)}",
             "fig4, fig5",
         )
     return out
@@ -439,6 +456,22 @@ def write_report(rows: list[dict[str, Any]], out: Path, figures: list[str], meta
                 sd = a.std(ddof=1) if a.size > 1 else 0.0
                 cells.append(f"{a.mean():.3f} ± {sd:.3f} [{lo_ci:.3f}, {hi_ci:.3f}]")
             lines.append(f"| {x:g} | " + " | ".join(cells) + " |")
+        lines.append("")
+    if "fig3" in figures and s.variants("fig3"):
+        top = max(s.xs("fig3", s.variants("fig3")[0], "balancing_steps"))
+        lines += [
+            f"### Which policy a run returns (Fig. 3, N = {top:g}): share of runs balancing "
+            "3000 steps",
+            "",
+            "The paper's figures pick each run's policy by its true error, which needs a "
+            "simulator. Without one, a user picks by the estimated error (or takes pi^(1)).",
+            "",
+            "| variant | " + " | ".join(PICKS.values()) + " |",
+            "| --- |" + " --- |" * len(PICKS),
+        ]
+        for v in s.variants("fig3"):
+            cells = [f"{np.mean(s.get('fig3', v, m, top) >= SUCCESS):.0%}" for m in PICKS]
+            lines.append(f"| {LABELS[v]} | " + " | ".join(cells) + " |")
         lines.append("")
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")

@@ -15,7 +15,7 @@ from ..sweep import Task, run_sweep, write_table
 from .configs import GridWorldExperiment, PendulumExperiment, derive_seed
 from .report import plot_all, write_report
 
-__all__ = ["FIGURES", "build_tasks", "reproduce"]
+__all__ = ["FIGURES", "build_tasks", "rebuild_report", "reproduce"]
 
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5")
 GRID_FN = "lstdmu.experiments.gridworld:grid_run"
@@ -150,5 +150,21 @@ def reproduce(
         "machine": {"platform": platform.platform(), "processor": platform.processor()},
     }
     (out / "config.json").write_text(json.dumps(meta, indent=2) + "\n")
+    plot_all(rows, out, figures)
+    return write_report(rows, out, figures, meta)
+
+
+def rebuild_report(out_dir: str | Path) -> Path:
+    """Figures and ``report.md`` again from ``results.csv`` and ``config.json`` alone."""
+    from ..sweep import read_table
+
+    out = Path(out_dir)
+    table, conf = out / "results.csv", out / "config.json"
+    for path in (table, conf):
+        if not path.exists():
+            raise DataError(f"{path}: expected the output of lstdmu reproduce, found no such file")
+    rows = read_table(table)
+    meta = json.loads(conf.read_text())
+    figures = [f for f in FIGURES if any(r["figure"] == f for r in rows)]
     plot_all(rows, out, figures)
     return write_report(rows, out, figures, meta)
