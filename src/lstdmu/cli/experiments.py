@@ -15,7 +15,7 @@ from rich.console import Console
 
 from . import app
 
-console = Console(stderr=True)
+console = Console(stderr=True, soft_wrap=True)  # paths and messages never cut
 
 
 class Figure(StrEnum):
