@@ -8,7 +8,7 @@ simulator is used inside the loop (Klein, Geist & Pietquin 2011, the LSTD varian
 The simulator only evaluates the results at the end: mean true return over 100
 episodes of the learnt policy, the expert and a random policy.
 
-Run:  python examples/cartpole_apprenticeship.py [--out out/cartpole] [--figure PATH]
+Run:  python examples/cartpole_apprenticeship.py [--seed 0] [--out out/cartpole] [--figure PATH]
 """
 
 from __future__ import annotations
@@ -49,7 +49,9 @@ def returns(policy, n_episodes: int, seed: int) -> np.ndarray:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/cartpole"))
-    parser.add_argument("--figure", type=Path, default=Path("docs/cartpole_apprenticeship.png"))
+    parser.add_argument(
+        "--figure", default="docs/cartpole_apprenticeship.png", help="PNG path; '' for none"
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     start = time.perf_counter()
@@ -135,7 +137,7 @@ def main() -> None:
         bx.set_ylabel("estimated ||mu_hat_j - mu_hat_E||")
         bx.set_title("the learner's only criterion (no simulator)")
         fig.tight_layout()
-        args.figure.parent.mkdir(parents=True, exist_ok=True)
+        Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(args.figure, dpi=110)
         print(f"figure: {args.figure}")
 
