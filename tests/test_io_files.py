@@ -185,6 +185,10 @@ def test_save_parquet_streams_an_iterable_of_chunks(tmp_path, pendulum_data):
     lio.save(lio.read_chunks(lio.save(pendulum_data, tmp_path / "a.npz"), 17), tmp_path / "b.pq")
     same(lio.load(tmp_path / "b.pq"), pendulum_data)
     assert pq.ParquetFile(tmp_path / "b.pq").metadata.num_row_groups == 13  # one per chunk
+    lio.save(pendulum_data, tmp_path / "c.pq", row_group_size=50)
+    assert pq.ParquetFile(tmp_path / "c.pq").metadata.num_row_groups == 5
+    with pytest.raises(DataError, match="expected no options for an .npz file"):
+        lio.save(pendulum_data, tmp_path / "c.npz", row_group_size=50)
 
 
 def test_estimators_stream_over_a_file(tmp_path, pendulum_data):

@@ -615,8 +615,17 @@ def _parquet_table(t: Transitions) -> Any:
     return table.replace_schema_metadata(meta)
 
 
-def save_parquet(data: Transitions | Iterable[Transitions], path: str | os.PathLike) -> Path:
-    """Write transitions (or an iterable of chunks, streamed) to Parquet, atomically."""
+def save_parquet(
+    data: Transitions | Iterable[Transitions],
+    path: str | os.PathLike,
+    *,
+    row_group_size: int | None = None,
+) -> Path:
+    """Write transitions (or an iterable of chunks, streamed) to Parquet, atomically.
+
+    ``row_group_size`` caps the rows per row group (pyarrow's default: 1M). Reading in
+    chunks decodes one row group at a time, so it also bounds the reader's memory.
+    """
     import pyarrow.parquet as pq
 
     from ..data import iter_chunks
@@ -634,7 +643,7 @@ def save_parquet(data: Transitions | Iterable[Transitions], path: str | os.PathL
                         f"{path}: chunk {k}: expected the columns of the first chunk "
                         f"({writer.schema.names}), got {table.schema.names}"
                     )
-                writer.write_table(table)
+                writer.write_table(table, row_group_size=row_group_size)
         finally:
             if writer is not None:
                 writer.close()
@@ -646,18 +655,21 @@ def save(data: Transitions | Iterable[Transitions], path: str | os.PathLike, **k
 
     Every file is written atomically (a temporary file in the same folder, then a
     rename): an interrupted save leaves the old file or the new one. Parquet
-    accepts an iterable of chunks and streams it; ``.npz`` joins chunks in memory.
-    ``minari:ID`` passes ``kwargs`` to :func:`lstdmu.io.to_minari`.
+    accepts an iterable of chunks and streams it (option ``row_group_size``); ``.npz``
+    joins chunks in memory. ``minari:ID`` passes ``kwargs`` to :func:`lstdmu.io.to_minari`.
     """
     kind = _kind(path)
     if kind == "minari":
         from .minari import to_minari
 
         return to_minari(_joined(data), str(path)[len(MINARI_PREFIX) :], **kwargs)
-    if kwargs:
-        raise DataError(f"save: expected no options for a {kind} file, got {sorted(kwargs)}")
     if kind == "parquet":
-        return save_parquet(data, path)
+        unknown = set(kwargs) - {"row_group_size"}
+        if unknown:
+            raise DataError(f"save: expected only row_group_size for Parquet, got {unknown}")
+        return save_parquet(data, path, **kwargs)
+    if kwargs:
+        raise DataError(f"save: expected no options for an .npz file, got {sorted(kwargs)}")
     return _joined(data).save(path)
 
 
