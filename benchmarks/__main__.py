@@ -36,21 +36,24 @@ def _sci(x: float | None) -> str:
 
 def bound_table(rows: list[bound.Row], repeats: int) -> Table:
     t = Table(title=f"Estimators against the bound (medians of {repeats} interleaved runs)")
-    for col in (
+    cols = (
         "problem",
         "estimator",
         "n",
         "library ms",
         "lib, identity features ms",
         "bound ms",
+        "products only ms",
         "RBF ms",
         "lib / bound",
+        "lib / products",
         "lib / (bound + RBF)",
         "loop ms",
         "loop / lib",
         "loop vs lib rel. diff",
-    ):
-        t.add_column(col, justify="right" if col not in ("problem", "estimator") else "left")
+    )
+    for col in cols:
+        t.add_column(col, justify="left" if col in ("problem", "estimator") else "right")
     for r in rows:
         t.add_row(
             r.problem,
@@ -59,8 +62,10 @@ def bound_table(rows: list[bound.Row], repeats: int) -> Table:
             _ms(r.impl),
             _ms(r.impl_identity),
             _ms(r.bound),
+            _ms(r.products),
             _ms(r.features),
             _x(r.ratio_bound),
+            _x(r.ratio_products),
             _x(r.ratio_total),
             _ms(r.loop),
             _x(r.loop_speedup, 0),
@@ -176,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     unknown = set(only) - set(ALL)
     if unknown:
         p.error(f"--only: expected names among {ALL}, got {sorted(unknown)}")
-    console = Console(width=200)
+    console = Console(width=260)
     repeats = args.repeats or (3 if args.quick else 9)
     tables: list[Table] = []
     load_before = os.getloadavg()

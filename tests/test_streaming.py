@@ -233,8 +233,9 @@ def test_statistics_of_pieces_add_up_to_the_whole():
 
 def test_large_in_memory_batch_is_cut_into_row_blocks_without_changing_the_sums():
     t = pendulum_data(100_000, 9)
-    blocks = list(row_blocks(t, PENDULUM_RBF.n_features))
+    blocks = list(row_blocks(t, PENDULUM_RBF))
     assert len(blocks) > 1 and sum(len(b) for b in blocks) == len(t)
+    assert len(list(row_blocks(grid_data(100_000, 1), GRID_SA))) == 1  # tabular: never cut
     assert np.shares_memory(blocks[1].observations, t.observations)  # views, not copies
     np.testing.assert_array_equal(
         np.concatenate([b.start_observations for b in blocks]), t.start_observations

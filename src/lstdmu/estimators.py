@@ -34,7 +34,7 @@ import scipy.linalg as sla
 from ._design import Blocks, Dense, OneHot, cross, matmul
 from .data import Transitions, iter_chunks
 from .errors import DataError, SingularSystemError
-from .features import FeatureMap, StateAction, as_feature_map
+from .features import FeatureMap, StateAction, Tabular, as_feature_map
 from .policies import TIE_TOLERANCE, GreedyPolicy, check_actions, greedy_actions
 
 __all__ = [
@@ -250,20 +250,62 @@ def _state_chunk(
 _BLOCK_ROWS = 1 << 14  # large chunks are processed in pieces of at least this many rows
 
 
-def row_blocks(source: Source, n_features: int | None) -> Iterator[Transitions]:
+def row_blocks(source: Source, psi: Any) -> Iterator[Transitions]:
     """The chunks of ``source``, a large one cut into consecutive pieces (views, no copy).
 
-    Statistics are sums, so the pieces give the same system; but the features and
-    products of a piece of ``max(2**14, 8 q^2)`` rows stay in the CPU cache, which
-    makes a large in-memory batch about twice as fast as in one piece (for ``q``
-    features; the ``8 q^2`` keeps the per-piece ``q x q`` work small).
+    Statistics are sums, so the pieces give the same system; but the dense features
+    and products of a piece of ``max(2**14, 8 q^2)`` rows stay in the CPU cache, which
+    makes a large in-memory batch about twice as fast as in one piece (``q`` features
+    of ``psi``, a feature map or a StateAction; the ``8 q^2`` keeps the per-piece
+    ``q x q`` work small). Tabular features are never cut: they have no dense arrays.
     """
-    rows = None if not n_features else max(_BLOCK_ROWS, 8 * int(n_features) ** 2)
+    rows = _block_rows(psi)
     for chunk in iter_chunks(source):
         if rows is None or len(chunk) <= 2 * rows:
             yield chunk
         else:
-            yield from chunk.iter_chunks(rows)
+            for lo in range(0, len(chunk), rows):
+                yield _Rows(chunk, lo, lo + rows)
+
+
+class _Rows:
+    """Rows ``lo:hi`` of a validated ``Transitions``, as views: what the estimators read of
+    a chunk, without validating the same values a second time (``Transitions[lo:hi]``
+    would check them again, a fifth of the cost of the products for the pendulum)."""
+
+    __slots__ = (
+        "actions",
+        "episode_starts",
+        "next_observations",
+        "observations",
+        "rewards",
+        "terminations",
+        "truncations",
+        "weights",
+    )
+
+    def __init__(self, t: Transitions, lo: int, hi: int) -> None:
+        for name in self.__slots__:
+            value = getattr(t, name)
+            setattr(self, name, None if value is None else value[lo:hi])
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def start_observations(self) -> np.ndarray:
+        return self.observations[self.episode_starts]
+
+    def check_actions(self, n_actions: int) -> None:
+        Transitions.check_actions(self, n_actions)  # type: ignore[arg-type]
+
+
+def _block_rows(psi: Any) -> int | None:
+    base, n_actions = (psi.base, psi.n_actions) if isinstance(psi, StateAction) else (psi, 1)
+    k = getattr(base, "n_features", None)  # None: a callable not evaluated yet
+    if isinstance(base, Tabular) or not k:
+        return None
+    return max(_BLOCK_ROWS, 8 * (int(k) * n_actions) ** 2)
 
 
 def _state_system(
@@ -275,7 +317,7 @@ def _state_system(
 ) -> LSTDStatistics:
     return LSTDStatistics.total(
         _state_chunk(chunk, psi, targets, gamma, truncation_as_terminal)
-        for chunk in row_blocks(source, getattr(psi, "n_features", None))
+        for chunk in row_blocks(source, psi)
     )
 
 
@@ -421,18 +463,10 @@ def prepare(
     """Compute once what every LSTD-Q system on ``data`` with ``psi_sa`` shares."""
     psi_sa = _check_sa(psi_sa)
     return PreparedData(
-        [
-            prepare_q_chunk(c, psi_sa, truncation_as_terminal)
-            for c in row_blocks(data, _sa_features(psi_sa))
-        ],
+        [prepare_q_chunk(c, psi_sa, truncation_as_terminal) for c in row_blocks(data, psi_sa)],
         psi_sa,
         bool(truncation_as_terminal),
     )
-
-
-def _sa_features(psi_sa: StateAction) -> int | None:
-    k = getattr(psi_sa.base, "n_features", None)  # None: a callable not evaluated yet
-    return None if k is None else k * psi_sa.n_actions
 
 
 def _check_sa(psi_sa: Any) -> StateAction:
@@ -456,7 +490,7 @@ def q_chunks(source: Source | PreparedData, psi_sa: StateAction, truncation_as_t
             )
         yield from source.chunks
         return
-    for chunk in row_blocks(source, _sa_features(psi_sa)):
+    for chunk in row_blocks(source, psi_sa):
         yield prepare_q_chunk(chunk, psi_sa, truncation_as_terminal)
 
 
@@ -548,7 +582,7 @@ def lstd_statistics(
     psi = as_feature_map(psi)
     return LSTDStatistics.total(
         _state_chunk(chunk, psi, targets, gamma, truncation_as_terminal, with_b)
-        for chunk in row_blocks(data, getattr(psi, "n_features", None))
+        for chunk in row_blocks(data, psi)
     )
 
 
