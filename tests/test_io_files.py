@@ -401,8 +401,9 @@ def test_no_terminal_information_warns_and_says_how_it_is_read(tmp_path, ext):
     del arrays["terminations"], arrays["truncations"]
     path = tmp_path / f"w.{ext}"
     write_npz(path, **arrays) if ext == "npz" else write_parquet(path, arrays)
-    with pytest.warns(lio.NoTerminalInfoWarning, match="no transition terminates"):
+    with pytest.warns(lio.NoTerminalInfoWarning, match="no transition terminates") as record:
         t = lio.load(path)
+    assert record[0].filename == __file__  # the warning points at the caller's line
     assert not t.terminations.any() and not t.truncations.any()
     assert t.n_episodes == 1
     with warnings.catch_warnings():  # one missing flag alone is read as all False, silently

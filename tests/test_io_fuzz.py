@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,8 @@ def valid() -> dict[str, bytes]:
 
 def attempt(blob: bytes, ext: str) -> None:
     """Load whole and in chunks; only DataError may come out."""
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as d, warnings.catch_warnings():
+        warnings.simplefilter("ignore", lio.NoTerminalInfoWarning)  # a corrupted field name
         path = Path(d) / f"f.{ext}"
         path.write_bytes(blob)
         try:

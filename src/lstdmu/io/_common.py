@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
+import sys
 import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -22,12 +23,23 @@ class NoTerminalInfoWarning(UserWarning):
     """A dataset came without any termination or truncation information."""
 
 
+_PACKAGE_DIR = str(Path(__file__).resolve().parents[1])
+
+
+def _caller_stacklevel() -> int:
+    """The stack level of the first frame outside lstdmu (the user's call)."""
+    frame, level = sys._getframe(1), 1
+    while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE_DIR):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 def warn_no_terminal_info(source: str, interpretation: str) -> None:
     warnings.warn(
         f"{source}: no terminal information (neither terminations nor truncations); "
         f"{interpretation}",
         NoTerminalInfoWarning,
-        stacklevel=3,
+        stacklevel=_caller_stacklevel(),
     )
 
 
