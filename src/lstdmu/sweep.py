@@ -77,7 +77,6 @@ import math
 import os
 import pickle
 import re
-import tempfile
 import time
 import traceback
 import uuid
@@ -90,6 +89,7 @@ from typing import Any
 
 import numpy as np
 
+from ._atomic import atomic_open
 from .errors import DataError, LstdmuError
 
 __all__ = [
@@ -235,33 +235,6 @@ def run_path(out_dir: str | os.PathLike[str], key: str) -> Path:
     return Path(out_dir, "runs", *folders, name + ".json")
 
 
-def _fsync_dir(folder: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-@contextlib.contextmanager
-def _atomic_open(path: Path, mode: str = "w") -> Iterator[Any]:
-    """A temporary file next to ``path``, fsynced and renamed onto it on success."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        kwargs = {"encoding": "utf-8", "newline": ""} if "b" not in mode else {}
-        with os.fdopen(fd, mode, **kwargs) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
-
-
 def _load_done(out_dir: Path, path: Path, task: Task) -> list[dict[str, Any]]:
     """Rows of a finished run, after checking that it is the run of ``task``."""
     try:
@@ -324,7 +297,7 @@ def _write_run(path: Path, task: Task, rows: list[dict[str, Any]], elapsed: floa
         "finished_at": datetime.now(UTC).isoformat(timespec="milliseconds"),
     }
     text = json.dumps(record, indent=1) + "\n"
-    with _atomic_open(path) as fh:
+    with atomic_open(path) as fh:
         fh.write(text)
     return json.loads(text)["rows"]
 
@@ -610,14 +583,14 @@ def write_table(
     writer.writerow(columns)
     for i, row in enumerate(rows):
         writer.writerow([_cell(row.get(c), f"row {i}, column {c!r}") for c in columns])
-    with _atomic_open(Path(path_csv)) as fh:
+    with atomic_open(Path(path_csv)) as fh:
         fh.write(buf.getvalue())
     if path_parquet is not None:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
         table = pa.table({c: _arrow_column([row.get(c) for row in rows], c) for c in columns})
-        with _atomic_open(Path(path_parquet), "wb") as fh:
+        with atomic_open(Path(path_parquet), "wb") as fh:
             pq.write_table(table, fh)
     return columns
 
