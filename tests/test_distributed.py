@@ -34,6 +34,7 @@ from lstdmu.distributed import (  # noqa: E402
     lstd_mu_q_distributed,
     lstd_q_distributed,
     statistics_distributed,
+    worker_config,
 )
 from lstdmu.envs.gridworld import gridworld_step_batch  # noqa: E402
 from lstdmu.envs.pendulum import InvertedPendulumEnv  # noqa: E402
@@ -92,9 +93,10 @@ def grid_reward(obs: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def client():
-    cluster = LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-    )
+    with dask.config.set(worker_config()):
+        cluster = LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        )
     c = Client(cluster)
     try:
         yield c
@@ -230,3 +232,10 @@ def test_bad_partitions_are_refused(client):
         lstd_mu_distributed(client, pendulum_part(10, 0), RBF10, RBF10, gamma=GAMMA)
     with pytest.raises(DataError, match=r"partitions\[1\]"):
         lstd_mu_distributed(client, [pendulum_part(10, 0), 3], RBF10, RBF10, gamma=GAMMA)
+
+
+def test_worker_config_reaches_the_worker_processes(client):
+    import os
+
+    env = client.run(lambda: os.environ.get("MALLOC_MMAP_THRESHOLD_"))
+    assert set(env.values()) == {str(1 << 25)}

@@ -26,6 +26,15 @@ partition computing that partition's ``A`` for the current greedy policy; with
 Gram matrix) is computed once and kept in the worker's memory, as
 :func:`lstdmu.prepare` does in one process; with ``persist=False`` partitions (file
 paths) are streamed again at each iteration, so worker memory stays at one chunk.
+
+Worker processes: Dask's nanny starts them with ``MALLOC_TRIM_THRESHOLD_=65536``,
+which turns off glibc's dynamic mmap threshold: every temporary array above
+128 KiB is then mapped and page-faulted afresh, which makes these estimators (many
+cache-sized temporaries) 2-2.5x slower on the workers than in a plain process.
+Start the cluster under :func:`worker_config` to restore heap reuse::
+
+    with dask.config.set(lstdmu.distributed.worker_config()):
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1)
 """
 
 from __future__ import annotations
@@ -60,17 +69,28 @@ from .policies import GreedyPolicy
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
+    "WORKER_ENVIRONMENT",
     "lspi_distributed",
     "lstd_distributed",
     "lstd_mu_distributed",
     "lstd_mu_q_distributed",
     "lstd_q_distributed",
     "statistics_distributed",
+    "worker_config",
 ]
 
 DEFAULT_CHUNK_SIZE = 1 << 16  # transitions per chunk when a worker reads a file
 
 Partition = Any  # Future | Delayed | str | os.PathLike | Transitions
+
+# glibc: temporaries up to 32 MiB come from the heap (reused), not from fresh mappings
+WORKER_ENVIRONMENT = {"MALLOC_MMAP_THRESHOLD_": 1 << 25}
+
+
+def worker_config() -> dict[str, Any]:
+    """Dask configuration adding :data:`WORKER_ENVIRONMENT` to the environment the nanny
+    gives new worker processes; pass it to ``dask.config.set`` around the cluster's start."""
+    return {f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in WORKER_ENVIRONMENT.items()}
 
 
 # ----------------------------------------------------------- on the workers
