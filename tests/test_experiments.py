@@ -110,7 +110,7 @@ def test_same_table_serial_joblib_dask(tmp_path):
     _small(tmp_path / "serial", figs)
     _small(tmp_path / "joblib", figs, jobs=2)
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
     ) as cluster:
         _small(tmp_path / "dask", figs, scheduler=cluster.scheduler_address)
     ref = (tmp_path / "serial" / "results.csv").read_bytes()
