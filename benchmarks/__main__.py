@@ -85,6 +85,7 @@ def streaming_table(points: list[streaming.Point]) -> Table:
         "us / transition",
         "peak RSS MiB",
         "RSS before run MiB",
+        "peak anon RSS MiB",
         "heap peak MiB",
     ):
         t.add_column(col, justify="right" if col not in ("source", "estimator") else "left")
@@ -98,6 +99,7 @@ def streaming_table(points: list[streaming.Point]) -> Table:
             f"{1e6 * p.seconds / p.n:.3f}",
             f"{p.peak_rss_mib:.0f}",
             f"{p.setup_rss_mib:.0f}",
+            f"{p.anon_peak_mib:.0f}",
             "" if p.heap_peak_mib is None else f"{p.heap_peak_mib:.1f}",
         )
     return t
@@ -110,6 +112,7 @@ def streaming_ratios(points: list[streaming.Point]) -> Table:
         "estimator",
         "sizes",
         "peak RSS ratio",
+        "peak anon RSS ratio",
         "heap peak ratio",
         "time ratio / size ratio",
     ):
@@ -125,6 +128,7 @@ def streaming_ratios(points: list[streaming.Point]) -> Table:
             key[1],
             f"{lo.n:.0e} -> {hi.n:.0e}",
             f"{hi.peak_rss_mib / lo.peak_rss_mib:.3f}",
+            f"{hi.anon_peak_mib / lo.anon_peak_mib:.3f}",
             f"{hi.heap_peak_mib / lo.heap_peak_mib:.3f}",
             f"{(hi.seconds / lo.seconds) / (hi.n / lo.n):.2f}",
         )

@@ -9,7 +9,8 @@ Sources: pendulum transitions generated chunk by chunk (never all in memory;
 transitions written to a ``.npz`` and a Parquet file and read back with
 :func:`lstdmu.io.read_chunks`. A second subprocess per point measures the peak of
 the Python heap with ``tracemalloc`` (numpy's buffers included), which leaves out
-the interpreter and the shared libraries.
+the interpreter and the shared libraries; a thread samples ``RssAnon`` (resident
+memory that no file backs: a memory-mapped input file's pages are not in it).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ class Point:
     seconds: float  # median over runs
     peak_rss_mib: float
     setup_rss_mib: float  # peak RSS after imports and set-up, before the estimator runs
+    anon_peak_mib: float  # peak RssAnon (sampled): resident memory that no file backs
     heap_peak_mib: float | None
     runs: int
 
@@ -53,6 +55,42 @@ def peak_rss_kib() -> int:
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def _status_kib(field: str) -> int | None:
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+class AnonPeak:
+    """The peak of ``RssAnon`` (resident memory not backed by files, e.g. not the pages of a
+    memory-mapped input file), sampled every few milliseconds in a thread."""
+
+    def __init__(self, interval: float = 0.002) -> None:
+        import threading
+
+        self.peak = _status_kib("RssAnon") or 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(interval,), daemon=True)
+
+    def _run(self, interval: float) -> None:
+        while not self._stop.wait(interval):
+            self.peak = max(self.peak, _status_kib("RssAnon") or 0)
+
+    def __enter__(self) -> AnonPeak:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, _status_kib("RssAnon") or 0)
 
 
 def _child(args: argparse.Namespace) -> None:
@@ -77,22 +115,20 @@ def _child(args: argparse.Namespace) -> None:
     setup = peak_rss_kib()
     if args.tracemalloc:
         tracemalloc.start()
-    t0 = time.perf_counter()
-    if args.estimator == "lstd_mu":
-        out = lstd_mu(source, f, f, gamma=GAMMA).n_transitions
-    elif args.estimator == "lstd_mu_q":
-        out = lstd_mu_q(source, policy, f, sa, gamma=GAMMA).n_transitions
-    else:
-        res = lspi(source, pendulum_reward, sa, gamma=GAMMA, eps=0.0, max_iter=LSPI_ITERATIONS)
-        out = res.n_iterations
-    seconds = time.perf_counter() - t0
+    with AnonPeak() as anon:
+        t0 = time.perf_counter()
+        if args.estimator == "lstd_mu":
+            out = lstd_mu(source, f, f, gamma=GAMMA).n_transitions
+        elif args.estimator == "lstd_mu_q":
+            out = lstd_mu_q(source, policy, f, sa, gamma=GAMMA).n_transitions
+        else:
+            res = lspi(source, pendulum_reward, sa, gamma=GAMMA, eps=0.0, max_iter=LSPI_ITERATIONS)
+            out = res.n_iterations
+        seconds = time.perf_counter() - t0
     heap = tracemalloc.get_traced_memory()[1] if args.tracemalloc else None
     peak = peak_rss_kib()
-    print(
-        json.dumps(
-            {"seconds": seconds, "peak_kib": peak, "setup_kib": setup, "heap": heap, "out": out}
-        )
-    )
+    result = {"seconds": seconds, "peak_kib": peak, "setup_kib": setup, "anon_kib": anon.peak}
+    print(json.dumps({**result, "heap": heap, "out": out}))
 
 
 def _spawn(**kw) -> dict:
@@ -142,6 +178,7 @@ def measure(
         float(np.median([r["seconds"] for r in results])),
         max(r["peak_kib"] for r in results) / 1024,
         max(r["setup_kib"] for r in results) / 1024,
+        max(r["anon_kib"] for r in results) / 1024,
         heap["heap"] / 2**20,
         runs,
     )
