@@ -45,9 +45,10 @@ def bound_table(rows: list[bound.Row], repeats: int) -> Table:
         "bound ms",
         "products only ms",
         "RBF ms",
+        "RBF blocked ms",
         "lib / bound",
         "lib / products",
-        "lib / (bound + RBF)",
+        "lib / (bound + RBF blocked)",
         "loop ms",
         "loop / lib",
         "loop vs lib rel. diff",
@@ -64,6 +65,7 @@ def bound_table(rows: list[bound.Row], repeats: int) -> Table:
             _ms(r.bound),
             _ms(r.products),
             _ms(r.features),
+            _ms(r.features_blocked),
             _x(r.ratio_bound),
             _x(r.ratio_products),
             _x(r.ratio_total),
@@ -188,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     console = Console(width=260)
     repeats = args.repeats or (3 if args.quick else 9)
     tables: list[Table] = []
+    machine = machine_description()  # before Dask: its nanny changes os.environ
     load_before = os.getloadavg()
     start = time.time()
     if "bound" in only:
@@ -223,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
             "",
             "## Machine",
             "",
-            machine_description(),
+            machine,
             "",
             "## Tables",
             "",

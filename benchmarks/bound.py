@@ -9,8 +9,10 @@ action) one ``k x k`` bootstrap product; the terminal part of ``B``; ``Q`` value
 ``argmax`` of the greedy policy at the next states (state-action forms); one LU
 solve. Never a dense ``(3k) x (3k)`` product over zero-padded rows. For tabular
 features, ``np.bincount`` over the pair index. It does **not** include evaluating the
-RBF features; that is timed on its own (``RBF ms``: the library's RBF on the
-observations and the next observations, which any implementation evaluates once).
+RBF features; that is timed on its own: the library's RBF on the observations and
+the next observations, which any implementation evaluates once, on the whole arrays
+(``RBF ms``) and in blocks of 16384 rows as the library does (``RBF blocked ms``:
+in cache, several times cheaper at 1e6 rows).
 
 Also timed, stricter still: **products only**, the same BLAS calls on arrays already
 grouped by action and contiguous (no mask, no gather), a floor no implementation
@@ -21,8 +23,8 @@ Ratios (figures of the same run, medians of interleaved repeats):
 - ``lib / bound``: the library on the pendulum data whose observations *are* the
   feature vectors (an identity feature map: no feature evaluation), or on the
   tabular data, against the bound: the estimator's own overhead.
-- ``lib / (bound + RBF)``: the library with the RBF basis against the bound plus the
-  feature evaluation.
+- ``lib / (bound + RBF blocked)``: the library with the RBF basis against the bound
+  plus the cheaper of the two feature evaluations.
 
 The **loop** is a plain per-transition Python loop (features of one state at a time,
 ``np.outer`` updates: how most public LSTD code is written), timed at 1e4
@@ -56,6 +58,8 @@ from ._common import (
     pendulum_reward,
 )
 
+BLOCK = 1 << 14  # rows per block when timing the RBF the way the library evaluates it
+
 
 class Identity(FeatureMap):
     """Observations that are already feature vectors: no evaluation, no copy."""
@@ -76,7 +80,8 @@ class Row:
     bound: float  # seconds, bare numpy on precomputed features
     products: float  # seconds, products only on pre-grouped contiguous features
     impl_identity: float | None = None  # the library on identity features (pendulum)
-    features: float | None = None  # seconds, RBF evaluation (pendulum)
+    features: float | None = None  # seconds, RBF evaluation on whole arrays (pendulum)
+    features_blocked: float | None = None  # seconds, RBF evaluation in 16384-row blocks
     loop: float | None = None  # seconds, per-transition loop (1e4 only)
     loop_error: float | None = None  # max relative difference loop vs library
 
@@ -94,9 +99,9 @@ class Row:
 
     @property
     def ratio_total(self) -> float | None:
-        if self.features is None:
+        if self.features_blocked is None:
             return None
-        return self.impl / (self.bound + self.features)
+        return self.impl / (self.bound + self.features_blocked)
 
     @property
     def loop_speedup(self) -> float | None:
@@ -386,6 +391,11 @@ def bench_pendulum(n: int, repeats: int, with_loop: bool) -> list[Row]:
         "lspi_bound": lambda: bare_lspi_iteration_dense(d, w, gram, b_lspi),
         "lspi_prod": lambda: products_lspi_iteration_dense(d, w, pairs, gram, b_lspi),
         "features": lambda: (f._dense(t.observations), f._dense(t.next_observations)),
+        "features_blocked": lambda: [
+            f._dense(obs[lo : lo + BLOCK])
+            for obs in (t.observations, t.next_observations)
+            for lo in range(0, n, BLOCK)
+        ],
     }
     med = interleaved_medians(fns, repeats)
     name = "pendulum RBF"
@@ -399,6 +409,7 @@ def bench_pendulum(n: int, repeats: int, with_loop: bool) -> list[Row]:
             med["mu_prod"],
             med["mu_id"],
             med["features"],
+            med["features_blocked"],
         ),
         Row(
             name,
@@ -409,6 +420,7 @@ def bench_pendulum(n: int, repeats: int, with_loop: bool) -> list[Row]:
             med["muq_prod"],
             med["muq_id"],
             med["features"],
+            med["features_blocked"],
         ),
         # on prepared data the features are computed once: no RBF in an iteration
         Row(
