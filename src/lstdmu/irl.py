@@ -32,7 +32,7 @@ from .features import FeatureMap, StateAction, as_feature_map
 from .lspi import lspi
 from .policies import ConstantPolicy, TabularPolicy
 from .rewards import LinearReward
-from .rollouts import montecarlo_mu
+from .rollouts import montecarlo_mu, montecarlo_mu_many
 
 __all__ = [
     "ApprenticeshipLearner",
@@ -47,6 +47,8 @@ __all__ = [
     "max_margin_step",
     "mixture_weights",
     "projection_step",
+    "run_apprenticeship",
+    "run_apprenticeship_batch",
 ]
 
 
@@ -304,6 +306,18 @@ class MonteCarloEstimator:
     def policy(self, policy: Any) -> np.ndarray:
         return self._mc(policy)
 
+    def policies(self, policies: list[Any]) -> np.ndarray:
+        """Many policies at once (greedy ones simulated together), shape ``(k, p)``."""
+        return montecarlo_mu_many(
+            self.simulator,
+            list(policies),
+            self.phi,
+            gamma=self.gamma,
+            n_rollouts=self.n_rollouts,
+            horizon=self.horizon,
+            seed=self.rng,
+        )
+
 
 def _policy_table(policy: Any, n_states: int) -> np.ndarray:
     if isinstance(policy, MixturePolicy):
@@ -448,6 +462,76 @@ class ApprenticeshipResult:
         return MixturePolicy(self.policies, lam)
 
 
+def _theta_t(method: str, records: list[IterationRecord], mubar, mu_e):
+    if method == "projection":
+        return projection_step(records[-1].mu, mubar, mu_e)
+    theta, t = max_margin_step(np.stack([r.mu for r in records]), mu_e)
+    return mubar, theta, t
+
+
+def run_apprenticeship_batch(
+    mu_experts: Sequence[np.ndarray],
+    estimate_many: Callable[[list[Any]], Sequence[np.ndarray]],
+    solvers: Sequence[Callable[[LinearReward], Any]],
+    phi: FeatureMap,
+    *,
+    method: str = "projection",
+    eps: float = 0.1,
+    max_iter: int = 40,
+    initial_policies: Sequence[Any] | None = None,
+) -> list[ApprenticeshipResult]:
+    """Independent loops run in lockstep (see the module docstring for one loop).
+
+    Loop ``i`` has its expert ``mu_experts[i]`` and its solver ``solvers[i]``; at
+    each iteration the new policies of all unfinished loops are estimated in one call
+    ``estimate_many(policies) -> one mu_hat(s0) per policy``, so that a Monte-Carlo
+    estimator can simulate them together.
+    """
+    if method not in ("projection", "max_margin"):
+        raise DataError(f"method: expected 'projection' or 'max_margin', got {method!r}")
+    if int(max_iter) < 0 or not np.isfinite(eps):
+        raise DataError(f"expected max_iter >= 0 and finite eps, got {max_iter}, {eps}")
+    if len(solvers) != len(mu_experts):
+        raise DataError(f"expected one solver per loop ({len(mu_experts)}), got {len(solvers)}")
+    mu_es = [np.asarray(m, dtype=np.float64) for m in mu_experts]
+    n = len(mu_es)
+    pi0s = [ConstantPolicy(0)] * n if initial_policies is None else list(initial_policies)
+
+    def estimates(policies: list[Any]) -> list[np.ndarray]:
+        out = [np.asarray(m, dtype=np.float64) for m in estimate_many(policies)]
+        if len(out) != len(policies):
+            raise DataError(f"estimate_many: expected {len(policies)} estimates, got {len(out)}")
+        return out
+
+    records = [
+        [IterationRecord(0, pi, mu, float(np.linalg.norm(mu - mu_e)))]
+        for pi, mu, mu_e in zip(pi0s, estimates(pi0s), mu_es, strict=True)
+    ]
+    mubar: list[np.ndarray | None] = [None] * n
+    t = [float("nan")] * n
+    converged = [False] * n
+    for j in range(1, int(max_iter) + 1):
+        new = []
+        for i in range(n):
+            if converged[i]:
+                continue
+            mubar[i], theta, t[i] = _theta_t(method, records[i], mubar[i], mu_es[i])
+            if t[i] <= eps:
+                converged[i] = True
+            else:
+                new.append((i, solvers[i](LinearReward(theta, phi)), theta))
+        if not new:
+            break
+        for (i, policy, theta), mu in zip(new, estimates([p for _, p, _ in new]), strict=True):
+            err = float(np.linalg.norm(mu - mu_es[i]))
+            records[i].append(IterationRecord(j, policy, mu, err, theta, t[i]))
+    for i in range(n):
+        if not converged[i]:  # the criterion after the last policy
+            _, _, t[i] = _theta_t(method, records[i], mubar[i], mu_es[i])
+            converged[i] = t[i] <= eps
+    return [ApprenticeshipResult(mu_es[i], records[i], converged[i], float(t[i])) for i in range(n)]
+
+
 def run_apprenticeship(
     mu_expert: np.ndarray,
     estimate: Callable[[Any], np.ndarray],
@@ -462,53 +546,42 @@ def run_apprenticeship(
     true_mu_expert: np.ndarray | None = None,
     true_theta: np.ndarray | None = None,
 ) -> ApprenticeshipResult:
-    """The loop itself, on plain callables (see the module docstring).
+    """One loop on plain callables (see the module docstring).
 
     ``estimate(policy) -> mu_hat(s0)``, ``solve(reward) -> policy``; an optional
     ``evaluate(policy) -> true mu(s0)`` records true errors (and true values when
     ``true_theta`` is given) without influencing the loop.
     """
-    if method not in ("projection", "max_margin"):
-        raise DataError(f"method: expected 'projection' or 'max_margin', got {method!r}")
-    if int(max_iter) < 0 or not np.isfinite(eps):
-        raise DataError(f"expected max_iter >= 0 and finite eps, got {max_iter}, {eps}")
-    mu_e = np.asarray(mu_expert, dtype=np.float64)
-
-    def record(j: int, policy: Any, theta: np.ndarray | None, t: float) -> IterationRecord:
-        mu = np.asarray(estimate(policy), dtype=np.float64)
-        rec = IterationRecord(j, policy, mu, float(np.linalg.norm(mu - mu_e)), theta, t)
-        if evaluate is not None and true_mu_expert is not None:
-            rec.true_mu = np.asarray(evaluate(policy), dtype=np.float64)
-            rec.true_error = float(np.linalg.norm(rec.true_mu - true_mu_expert))
-            if true_theta is not None:
-                rec.true_value = float(true_theta @ rec.true_mu)
-        return rec
-
-    pi0 = ConstantPolicy(0) if initial_policy is None else initial_policy
-    records = [record(0, pi0, None, float("nan"))]
-    mubar: np.ndarray | None = None
-    converged, t = False, float("nan")
-    for j in range(1, int(max_iter) + 1):
-        if method == "projection":
-            mubar, theta, t = projection_step(records[-1].mu, mubar, mu_e)
-        else:
-            theta, t = max_margin_step(np.stack([r.mu for r in records]), mu_e)
-        if t <= eps:
-            converged = True
-            break
-        policy = solve(LinearReward(theta, phi))
-        records.append(record(j, policy, theta, t))
-    else:
-        if method == "projection":
-            _, _, t = projection_step(records[-1].mu, mubar, mu_e)
-        else:
-            _, t = max_margin_step(np.stack([r.mu for r in records]), mu_e)
-        converged = t <= eps
-    result = ApprenticeshipResult(mu_e, records, converged, float(t))
+    (result,) = run_apprenticeship_batch(
+        [mu_expert],
+        lambda policies: [estimate(p) for p in policies],
+        [solve],
+        phi,
+        method=method,
+        eps=eps,
+        max_iter=max_iter,
+        initial_policies=None if initial_policy is None else [initial_policy],
+    )
     if evaluate is not None and true_mu_expert is not None:
-        result.true_mu_expert = np.asarray(true_mu_expert, dtype=np.float64)
+        attach_truth(result, evaluate, true_mu_expert, true_theta)
+    return result
+
+
+def attach_truth(
+    result: ApprenticeshipResult,
+    evaluate: Callable[[Any], np.ndarray],
+    true_mu_expert: np.ndarray,
+    true_theta: np.ndarray | None = None,
+) -> ApprenticeshipResult:
+    """Record true feature expectations, errors and values of every policy of a result."""
+    result.true_mu_expert = np.asarray(true_mu_expert, dtype=np.float64)
+    for rec in result.records:
+        rec.true_mu = np.asarray(evaluate(rec.policy), dtype=np.float64)
+        rec.true_error = float(np.linalg.norm(rec.true_mu - result.true_mu_expert))
         if true_theta is not None:
-            result.true_value_expert = float(true_theta @ result.true_mu_expert)
+            rec.true_value = float(true_theta @ rec.true_mu)
+    if true_theta is not None:
+        result.true_value_expert = float(true_theta @ result.true_mu_expert)
     return result
 
 

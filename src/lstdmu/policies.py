@@ -57,8 +57,20 @@ TIE_TOLERANCE = 1e-9
 def greedy_actions(q: np.ndarray, tol: float = TIE_TOLERANCE) -> np.ndarray:
     """Row-wise argmax of ``q`` (n, A); values within ``tol`` (relative) of the best tie,
     and ties go to the lowest action, so rounding noise cannot pick among equals."""
-    best = q.max(axis=1, keepdims=True)
-    return np.argmax(q >= best - tol * np.maximum(1.0, np.abs(best)), axis=1).astype(np.int64)
+    q = np.asarray(q, dtype=np.float64)
+    n, n_a = q.shape
+    if n_a > 8:
+        best = q.max(axis=1, keepdims=True)
+        return np.argmax(q >= best - tol * np.maximum(1.0, np.abs(best)), axis=1).astype(np.int64)
+    # few actions: column by column (row-wise reductions over 2-8 columns are slow)
+    best = q[:, 0].copy()
+    for a in range(1, n_a):
+        np.maximum(best, q[:, a], out=best)
+    threshold = best - tol * np.maximum(1.0, np.abs(best))
+    out = np.full(n, n_a - 1, dtype=np.int64)
+    for a in range(n_a - 2, -1, -1):  # the lowest tied action is written last
+        out[q[:, a] >= threshold] = a
+    return out
 
 
 class GreedyPolicy:
@@ -158,7 +170,15 @@ class GreedyBank:
 
     def act_on_features(self, features: np.ndarray, groups: np.ndarray) -> np.ndarray:
         """Greedy actions from base features ``(n, k)`` with row ``i`` using ``groups[i]``."""
-        return greedy_actions(np.einsum("nk,nak->na", features, self.stacked[groups]))
+        g = np.asarray(groups)
+        if g.size > 1 and np.all(g[1:] >= g[:-1]):
+            # rows sorted by policy (as rollouts keep them): one product per policy's block
+            cuts = np.flatnonzero(g[1:] != g[:-1]) + 1
+            q = np.empty((len(g), self.n_actions))
+            for lo, hi in zip([0, *cuts.tolist()], [*cuts.tolist(), len(g)], strict=True):
+                q[lo:hi] = features[lo:hi] @ self.stacked[g[lo]].T
+            return greedy_actions(q)
+        return greedy_actions(np.einsum("nk,nak->na", features, self.stacked[g]))
 
     def act_grouped(self, observations: np.ndarray, groups: np.ndarray) -> np.ndarray:
         f = self.psi_sa.base(observations)

@@ -22,6 +22,7 @@ __all__ = [
     "RolloutBatch",
     "as_simulator",
     "montecarlo_mu",
+    "montecarlo_mu_many",
     "rollout",
     "simulate",
 ]
@@ -278,3 +279,51 @@ def simulate(
         truncations=cat[5],
         episode_starts=tt[order] == 0,
     )
+
+
+def montecarlo_mu_many(
+    simulator: Any,
+    policies: list[Any],
+    phi: FeatureMap | Any,
+    *,
+    gamma: float,
+    n_rollouts: int,
+    horizon: int,
+    seed: int | np.random.Generator,
+) -> np.ndarray:
+    """:func:`montecarlo_mu` of many policies, shape ``(len(policies), p)``.
+
+    Greedy policies on the basis of ``phi`` are simulated together in one batch
+    (a :class:`~lstdmu.policies.GreedyBank`); any other policy on its own.
+    """
+    rng = np.random.default_rng(seed)
+    phi = as_feature_map(phi)
+    banked = [
+        i for i, p in enumerate(policies) if isinstance(p, GreedyPolicy) and p.psi_sa.base is phi
+    ]
+    if banked:  # one bank per state-action basis: keep those of the first
+        sa = policies[banked[0]].psi_sa
+        banked = [i for i in banked if policies[i].psi_sa is sa]
+    out: list[np.ndarray | None] = [None] * len(policies)
+    if banked:
+        bank = GreedyBank([policies[i] for i in banked])
+        groups = np.repeat(np.arange(len(banked)), int(n_rollouts))
+        sums = rollout(
+            simulator,
+            bank,
+            n_rollouts=len(groups),
+            horizon=horizon,
+            rng=rng,
+            gamma=gamma,
+            phi=phi,
+            groups=groups,
+        ).feature_sums
+        means = sums.reshape(len(banked), int(n_rollouts), -1).mean(axis=1)
+        for k, i in enumerate(banked):
+            out[i] = means[k]
+    for i, p in enumerate(policies):
+        if out[i] is None:
+            out[i] = montecarlo_mu(
+                simulator, p, phi, gamma=gamma, n_rollouts=n_rollouts, horizon=horizon, seed=rng
+            ).mean
+    return np.stack(out) if out else np.zeros((0, phi.n_features or 0))

@@ -92,7 +92,8 @@ class PendulumExperiment(_Config):
     expert_steps : length of the single expert trajectory D_E
     n_start_states : start states sampled to average mu_hat(s0) (LSTD variant)
     mc_rollouts, mc_horizon : the MC variant's rollouts per feature expectation
-    true_rollouts, true_horizon : rollouts for the true mu used to pick the best policy
+    true_rollouts, true_horizon : rollouts for the true mu used to pick the best policy (it
+        only ranks at most irl_max_iter + 1 policies whose errors differ widely)
     test_episodes, max_steps : episodes and cap of the balancing-steps evaluation
     noise : "uniform" (+-10 N) or "integer" ({-1, 0, 1}, the authors' code)
     runs_per_task : runs grouped in one sweep task, whose policies are evaluated in one
@@ -114,9 +115,9 @@ class PendulumExperiment(_Config):
     n_start_states: int = 100
     mc_rollouts: int = 2000
     mc_horizon: int = 100
-    true_rollouts: int = 2000
+    true_rollouts: int = 500
     true_horizon: int = 100
     test_episodes: int = 20
     max_steps: int = 3000
     noise: str = "uniform"
-    runs_per_task: int = 10
+    runs_per_task: int = 25

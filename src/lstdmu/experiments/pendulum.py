@@ -24,6 +24,7 @@ from ..irl import (
     LSPISolver,
     LSTDEstimator,
     MonteCarloEstimator,
+    run_apprenticeship_batch,
 )
 from ..lspi import lspi
 from ..policies import ConstantPolicy, GreedyBank, UniformPolicy
@@ -129,6 +130,49 @@ def run_pendulum_variant(
     return learner.result_, env, expert
 
 
+def run_pendulum_mc_batch(
+    cfg: PendulumExperiment, n_sub: int, runs: list[int], base_seed: int, seed: int
+) -> list[ApprenticeshipResult]:
+    """The MC variant for several runs in lockstep: at each iteration the new policies of
+    every run are simulated together (one Monte-Carlo stream, seeded by ``seed``)."""
+    phi, sa = pendulum_features()
+    env, _, _ = pendulum_expert(
+        cfg.noise, cfg.expert_gamma, cfg.expert_episodes, cfg.expert_ridge, base_seed, cfg.max_steps
+    )
+    mc = MonteCarloEstimator(
+        env,
+        phi,
+        cfg.gamma,
+        cfg.mc_rollouts,
+        cfg.mc_horizon,
+        np.random.default_rng(seed),
+        expert_source="trajectories",
+    )
+    mu_es, solvers = [], []
+    for run in runs:
+        d_e, walks, _ = run_data(cfg, base_seed, run)
+        mu_es.append(mc.expert(d_e))
+        solvers.append(
+            LSPISolver(
+                walks[:n_sub],
+                sa,
+                cfg.gamma,
+                ridge=cfg.ridge,
+                eps=cfg.lspi_eps,
+                max_iter=cfg.lspi_max_iter,
+            ).solve
+        )
+    return run_apprenticeship_batch(
+        mu_es,
+        mc.policies,
+        solvers,
+        phi,
+        method="projection",
+        eps=cfg.irl_eps,
+        max_iter=cfg.irl_max_iter,
+    )
+
+
 def _bank_eval(
     cfg: PendulumExperiment, env, policies: list[Any], rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -195,12 +239,16 @@ def pendulum_run(params: dict[str, Any], seed: int) -> list[dict[str, Any]]:
     cfg = PendulumExperiment.from_dict(params["config"])
     variant, x, base = params["variant"], int(params["x"]), int(params["base_seed"])
     runs = [int(r) for r in params["runs"]]
-    results = []
-    for run in runs:
-        res, env, _ = run_pendulum_variant(
-            cfg, variant, x, run, base, run_seed(base, variant, x, run)
-        )
-        results.append(res)
+    env = pendulum_expert(
+        cfg.noise, cfg.expert_gamma, cfg.expert_episodes, cfg.expert_ridge, base, cfg.max_steps
+    )[0]
+    if variant == "mc":  # the task's runs in lockstep, their policies simulated together
+        results = run_pendulum_mc_batch(cfg, x, runs, base, derive_seed(seed, "mc-estimates"))
+    else:
+        results = [
+            run_pendulum_variant(cfg, variant, x, run, base, run_seed(base, variant, x, run))[0]
+            for run in runs
+        ]
     # pi^(0) (action 0 everywhere) and the expert are the same in every run: evaluated once
     mu_e, mu_0, steps_0 = _shared_evaluations(json.dumps(params["config"], sort_keys=True), base)
     later = [p for res in results for p in res.policies[1:]]
