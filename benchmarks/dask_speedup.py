@@ -66,7 +66,7 @@ def run(n: int, partitions: int, runs: int) -> list[Speedup]:
     local = [pendulum_chunk(m, s) for m, s in zip(sizes, seeds, strict=True)]
     with dask.config.set(worker_config()):  # heap reuse in the workers (see lstdmu.distributed)
         cluster = LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
         )
     client = Client(cluster)
     try:

@@ -95,7 +95,7 @@ def grid_reward(obs: np.ndarray) -> np.ndarray:
 def client():
     with dask.config.set(worker_config()):
         cluster = LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
         )
     c = Client(cluster)
     try:
