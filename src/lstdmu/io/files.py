@@ -396,7 +396,8 @@ def _parquet_chunks(
     import pyarrow.parquet as pq
 
     with open(path, "rb") as fh:
-        pf = pq.ParquetFile(fh)
+        # pre_buffer would read the whole file ahead: chunked reading must stay bounded
+        pf = pq.ParquetFile(fh, pre_buffer=chunk_size is None)
         if chunk_size is None:
             yield 0, _batch_fields(pf.read(columns=layout.columns), layout, str(path), 0)
             return
