@@ -6,7 +6,7 @@ feature expectation estimated by LSTD-mu and every intermediate MDP solved by LS
 
 from __future__ import annotations
 
-from . import exact, features, io, policies
+from . import exact, features, io, irl, policies
 from .data import Transitions, collect, concatenate
 from .envs import register_envs
 from .errors import DataError, LstdmuError, SingularSystemError
@@ -20,17 +20,20 @@ from .estimators import (
     lstd_mu,
     lstd_mu_q,
     lstd_q,
+    lstd_statistics,
     prepare,
 )
+from .irl import ApprenticeshipLearner
 from .lspi import LSPIResult, lspi
 from .rewards import LinearReward
-from .rollouts import MonteCarloEstimate, montecarlo_mu, rollout
+from .rollouts import MonteCarloEstimate, montecarlo_mu, rollout, simulate
 
 __version__ = "0.1.0"
 
 register_envs()
 
 __all__ = [
+    "ApprenticeshipLearner",
     "DataError",
     "FeatureExpectation",
     "LSPIResult",
@@ -48,14 +51,17 @@ __all__ = [
     "exact",
     "features",
     "io",
+    "irl",
     "lspi",
     "lstd",
     "lstd_mu",
     "lstd_mu_q",
     "lstd_q",
+    "lstd_statistics",
     "montecarlo_mu",
     "policies",
     "prepare",
     "register_envs",
     "rollout",
+    "simulate",
 ]
