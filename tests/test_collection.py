@@ -11,23 +11,10 @@ import lstdmu
 from lstdmu import DataError, Transitions
 from lstdmu.collection import collect_vector
 from lstdmu.policies import UniformPolicy
+from tests.helpers import assert_same_transitions
 
-FIELDS = (
-    "observations",
-    "actions",
-    "next_observations",
-    "terminations",
-    "truncations",
-    "episode_starts",
-    "rewards",
-)
 MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED]
 CARTPOLE_LIMITS = np.array([2.4, np.inf, 0.2095, np.inf])  # termination thresholds (x, theta)
-
-
-def same(a: Transitions, b: Transitions) -> None:
-    for f in FIELDS:
-        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
 
 
 def cartpoles(k: int, mode: AutoresetMode = AutoresetMode.NEXT_STEP) -> SyncVectorEnv:
@@ -61,13 +48,13 @@ def test_all_autoreset_modes_record_the_same_transitions():
     runs = [lstdmu.collect(cartpoles(1, m), "random", n_transitions=500, seed=3) for m in MODES]
     assert runs[0].n_episodes > 10
     for other in runs[1:]:
-        same(runs[0], other)
+        assert_same_transitions(runs[0], other)
 
 
 def test_one_sub_environment_matches_sequential_collect():
     a = lstdmu.collect(gym.make("CartPole-v1"), "random", n_transitions=400, seed=5)
     b = lstdmu.collect(cartpoles(1), "random", n_transitions=400, seed=5)
-    same(a, b)
+    assert_same_transitions(a, b)
 
 
 def test_gridworld_truncation_and_counts():
@@ -89,7 +76,7 @@ def test_async_vector_env_matches_sync():
         a = lstdmu.collect(async_envs, "random", n_episodes=6, seed=2)
     finally:
         async_envs.close()
-    same(a, lstdmu.collect(cartpoles(2), "random", n_episodes=6, seed=2))
+    assert_same_transitions(a, lstdmu.collect(cartpoles(2), "random", n_episodes=6, seed=2))
 
 
 def test_policies_see_only_acting_sub_environments():
@@ -109,7 +96,7 @@ def test_policies_see_only_acting_sub_environments():
 
 def test_same_seed_same_data_other_seed_other_data():
     a = lstdmu.collect(cartpoles(2), "random", n_transitions=200, seed=9)
-    same(a, lstdmu.collect(cartpoles(2), "random", n_transitions=200, seed=9))
+    assert_same_transitions(a, lstdmu.collect(cartpoles(2), "random", n_transitions=200, seed=9))
     b = lstdmu.collect(cartpoles(2), "random", n_transitions=200, seed=10)
     assert not np.array_equal(a.observations, b.observations)
 

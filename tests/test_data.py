@@ -12,21 +12,12 @@ from hypothesis import strategies as st
 
 import lstdmu
 from lstdmu import DataError, Transitions, collect, concatenate
+from lstdmu.data import FIELDS
 from lstdmu.policies import TabularPolicy, UniformPolicy
+from tests.helpers import assert_same_transitions
 
 GRID_ID = "lstdmu/GridWorld-v0"
 PENDULUM_ID = "lstdmu/InvertedPendulum-v0"
-
-FIELDS = (
-    "observations",
-    "actions",
-    "next_observations",
-    "terminations",
-    "truncations",
-    "episode_starts",
-    "rewards",
-    "weights",
-)
 
 
 def make(n: int = 6, seed: int = 0, obs_dim: int | None = 2, **extra) -> Transitions:
@@ -44,16 +35,6 @@ def make(n: int = 6, seed: int = 0, obs_dim: int | None = 2, **extra) -> Transit
     )
     kw.update(extra)
     return Transitions(**kw)
-
-
-def assert_same(a: Transitions, b: Transitions) -> None:
-    for name in FIELDS:
-        x, y = getattr(a, name), getattr(b, name)
-        if x is None or y is None:
-            assert x is None and y is None, name
-        else:
-            assert x.dtype == y.dtype, (name, x.dtype, y.dtype)
-            np.testing.assert_array_equal(x, y, err_msg=name)
 
 
 @st.composite
@@ -165,9 +146,9 @@ def test_slicing_and_selection():
     assert len(one) == 1 and one.observations[0].tolist() == t.observations[3].tolist()
     assert t[-1].actions[0] == t.actions[-1]
     mask = t.actions == 1
-    assert_same(t[mask], t[np.flatnonzero(mask)])
-    assert_same(t[[0, 0, 9]], t[np.array([0, 0, 9])])
-    assert_same(t[::3], t[np.arange(0, 10, 3)])
+    assert_same_transitions(t[mask], t[np.flatnonzero(mask)])
+    assert_same_transitions(t[[0, 0, 9]], t[np.array([0, 0, 9])])
+    assert_same_transitions(t[::3], t[np.arange(0, 10, 3)])
     with pytest.raises(DataError, match="at least one transition"):
         t[np.zeros(10, dtype=bool)]
 
@@ -177,12 +158,12 @@ def test_slicing_and_selection():
 def test_slices_concatenate_back(t, data):
     k = data.draw(st.integers(1, len(t)))
     parts = [t[:k]] + ([t[k:]] if k < len(t) else [])
-    assert_same(concatenate(parts), t)
+    assert_same_transitions(concatenate(parts), t)
     # chunks of any size cover the data in order
     size = data.draw(st.integers(1, len(t) + 2))
     chunks = list(t.iter_chunks(size))
     assert [len(c) for c in chunks[:-1]] == [size] * (len(chunks) - 1)
-    assert_same(concatenate(chunks), t)
+    assert_same_transitions(concatenate(chunks), t)
     assert sum(c.n_episodes for c in chunks) == t.n_episodes
 
 
@@ -235,7 +216,7 @@ def test_replace_and_check_actions():
 def test_save_load_round_trip_exact(t, tmp_path):
     path = t.save(tmp_path / "d.npz")
     back = Transitions.load(path)
-    assert_same(back, t)
+    assert_same_transitions(back, t)
     with np.load(path, allow_pickle=False) as npz:
         assert set(npz.files) == {k for k in FIELDS if getattr(t, k) is not None}
 
@@ -246,7 +227,7 @@ def test_save_suffix_and_atomic(tmp_path):
     assert t.save(tmp_path / "b.data").name == "b.data.npz"
     assert t.save(tmp_path / "sub" / "c.npz").exists()
     assert not list(tmp_path.glob(".*.tmp"))
-    assert_same(Transitions.load(tmp_path / "a.npz"), t)
+    assert_same_transitions(Transitions.load(tmp_path / "a.npz"), t)
 
 
 def _write(path, **arrays):
@@ -335,10 +316,10 @@ def test_collect_same_seed_same_data_and_prefixes(grid):
     b = collect(gym.make(GRID_ID), UniformPolicy(4), n_transitions=300, seed=9)
     c = collect(GRID_ID, UniformPolicy(4), n_transitions=300, seed=10)
     assert len(a) == 300
-    assert_same(a, b)
+    assert_same_transitions(a, b)
     assert not np.array_equal(a.actions, c.actions)
     # a shorter collection with the same seed is a prefix
-    assert_same(collect(GRID_ID, UniformPolicy(4), n_transitions=120, seed=9), a[:120])
+    assert_same_transitions(collect(GRID_ID, UniformPolicy(4), n_transitions=120, seed=9), a[:120])
     # the cut-short last episode is neither terminated nor truncated (unless it ended there)
     e = collect(GRID_ID, grid.expert, n_transitions=5, seed=0)
     assert not (e.terminations[-1] or e.truncations[-1])

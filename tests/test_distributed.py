@@ -41,6 +41,7 @@ from lstdmu.envs.pendulum import InvertedPendulumEnv  # noqa: E402
 from lstdmu.estimators import lstd_statistics  # noqa: E402
 from lstdmu.features import RBF, StateAction, Tabular, grid  # noqa: E402
 from lstdmu.policies import GreedyPolicy, UniformPolicy  # noqa: E402
+from tests.helpers import assert_close, assert_same_estimate
 
 # the workers unpickle this module's functions by value (it is not importable there)
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -111,18 +112,6 @@ def parts(client):
     futures = [client.submit(pendulum_part, n, s, pure=False) for n, s in SIZES]
     local = [pendulum_part(n, s) for n, s in SIZES]
     return futures, local
-
-
-def assert_close(got: np.ndarray, want: np.ndarray) -> None:
-    err = np.abs(got - want).max() / np.abs(want).max()
-    assert err <= RTOL, f"relative difference {err:.3g} > {RTOL:g}"
-
-
-def assert_same_estimate(got, want) -> None:
-    assert_close(got.weights, want.weights)
-    assert got.n_transitions == want.n_transitions
-    np.testing.assert_array_equal(got.start_observations, want.start_observations)
-    assert got.condition_number == pytest.approx(want.condition_number, rel=1e-6)
 
 
 def test_partitions_stay_on_the_workers(client, parts):

@@ -15,27 +15,9 @@ import pytest
 import lstdmu
 from lstdmu import DataError, Transitions
 from lstdmu import io as lio
+from lstdmu.data import FIELDS
 from lstdmu.features import RBF, StateAction, Tabular, grid
-
-FIELDS = (
-    "observations",
-    "actions",
-    "next_observations",
-    "terminations",
-    "truncations",
-    "episode_starts",
-    "rewards",
-    "weights",
-)
-
-
-def same(a: Transitions, b: Transitions) -> None:
-    for f in FIELDS:
-        x, y = getattr(a, f), getattr(b, f)
-        assert (x is None) == (y is None), f
-        if x is not None:
-            assert x.dtype == y.dtype, f
-            np.testing.assert_array_equal(x, y, err_msg=f)
+from tests.helpers import assert_same_transitions
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +51,7 @@ def test_round_trip_is_exact(tmp_path, ext, which, grid_data, pendulum_data):
     t = {"grid": grid_data, "pendulum": pendulum_data, "image": image_like()}[which]
     path = tmp_path / f"data.{ext}"
     lio.save(t, path)
-    same(lio.load(path), t)
+    assert_same_transitions(lio.load(path), t)
 
 
 @pytest.mark.parametrize("ext", ["npz", "parquet"])
@@ -83,8 +65,8 @@ def test_chunks_rebuild_the_file_and_restart_at_each_iter(tmp_path, ext, chunk, 
     second = list(reader)  # re-iterable: starts again from the first row
     assert [len(c) for c in first] == [len(c) for c in second]
     assert all(len(c) <= chunk for c in first)
-    same(lstdmu.concatenate(first), pendulum_data)
-    same(lstdmu.concatenate(second), pendulum_data)
+    assert_same_transitions(lstdmu.concatenate(first), pendulum_data)
+    assert_same_transitions(lstdmu.concatenate(second), pendulum_data)
 
 
 @pytest.mark.parametrize("ext", ["npz", "parquet"])
@@ -177,13 +159,13 @@ def test_compressed_npz_is_streamed_in_order(tmp_path, pendulum_data):
     t = pendulum_data
     arrays = {f: getattr(t, f) for f in FIELDS}
     np.savez_compressed(tmp_path / "c.npz", **arrays)
-    same(lstdmu.concatenate(lio.read_chunks(tmp_path / "c.npz", 13)), t)
-    same(lio.load(tmp_path / "c.npz"), t)
+    assert_same_transitions(lstdmu.concatenate(lio.read_chunks(tmp_path / "c.npz", 13)), t)
+    assert_same_transitions(lio.load(tmp_path / "c.npz"), t)
 
 
 def test_save_parquet_streams_an_iterable_of_chunks(tmp_path, pendulum_data):
     lio.save(lio.read_chunks(lio.save(pendulum_data, tmp_path / "a.npz"), 17), tmp_path / "b.pq")
-    same(lio.load(tmp_path / "b.pq"), pendulum_data)
+    assert_same_transitions(lio.load(tmp_path / "b.pq"), pendulum_data)
     assert pq.ParquetFile(tmp_path / "b.pq").metadata.num_row_groups == 13  # one per chunk
     lio.save(pendulum_data, tmp_path / "c.pq", row_group_size=50)
     assert pq.ParquetFile(tmp_path / "c.pq").metadata.num_row_groups == 5
@@ -445,7 +427,7 @@ def test_interrupted_save_leaves_the_old_file(tmp_path, ext, monkeypatch, grid_d
     with pytest.raises(Boom):
         lio.save(grid_data, path)
     assert path.read_bytes() == before
-    same(lio.load(path), old)
+    assert_same_transitions(lio.load(path), old)
     assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]  # no temporary file left
 
 

@@ -9,31 +9,12 @@ import numpy as np
 import pytest
 
 import lstdmu
-from lstdmu import DataError, Transitions
+from lstdmu import DataError
 from lstdmu import io as lio
+from tests.helpers import assert_same_transitions
 
 minari = pytest.importorskip("minari")
 from minari.data_collector.episode_buffer import EpisodeBuffer  # noqa: E402
-
-FIELDS = (
-    "observations",
-    "actions",
-    "next_observations",
-    "terminations",
-    "truncations",
-    "episode_starts",
-    "rewards",
-    "weights",
-)
-
-
-def same(a: Transitions, b: Transitions) -> None:
-    for f in FIELDS:
-        x, y = getattr(a, f), getattr(b, f)
-        assert (x is None) == (y is None), f
-        if x is not None:
-            assert x.dtype == y.dtype, f
-            np.testing.assert_array_equal(x, y, err_msg=f)
 
 
 @pytest.fixture
@@ -55,7 +36,7 @@ def test_round_trip_gridworld_with_a_cut_last_episode(datasets):
     assert ds.spec.env_spec.id == "lstdmu/GridWorld-v0"  # string entry point: serialised
     assert ds.total_episodes == t.n_episodes and ds.total_steps == len(t)
     back = lio.from_minari("lstdmu/grid/random-v0")
-    same(back, t)
+    assert_same_transitions(back, t)
     last = list(minari.load_dataset("lstdmu/grid/random-v0").iterate_episodes())[-1]
     assert not last.terminations[-1] and not last.truncations[-1]
 
@@ -68,7 +49,7 @@ def test_round_trip_float_observations_and_weights(datasets, env_id):
     t = t.replace(weights=np.random.default_rng(0).uniform(0, 3, len(t)))
     lio.to_minari(t, "float-v0", env=env_id)
     back = lio.from_minari(minari.load_dataset("float-v0"))
-    same(back, t)
+    assert_same_transitions(back, t)
     assert back.observations.dtype == gym.make(env_id).observation_space.dtype
 
 
@@ -77,10 +58,10 @@ def test_round_trip_without_rewards_and_without_env(datasets):
     ds = lio.to_minari(t, "norew-v0")  # spaces inferred: Discrete states and actions
     assert isinstance(ds.observation_space, gym.spaces.Discrete)
     assert ds.action_space == gym.spaces.Discrete(int(t.actions.max()) + 1)
-    same(lio.from_minari("norew-v0"), t)
-    same(lio.load("minari:norew-v0"), t)
+    assert_same_transitions(lio.from_minari("norew-v0"), t)
+    assert_same_transitions(lio.load("minari:norew-v0"), t)
     lio.save(t, "minari:norew-copy-v0")
-    same(lio.load("minari:norew-copy-v0"), t)
+    assert_same_transitions(lio.load("minari:norew-copy-v0"), t)
 
 
 def test_reads_a_dataset_made_by_minari_itself(datasets):

@@ -30,6 +30,7 @@ from lstdmu.envs.pendulum import InvertedPendulumEnv
 from lstdmu.estimators import LSTDStatistics, lstd_statistics, row_blocks
 from lstdmu.features import RBF, StateAction, Tabular, grid
 from lstdmu.policies import GreedyPolicy, TabularPolicy, UniformPolicy
+from tests.helpers import assert_close, assert_same_estimate
 
 GAMMA = 0.9
 RTOL = 1e-10
@@ -106,18 +107,6 @@ def uneven(n: int) -> list[int]:
     rest = n - sum(head)
     thirds = [rest // 3, rest // 3, rest - 2 * (rest // 3)]
     return head + thirds
-
-
-def assert_close(got: np.ndarray, want: np.ndarray, rtol: float = RTOL) -> None:
-    err = np.abs(got - want).max() / np.abs(want).max()
-    assert err <= rtol, f"relative difference {err:.3g} > {rtol:g}"
-
-
-def assert_same_estimate(got, want) -> None:
-    assert_close(got.weights, want.weights)
-    assert got.n_transitions == want.n_transitions
-    np.testing.assert_array_equal(got.start_observations, want.start_observations)
-    assert got.condition_number == pytest.approx(want.condition_number, rel=1e-6)
 
 
 DATA = {
