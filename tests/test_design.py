@@ -18,9 +18,9 @@ import scipy.linalg
 
 from lstdmu import SingularSystemError, Transitions, lstd_mu
 from lstdmu._design import Blocks, Dense, OneHot, cross, matmul, to_dense
-from lstdmu.estimators import _greedy_columns, _greedy_rows, lstd_statistics, solve_system
+from lstdmu.estimators import _greedy_rows, lstd_statistics, solve_system
 from lstdmu.features import as_feature_map
-from lstdmu.policies import greedy_actions
+from lstdmu.policies import TIE_TOLERANCE, greedy_actions
 
 KINDS = [
     "dense",
@@ -132,12 +132,13 @@ def test_matmul_and_to_dense(kind):
 
 
 @pytest.mark.parametrize("n_actions", [1, 2, 3, 5, 8, 9])
-def test_greedy_columns_and_rows_equal_greedy_actions(n_actions):
+def test_greedy_actions_and_rows_equal_the_plain_rule(n_actions):
     rng = np.random.default_rng(n_actions)
     q = rng.integers(-2, 3, size=(50_000, n_actions)).astype(float)  # many exact ties
     q[::3] += rng.normal(size=q[::3].shape) * 1e-12  # near ties, within the tolerance
-    if n_actions <= 8:
-        np.testing.assert_array_equal(_greedy_columns(q), greedy_actions(q))
+    best = q.max(axis=1, keepdims=True)
+    plain = np.argmax(q >= best - TIE_TOLERANCE * np.maximum(1.0, np.abs(best)), axis=1)
+    np.testing.assert_array_equal(greedy_actions(q), plain)
     base = Dense(rng.normal(size=(40_000, 4)))
     w = rng.normal(size=(4, n_actions))
     w[:, -1] = w[:, 0]  # exact ties between the first and last actions

@@ -35,7 +35,7 @@ from ._design import Blocks, Dense, OneHot, cross, matmul
 from .data import Transitions, iter_chunks
 from .errors import DataError, SingularSystemError
 from .features import FeatureMap, StateAction, Tabular, as_feature_map
-from .policies import TIE_TOLERANCE, GreedyPolicy, check_actions, greedy_actions
+from .policies import GreedyPolicy, check_actions, greedy_actions
 
 __all__ = [
     "FeatureExpectation",
@@ -387,22 +387,6 @@ def prepare_q_chunk(
 
 
 _GREEDY_ROWS = 1 << 14  # rows per block of Q values (kept in cache)
-_GREEDY_COLUMNS = 8  # up to this many actions, the greedy rule goes column by column
-
-
-def _greedy_columns(q: np.ndarray) -> np.ndarray:
-    """:func:`lstdmu.policies.greedy_actions` for a few actions, one column at a time
-    (numpy's row-wise ``max``/``argmax`` over a short last axis are several times slower).
-    The same rule, so the same result: the lowest action within the tolerance of the best."""
-    n_actions = q.shape[1]
-    best = q[:, 0].copy()
-    for j in range(1, n_actions):
-        np.maximum(best, q[:, j], out=best)
-    threshold = best - TIE_TOLERANCE * np.maximum(1.0, np.abs(best))
-    out = np.full(len(q), n_actions - 1, dtype=np.int64)
-    for j in range(n_actions - 2, -1, -1):
-        out[q[:, j] >= threshold] = j
-    return out
 
 
 def _greedy_rows(base: Any, w_by_action: np.ndarray) -> np.ndarray:
@@ -410,12 +394,11 @@ def _greedy_rows(base: Any, w_by_action: np.ndarray) -> np.ndarray:
     once per state for one-hot features, else in cache-sized blocks of rows."""
     if isinstance(base, OneHot):
         return greedy_actions(w_by_action)[base.index]
-    greedy = _greedy_columns if w_by_action.shape[1] <= _GREEDY_COLUMNS else greedy_actions
     n = base.n_rows
     out = np.empty(n, dtype=np.int64)
     for lo in range(0, n, _GREEDY_ROWS):
         block = base.take(slice(lo, lo + _GREEDY_ROWS))
-        out[lo : lo + _GREEDY_ROWS] = greedy(matmul(block, w_by_action))
+        out[lo : lo + _GREEDY_ROWS] = greedy_actions(matmul(block, w_by_action))
     return out
 
 
