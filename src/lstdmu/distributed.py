@@ -61,10 +61,9 @@ from .estimators import (
     check_params,
     lstd_statistics,
     prepare,
-    solve_system,
 )
 from .features import FeatureMap, StateAction, as_feature_map
-from .lspi import LSPIResult
+from .lspi import LSPIResult, check_lspi_params, lspi_iterations
 from .policies import GreedyPolicy
 
 __all__ = [
@@ -392,10 +391,7 @@ def lspi_distributed(
     """
     gamma, ridge = check_params(gamma, ridge)
     psi_sa = _check_sa(psi_sa)
-    if not (np.isfinite(eps) and eps >= 0):
-        raise DataError(f"lspi: expected eps >= 0, got {eps}")
-    if int(max_iter) < 1:
-        raise DataError(f"lspi: expected max_iter >= 1, got {max_iter}")
+    check_lspi_params(eps, max_iter)
     targets = _reward_targets(reward)
     tat = bool(truncation_as_terminal)
     parts = _futures(client, partitions)
@@ -410,42 +406,33 @@ def lspi_distributed(
             pure=False,
         )
     sources = parts if prepared is None else prepared
-    q = psi_sa.n_features
-    w = np.zeros(q)
-    policy = initial_policy
-    history: list[float] = []
-    conds: list[float] = []
-    b_total: np.ndarray | None = None
-    converged = False
+
+    def statistics(w: np.ndarray, policy: Any, with_b: bool) -> LSTDStatistics:
+        # only the weights (or the first policy) travel; greedy policies are rebuilt there
+        futures = client.map(
+            _lspi_partition,
+            sources,
+            weights=w,
+            policy=policy,
+            psi_sa=psi_sa,
+            targets=targets,
+            gamma=gamma,
+            truncation_as_terminal=tat,
+            chunk_size=int(chunk_size),
+            with_b=with_b,
+            pure=False,
+        )
+        return _sum(client, futures)
+
     try:
-        for _ in range(int(max_iter)):
-            futures = client.map(
-                _lspi_partition,
-                sources,
-                weights=w,
-                policy=policy,
-                psi_sa=psi_sa,
-                targets=targets,
-                gamma=gamma,
-                truncation_as_terminal=tat,
-                chunk_size=int(chunk_size),
-                with_b=b_total is None,
-                pure=False,
-            )
-            stats = _sum(client, futures)
-            if b_total is None:
-                b_total = stats.b
-            w_new, cond = solve_system(stats.system(ridge)[0], b_total)
-            w_new = w_new[:, 0]
-            delta = float(np.linalg.norm(w_new - w))
-            history.append(delta)
-            conds.append(cond)
-            w = w_new
-            policy = None  # from now on: greedy in w, rebuilt on the workers
-            if delta < eps:
-                converged = True
-                break
+        return lspi_iterations(
+            statistics,
+            psi_sa,
+            ridge=ridge,
+            eps=eps,
+            max_iter=max_iter,
+            initial_policy=initial_policy,
+        )
     finally:
         if prepared is not None:
             client.cancel(prepared)
-    return LSPIResult(GreedyPolicy(w, psi_sa), w, history, converged, conds)

@@ -7,7 +7,7 @@ action), until ``||w_{k+1} - w_k||_2 < eps`` or ``max_iter`` iterations.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,6 +16,7 @@ import numpy as np
 from .data import Transitions
 from .errors import DataError
 from .estimators import (
+    LSTDStatistics,
     PreparedData,
     Reward,
     Source,
@@ -106,30 +107,59 @@ def lspi(
     """
     gamma, ridge = check_params(gamma, ridge)
     psi_sa = _check_sa(psi_sa)
+    check_lspi_params(eps, max_iter)
+    source = _reiterable(data, psi_sa, truncation_as_terminal)
+    targets = _reward_targets(reward)
+
+    def statistics(w: np.ndarray, policy: Any, with_b: bool) -> LSTDStatistics:
+        # one LSTD-Q system: A for the current policy; B (policy-free) on the first pass only
+        return lstd_statistics(
+            source,
+            psi_sa,
+            targets,
+            gamma=gamma,
+            policy=GreedyPolicy(w, psi_sa) if policy is None else policy,
+            truncation_as_terminal=truncation_as_terminal,
+            with_b=with_b,
+        )
+
+    return lspi_iterations(
+        statistics, psi_sa, ridge=ridge, eps=eps, max_iter=max_iter, initial_policy=initial_policy
+    )
+
+
+def check_lspi_params(eps: float, max_iter: int) -> None:
+    """Validate LSPI's stopping rule: ``eps >= 0`` and ``max_iter >= 1``."""
     if not (np.isfinite(eps) and eps >= 0):
         raise DataError(f"lspi: expected eps >= 0, got {eps}")
     if int(max_iter) < 1:
         raise DataError(f"lspi: expected max_iter >= 1, got {max_iter}")
-    source = _reiterable(data, psi_sa, truncation_as_terminal)
-    targets = _reward_targets(reward)
-    q = psi_sa.n_features
-    w = np.zeros(q)
-    policy = GreedyPolicy(w, psi_sa) if initial_policy is None else initial_policy
+
+
+def lspi_iterations(
+    statistics: Callable[[np.ndarray, Any, bool], LSTDStatistics],
+    psi_sa: StateAction,
+    *,
+    ridge: float,
+    eps: float,
+    max_iter: int,
+    initial_policy: Any = None,
+) -> LSPIResult:
+    """LSPI's loop on a function that gives one iteration's LSTD-Q statistics.
+
+    ``statistics(w, policy, with_b)``: ``A`` (and ``B`` when ``with_b``) for ``policy``,
+    which is ``initial_policy`` on the first iteration and ``None`` (greedy in ``w``)
+    after; ``B`` does not depend on the policy, so it is computed once. The serial,
+    streaming and Dask forms of LSPI differ only in that function.
+    """
+    w = np.zeros(psi_sa.n_features)
+    policy = initial_policy
     history: list[float] = []
     conds: list[float] = []
     b_total: np.ndarray | None = None
     converged = False
     for _ in range(int(max_iter)):
-        # one LSTD-Q system: A for the current policy; B (policy-free) on the first pass only
-        stats = lstd_statistics(
-            source,
-            psi_sa,
-            targets,
-            gamma=gamma,
-            policy=policy,
-            truncation_as_terminal=truncation_as_terminal,
-            with_b=b_total is None,
-        )
+        stats = statistics(w, policy, b_total is None)
         if b_total is None:
             b_total = stats.b
         w_new, cond = solve_system(stats.system(ridge)[0], b_total)
@@ -137,8 +167,7 @@ def lspi(
         delta = float(np.linalg.norm(w_new - w))
         history.append(delta)
         conds.append(cond)
-        w = w_new
-        policy = GreedyPolicy(w, psi_sa)
+        w, policy = w_new, None
         if delta < eps:
             converged = True
             break
