@@ -17,9 +17,9 @@ import cloudpickle  # noqa: E402  (installed with distributed)
 import dask  # noqa: E402
 from distributed import Client, LocalCluster, wait  # noqa: E402
 
+import tests.helpers  # noqa: E402
 from lstdmu import (  # noqa: E402
     DataError,
-    Transitions,
     concatenate,
     lspi,
     lstd,
@@ -36,60 +36,27 @@ from lstdmu.distributed import (  # noqa: E402
     statistics_distributed,
     worker_config,
 )
-from lstdmu.envs.gridworld import gridworld_step_batch  # noqa: E402
-from lstdmu.envs.pendulum import InvertedPendulumEnv  # noqa: E402
 from lstdmu.estimators import lstd_statistics  # noqa: E402
 from lstdmu.features import RBF, StateAction, Tabular, grid  # noqa: E402
 from lstdmu.policies import GreedyPolicy, UniformPolicy  # noqa: E402
-from tests.helpers import assert_close, assert_same_estimate
+from tests.helpers import (  # noqa: E402
+    assert_close,
+    assert_same_estimate,
+    grid_data,
+    grid_reward,
+    pendulum_data,
+    pendulum_reward,
+)
 
 # the workers unpickle this module's functions by value (it is not importable there)
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
+cloudpickle.register_pickle_by_value(tests.helpers)
 
 GAMMA = 0.9
 RTOL = 1e-10
 RBF10 = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), sigma=1.0)
 SA30 = StateAction(RBF10, 3)
 SIZES = [(4_000, 1), (1_234, 2), (6_000, 3)]
-
-
-def pendulum_part(n: int, seed: int) -> Transitions:
-    rng = np.random.default_rng(seed)
-    obs = np.column_stack([rng.uniform(-1.5, 1.5, n), rng.uniform(-3.0, 3.0, n)])
-    act = rng.integers(3, size=n)
-    nxt, rew, term = InvertedPendulumEnv().step_batch(obs, act, rng)
-    trunc = (rng.random(n) < 0.01) & ~term
-    return Transitions(
-        observations=obs,
-        actions=act,
-        next_observations=nxt,
-        terminations=term,
-        truncations=trunc,
-        rewards=rew,
-    )
-
-
-def grid_part(n: int, seed: int) -> Transitions:
-    rng = np.random.default_rng(seed)
-    s, a = rng.integers(24, size=n), rng.integers(4, size=n)
-    s2, rew, term = gridworld_step_batch(s, a, rng)
-    trunc = (rng.random(n) < 0.05) & ~term
-    return Transitions(
-        observations=s,
-        actions=a,
-        next_observations=s2,
-        terminations=term,
-        truncations=trunc,
-        rewards=rew,
-    )
-
-
-def pendulum_reward(obs: np.ndarray) -> np.ndarray:
-    return InvertedPendulumEnv.state_rewards(obs)
-
-
-def grid_reward(obs: np.ndarray) -> np.ndarray:
-    return (np.asarray(obs) == 24).astype(np.float64)
 
 
 @pytest.fixture(scope="module")
@@ -109,8 +76,8 @@ def client():
 @pytest.fixture(scope="module")
 def parts(client):
     """Pendulum partitions generated on the workers, and the same data in this process."""
-    futures = [client.submit(pendulum_part, n, s, pure=False) for n, s in SIZES]
-    local = [pendulum_part(n, s) for n, s in SIZES]
+    futures = [client.submit(pendulum_data, n, s, pure=False) for n, s in SIZES]
+    local = [pendulum_data(n, s) for n, s in SIZES]
     return futures, local
 
 
@@ -182,8 +149,8 @@ def test_lspi_distributed_equals_single_process(client, parts, persist):
 
 
 def test_lspi_distributed_tabular_with_initial_policy(client):
-    futures = [client.submit(grid_part, n, s, pure=False) for n, s in SIZES]
-    local = [grid_part(n, s) for n, s in SIZES]
+    futures = [client.submit(grid_data, n, s, pure=False) for n, s in SIZES]
+    local = [grid_data(n, s) for n, s in SIZES]
     sa = StateAction(Tabular(25), 4)
     kw = dict(gamma=GAMMA, eps=1e-6, max_iter=20, initial_policy=UniformPolicy(4))
     got = lspi_distributed(client, futures, grid_reward, sa, **kw)
@@ -199,7 +166,7 @@ def test_delayed_files_and_scattered_partitions(client, parts, tmp_path):
     _, local = parts
     whole = concatenate(local)
     want = lstd_mu(whole, RBF10, RBF10, gamma=GAMMA)
-    delayed = [dask.delayed(pendulum_part)(n, s) for n, s in SIZES]
+    delayed = [dask.delayed(pendulum_data)(n, s) for n, s in SIZES]
     paths = []
     for i, t in enumerate(local):
         paths.append(tmp_path / f"part{i}.{'npz' if i % 2 else 'parquet'}")
@@ -218,9 +185,9 @@ def test_bad_partitions_are_refused(client):
     with pytest.raises(DataError, match="at least one partition"):
         lstd_mu_distributed(client, [], RBF10, RBF10, gamma=GAMMA)
     with pytest.raises(DataError, match="expected a list"):
-        lstd_mu_distributed(client, pendulum_part(10, 0), RBF10, RBF10, gamma=GAMMA)
+        lstd_mu_distributed(client, pendulum_data(10, 0), RBF10, RBF10, gamma=GAMMA)
     with pytest.raises(DataError, match=r"partitions\[1\]"):
-        lstd_mu_distributed(client, [pendulum_part(10, 0), 3], RBF10, RBF10, gamma=GAMMA)
+        lstd_mu_distributed(client, [pendulum_data(10, 0), 3], RBF10, RBF10, gamma=GAMMA)
 
 
 def test_worker_config_reaches_the_worker_processes(client):

@@ -25,12 +25,17 @@ from lstdmu import (
     lstd_q,
     prepare,
 )
-from lstdmu.envs.gridworld import gridworld_step_batch
-from lstdmu.envs.pendulum import InvertedPendulumEnv
 from lstdmu.estimators import LSTDStatistics, lstd_statistics, row_blocks
 from lstdmu.features import RBF, StateAction, Tabular, grid
 from lstdmu.policies import GreedyPolicy, TabularPolicy, UniformPolicy
-from tests.helpers import assert_close, assert_same_estimate
+from tests.helpers import (
+    assert_close,
+    assert_same_estimate,
+    grid_data,
+    grid_reward,
+    pendulum_data,
+    pendulum_reward,
+)
 
 GAMMA = 0.9
 RTOL = 1e-10
@@ -38,50 +43,6 @@ PENDULUM_RBF = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), sigma=1.0)
 PENDULUM_SA = StateAction(PENDULUM_RBF, 3)
 GRID = Tabular(25)
 GRID_SA = StateAction(GRID, 4)
-
-
-def pendulum_data(n: int, seed: int, weighted: bool = False) -> Transitions:
-    """Pendulum-shaped transitions: states spread over the region the RBF covers, the real
-    dynamics, terminations where the pole falls, truncations sprinkled."""
-    rng = np.random.default_rng(seed)
-    obs = np.column_stack([rng.uniform(-1.5, 1.5, n), rng.uniform(-3.0, 3.0, n)])
-    act = rng.integers(3, size=n)
-    nxt, rew, term = InvertedPendulumEnv().step_batch(obs, act, rng)
-    trunc = (rng.random(n) < 0.01) & ~term
-    return Transitions(
-        observations=obs,
-        actions=act,
-        next_observations=nxt,
-        terminations=term,
-        truncations=trunc,
-        rewards=rew,
-        weights=rng.uniform(0.5, 2.0, n) if weighted else None,
-    )
-
-
-def grid_data(n: int, seed: int, weighted: bool = False) -> Transitions:
-    rng = np.random.default_rng(seed)
-    s = rng.integers(24, size=n)
-    a = rng.integers(4, size=n)
-    s2, rew, term = gridworld_step_batch(s, a, rng)
-    trunc = (rng.random(n) < 0.05) & ~term
-    return Transitions(
-        observations=s,
-        actions=a,
-        next_observations=s2,
-        terminations=term,
-        truncations=trunc,
-        rewards=rew,
-        weights=rng.uniform(0.5, 2.0, n) if weighted else None,
-    )
-
-
-def pendulum_reward(obs: np.ndarray) -> np.ndarray:
-    return InvertedPendulumEnv.state_rewards(obs)
-
-
-def grid_reward(obs: np.ndarray) -> np.ndarray:
-    return (np.asarray(obs) == 24).astype(np.float64)
 
 
 class Slices:
