@@ -187,7 +187,7 @@ def test_policy_returning_out_of_range_actions_in_lstd_mu_q(data, sa):
 
 
 def test_policy_returning_out_of_range_actions_in_collect():
-    with raises(DataError, "policy: expected an action in [0, 4)", "got 7"):
+    with raises(DataError, "policy: expected actions in [0, 4)", "got 7"):
         collect(GRID_ID, lambda o: np.array([7]), n_transitions=3, seed=0)
 
 

@@ -333,16 +333,9 @@ def _policy_actions(policy: Any, obs: np.ndarray, rng: np.random.Generator, n_ac
             f"policy: expected a callable, an object with sample(obs, rng) or 'random', "
             f"got {type(policy).__name__}"
         )
-    out = sample(obs[None], rng) if callable(sample) else policy(obs[None])
-    action = np.asarray(out).reshape(-1)
-    if action.shape != (1,) or action.dtype.kind not in "iu":
-        raise DataError(
-            f"policy: expected one integer action for a batch of one observation, got {out!r}"
-        )
-    a = int(action[0])
-    if not 0 <= a < n_actions:
-        raise DataError(f"policy: expected an action in [0, {n_actions}), got {a}")
-    return a
+    from .policies import act  # policies does not import data: no cycle, lazily anyway
+
+    return int(act(policy, obs[None], rng, n_actions)[0])
 
 
 def collect(

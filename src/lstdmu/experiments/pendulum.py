@@ -97,37 +97,29 @@ def run_data(cfg: PendulumExperiment, base_seed: int, run: int):
 
 def run_pendulum_variant(
     cfg: PendulumExperiment, variant: str, n_sub: int, run: int, base_seed: int, seed: int
-) -> tuple[ApprenticeshipResult, Any, Any]:
-    env, expert, _ = pendulum_expert(
+) -> ApprenticeshipResult:
+    """One run of one variant: LSPI on D_E + the first ``n_sub`` walk transitions (``lstd``),
+    D_E alone (``lstd_expert_only``) or the walks alone with Monte Carlo (``mc``)."""
+    if variant == "mc":
+        return run_pendulum_mc_batch(cfg, n_sub, [run], base_seed, seed)[0]
+    if variant not in VARIANTS:
+        raise DataError(f"variant: expected one of {VARIANTS}, got {variant!r}")
+    _, expert, _ = pendulum_expert(
         cfg.noise, cfg.expert_gamma, cfg.expert_episodes, cfg.expert_ridge, base_seed, cfg.max_steps
     )
     phi, sa = pendulum_features()
     d_e, walks, starts = run_data(cfg, base_seed, run)
-    sub = walks[:n_sub]
-    rng = np.random.default_rng(seed)
-    if variant == "lstd":
-        data = concatenate([d_e, sub])
-    elif variant == "lstd_expert_only":
-        data = d_e
-    elif variant == "mc":
-        data = sub
-    else:
-        raise DataError(f"variant: expected one of {VARIANTS}, got {variant!r}")
-    if variant == "mc":
-        estimator = MonteCarloEstimator(
-            env, phi, cfg.gamma, cfg.mc_rollouts, cfg.mc_horizon, rng, expert_source="trajectories"
-        )
-    else:
-        estimator = LSTDEstimator(
-            phi, phi, sa, cfg.gamma, data=data, ridge=cfg.ridge, start_observations=starts
-        )
+    data = concatenate([d_e, walks[:n_sub]]) if variant == "lstd" else d_e
+    estimator = LSTDEstimator(
+        phi, phi, sa, cfg.gamma, data=data, ridge=cfg.ridge, start_observations=starts
+    )
     solver = LSPISolver(
         data, sa, cfg.gamma, ridge=cfg.ridge, eps=cfg.lspi_eps, max_iter=cfg.lspi_max_iter
     )
     learner = ApprenticeshipLearner(
         estimator, solver, phi, method="projection", eps=cfg.irl_eps, max_iter=cfg.irl_max_iter
     ).fit(d_e, expert_policy=expert)
-    return learner.result_, env, expert
+    return learner.result_
 
 
 def run_pendulum_mc_batch(
@@ -246,7 +238,7 @@ def pendulum_run(params: dict[str, Any], seed: int) -> list[dict[str, Any]]:
         results = run_pendulum_mc_batch(cfg, x, runs, base, derive_seed(seed, "mc-estimates"))
     else:
         results = [
-            run_pendulum_variant(cfg, variant, x, run, base, run_seed(base, variant, x, run))[0]
+            run_pendulum_variant(cfg, variant, x, run, base, run_seed(base, variant, x, run))
             for run in runs
         ]
     # pi^(0) (action 0 everywhere) and the expert are the same in every run: evaluated once

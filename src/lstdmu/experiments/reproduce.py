@@ -134,6 +134,7 @@ def reproduce(
     )
     rows = [r for r in rows if r["figure"] in figures]
     wall = time.perf_counter() - start
+    versions = _versions()
     write_table(rows, out / "results.csv", out / "results.parquet")
     meta = {
         "figures": figures,
@@ -143,10 +144,10 @@ def reproduce(
         "scheduler": scheduler,
         "wall_time_s": wall,
         "n_tasks": len(tasks),
-        "version": _versions()["lstd-mu"],
+        "version": versions["lstd-mu"],
         "gridworld": grid.to_dict(),
         "pendulum": pendulum.to_dict(),
-        "versions": _versions(),
+        "versions": versions,
         "machine": {"platform": platform.platform(), "processor": platform.processor()},
     }
     (out / "config.json").write_text(json.dumps(meta, indent=2) + "\n")
