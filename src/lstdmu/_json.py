@@ -79,7 +79,7 @@ def loads_limited(
     try:
         return json.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as exc:
-        raise DataError(f"{what}: expected UTF-8 JSON text, got undecodable bytes ({exc})") from None
+        raise DataError(f"{what}: expected UTF-8 JSON text, got {exc}") from None
     except (json.JSONDecodeError, RecursionError) as exc:
         raise DataError(f"{what}: expected valid JSON, got {exc}") from None
 
