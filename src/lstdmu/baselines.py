@@ -17,11 +17,12 @@ import numpy as np
 from .data import Transitions
 from .errors import DataError
 from .features import FeatureMap, as_feature_map
+from .policies import Policy, feature_observation_shape, greedy_actions
 
 __all__ = ["BASELINES", "BehaviourCloning", "ClonedPolicy"]
 
 
-class ClonedPolicy:
+class ClonedPolicy(Policy):
     """``pi(s) = argmax_a log p(a | s)`` of a fitted classifier (ties: lowest action).
 
     ``q_values(obs)`` are the scores, shape ``(n, n_actions)``: the log-probabilities
@@ -34,24 +35,33 @@ class ClonedPolicy:
     def __init__(self, model: Any, features: FeatureMap, classes: np.ndarray, n_actions: int):
         self.model, self.features = model, features
         self.classes, self.n_actions = np.asarray(classes, dtype=np.int64), int(n_actions)
+        self.observation_shape = feature_observation_shape(features)
+
+    def _probabilities(self, batch: np.ndarray) -> np.ndarray:
+        out = np.zeros((len(batch), self.n_actions))
+        if len(batch):
+            out[:, self.classes] = self.model.predict_proba(self.features(batch))
+        return out
 
     def action_probabilities(self, observations: np.ndarray) -> np.ndarray:
-        """``p(a | s)``, shape ``(n, n_actions)`` (zero for actions never taken)."""
-        out = np.zeros((len(observations), self.n_actions))
-        if len(observations):
-            out[:, self.classes] = self.model.predict_proba(self.features(observations))
-        return out
+        """``p(a | s)``, shape ``(n, n_actions)`` (zero for actions never taken), or
+        ``(n_actions,)`` for one observation."""
+        x, single = self._split(observations)
+        p = self._probabilities(x)
+        return p[0] if single else p
 
     def q_values(self, observations: np.ndarray) -> np.ndarray:
         with np.errstate(divide="ignore"):
             return np.log(self.action_probabilities(observations))
 
-    def __call__(self, observations: np.ndarray) -> np.ndarray:
-        from .policies import greedy_actions
-
-        if len(observations) == 0:
+    def __call__(self, observations: np.ndarray) -> np.ndarray | int:
+        x, single = self._split(observations)
+        if len(x) == 0:
             return np.zeros(0, dtype=np.int64)
-        return greedy_actions(np.where(np.isfinite(q := self.q_values(observations)), q, -1e300))
+        with np.errstate(divide="ignore"):
+            q = np.log(self._probabilities(x))
+        a = greedy_actions(np.where(np.isfinite(q), q, -1e300))
+        return int(a[0]) if single else a
 
     def stochastic(self) -> _SampledClone:
         return _SampledClone(self)
@@ -69,10 +79,12 @@ class _SampledClone:
     def probabilities(self, observations: np.ndarray) -> np.ndarray:
         return self.clone.action_probabilities(observations)
 
-    def sample(self, observations: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        p = self.probabilities(observations)
+    def sample(self, observations: np.ndarray, rng: np.random.Generator) -> np.ndarray | int:
+        x, single = self.clone._split(observations)
+        p = self.clone._probabilities(x)
         u = rng.random((len(p), 1))
-        return np.minimum((p.cumsum(axis=1) < u).sum(axis=1), self.n_actions - 1).astype(np.int64)
+        a = np.minimum((p.cumsum(axis=1) < u).sum(axis=1), self.n_actions - 1).astype(np.int64)
+        return int(a[0]) if single else a
 
     def q_values(self, observations: np.ndarray) -> np.ndarray:
         return self.clone.q_values(observations)

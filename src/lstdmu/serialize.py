@@ -89,6 +89,30 @@ def _describe(fmap: Any, who: str) -> dict[str, Any]:
     return describe()
 
 
+def _with_shape(spec: dict[str, Any], shape: tuple[int, ...] | None) -> dict[str, Any]:
+    """``spec`` with the policy's ``observation_shape`` when it has one (files without
+    the field load as before: shape unknown, only a 0-d observation is one)."""
+    if shape is not None:
+        spec["observation_shape"] = [int(d) for d in shape]
+    return spec
+
+
+def _shape_of(spec: dict[str, Any], where: str) -> tuple[int, ...] | None:
+    shape = spec.get("observation_shape")
+    if shape is None:
+        return None
+    if (
+        not isinstance(shape, list)
+        or len(shape) > 8
+        or not all(isinstance(d, int) and not isinstance(d, bool) and 0 < d <= 2**31 for d in shape)
+    ):
+        raise DataError(
+            f"{where}: observation_shape: expected a list of at most 8 positive integers, "
+            f"got {str(shape)[:80]}"
+        )
+    return tuple(shape)
+
+
 def _encode_policy(policy: Any, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
     def ref(name: str, value: np.ndarray) -> dict[str, str]:
         key = f"{prefix}{name}"
@@ -111,9 +135,11 @@ def _encode_policy(policy: Any, arrays: dict[str, np.ndarray], prefix: str) -> d
         return {"type": "TabularStochasticPolicy", "probabilities": ref("probs", policy.table)}
     if isinstance(policy, ConstantPolicy):
         n = None if policy.n_actions is None else int(policy.n_actions)
-        return {"type": "ConstantPolicy", "action": policy.action, "n_actions": n}
+        out = {"type": "ConstantPolicy", "action": policy.action, "n_actions": n}
+        return _with_shape(out, policy.observation_shape)
     if isinstance(policy, UniformPolicy):
-        return {"type": "UniformPolicy", "n_actions": policy.n_actions}
+        out = {"type": "UniformPolicy", "n_actions": policy.n_actions}
+        return _with_shape(out, policy.observation_shape)
     if isinstance(policy, MixturePolicy):
         return {
             "type": "MixturePolicy",
@@ -301,9 +327,10 @@ def _decode_policy(spec: Any, arrays: dict[str, np.ndarray], where: str) -> Any:
         if kind == "TabularStochasticPolicy":
             return TabularStochasticPolicy(_array(spec["probabilities"], arrays, where))
         if kind == "ConstantPolicy":
-            return ConstantPolicy(spec["action"], spec.get("n_actions"))
+            shape = _shape_of(spec, where)
+            return ConstantPolicy(spec["action"], spec.get("n_actions"), observation_shape=shape)
         if kind == "UniformPolicy":
-            return UniformPolicy(spec["n_actions"])
+            return UniformPolicy(spec["n_actions"], observation_shape=_shape_of(spec, where))
         if kind == "MixturePolicy":
             if not isinstance(spec["components"], list):
                 raise DataError(f"{where}: components: expected a list of policies")

@@ -27,7 +27,7 @@ import numpy as np
 from ..data import Transitions
 from ..errors import DataError
 from ..features import FeatureMap, Tabular, as_feature_map
-from ..policies import ConstantPolicy, MixturePolicy
+from ..policies import ConstantPolicy, MixturePolicy, feature_observation_shape
 from ..rewards import LinearReward
 from .base import BatchProblem
 
@@ -43,6 +43,17 @@ __all__ = [
     "run_apprenticeship",
     "run_apprenticeship_batch",
 ]
+
+
+def _zero_policy(solver: Any) -> ConstantPolicy:
+    """``pi^(0)``: action 0 everywhere, told the observation shape of the solver's features
+    (when it has any), so that the saved policy takes one observation as one."""
+    psi_sa = getattr(solver, "psi_sa", None)
+    if psi_sa is None:
+        return ConstantPolicy(0)
+    return ConstantPolicy(
+        0, psi_sa.n_actions, observation_shape=feature_observation_shape(psi_sa.base)
+    )
 
 
 def projection_step(
@@ -127,9 +138,10 @@ def mixture_weights(mus: np.ndarray, mu_expert: np.ndarray) -> np.ndarray:
     w = np.clip(np.asarray(lam.value, dtype=np.float64), 0.0, None)
     w = w / w.sum()
     polished = _polish_mixture(m - mu_e, w)
-    if polished is not None and np.linalg.norm(polished @ m - mu_e) <= np.linalg.norm(
-        w @ m - mu_e
-    ) * (1 + 1e-9) + 1e-15:
+    if (
+        polished is not None
+        and np.linalg.norm(polished @ m - mu_e) <= np.linalg.norm(w @ m - mu_e) * (1 + 1e-9) + 1e-15
+    ):
         return polished
     return w
 
@@ -291,7 +303,11 @@ def run_apprenticeship_batch(
         raise DataError(f"expected one solver per loop ({len(mu_experts)}), got {len(solvers)}")
     mu_es = [np.asarray(m, dtype=np.float64) for m in mu_experts]
     n = len(mu_es)
-    pi0s = [ConstantPolicy(0)] * n if initial_policies is None else list(initial_policies)
+    pi0s = (
+        [_zero_policy(solver) for solver in solvers]
+        if initial_policies is None
+        else list(initial_policies)
+    )
 
     def estimates(policies: list[Any]) -> list[np.ndarray]:
         out = [np.asarray(m, dtype=np.float64) for m in estimate_many(policies)]
@@ -487,8 +503,14 @@ class ApprenticeshipLearner:
         )
         solver = problem.lspi_solver(prepared)
         return cls(
-            mu_estimator, solver, problem.phi, method=method, eps=eps, max_iter=max_iter,
-            select=select, record_picks=record_picks,
+            mu_estimator,
+            solver,
+            problem.phi,
+            method=method,
+            eps=eps,
+            max_iter=max_iter,
+            select=select,
+            record_picks=record_picks,
         )
 
     def fit(
