@@ -10,8 +10,11 @@ and writes with :mod:`lstdmu.serialize` what ``lstdmu evaluate`` and ``lstdmu co
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -161,57 +164,169 @@ def settings_digest(batch: Batch, settings: dict[str, Any]) -> str:
     return h.hexdigest()
 
 
-class Checkpoint:
-    """Every finished iteration on disk: ``checkpoint.json`` and ``policies/iter-NNN``."""
+CHECKPOINT_FORMAT = "lstdmu learn checkpoint"
+CHECKPOINT_VERSION = 2  # 1 (no content digest, policy paths) is refused: rerun with --fresh
+_POLICY_NAME = re.compile(r"iter-\d{3,}\.json")
 
-    def __init__(self, out: Path, digest: str) -> None:
-        self.out, self.digest = out, digest
+
+def _sha256_json(obj: Any) -> str:
+    return hashlib.sha256(
+        json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()
+    ).hexdigest()
+
+
+class CheckpointError(Exception):
+    """A checkpoint that is not the one lstdmu wrote (message: what was found)."""
+
+
+class Checkpoint:
+    """Every finished iteration on disk: ``checkpoint.json`` and ``policies/iter-NNN``.
+
+    ``checkpoint.json`` records ``settings_sha256`` (the data and the settings,
+    :func:`settings_digest`), per iteration the plain name of its policy file in
+    ``policies/`` and that file's SHA-256, and ``content_sha256``, the SHA-256 of all
+    the rest. :meth:`load` refuses (:class:`CheckpointError`) a checkpoint whose
+    content or policy files changed after lstdmu wrote them, one without its
+    digests, or one naming a file outside ``policies/``.
+    """
+
+    def __init__(self, out: Path, digest: str, n_features: int) -> None:
+        self.out, self.digest, self.n_features = out, digest, n_features
+        self.folder = out / "policies"
         self.records: list[dict[str, Any]] = []
 
-    def load(self) -> list[dict[str, Any]]:
+    def policy_path(self, rec: dict[str, Any], i: int) -> Path:
+        """The policy file of record ``i``: a plain name, inside ``policies/``."""
+        name = rec.get("policy_file")
+        expected = f"iter-{i:03d}.json"
+        if not isinstance(name, str) or name != expected or not _POLICY_NAME.fullmatch(name):
+            raise CheckpointError(
+                f"iteration {i}: policy_file: expected {expected!r} (a plain name in "
+                f"policies/), got {name!r}"
+            )
+        path = (self.folder / name).resolve()
+        if path.parent != self.out.resolve() / "policies":
+            raise CheckpointError(
+                f"iteration {i}: policy_file {name!r} resolves to {path}, outside "
+                f"{self.out.resolve() / 'policies'}"
+            )
+        return path
+
+    def load(self) -> list[dict[str, Any]] | None:
+        """The saved iterations (``[]`` if none); None for another run's checkpoint."""
+        from .._json import read_json
         from ..errors import DataError
-        from ..serialize import load_policy
 
         path = self.out / CHECKPOINT
         if not path.exists():
             return []
         try:
-            state = json.loads(path.read_text())
-            if state.get("digest") != self.digest:
-                return None  # type: ignore[return-value]
-            saved = []
-            for rec in state["iterations"]:
-                rec = dict(rec)
-                rec["policy"] = load_policy(self.out / rec["policy_file"])
-                rec["mu"] = np.asarray(rec["mu"], dtype=np.float64)
-                rec["theta"] = None if rec["theta"] is None else np.asarray(rec["theta"])
-                saved.append(rec)
-        except (OSError, ValueError, KeyError, TypeError, DataError) as exc:
+            state = read_json(path, str(path))
+            saved = self._verify(state)
+        except (OSError, ValueError, KeyError, TypeError, DataError, CheckpointError) as exc:
             fail(
-                f"{path}: expected a checkpoint written by lstdmu learn, got one that does not "
-                f"load ({exc}); rerun with --fresh to start over"
+                f"{path}: expected the checkpoint lstdmu learn wrote, got {exc}; rerun with "
+                "--fresh to discard it (and policies/iter-*) and start over"
             )
-        self.records = [{k: v for k, v in r.items() if k != "policy"} for r in saved]
-        for r in self.records:
-            r["mu"], r["theta"] = r["mu"].tolist(), _list(r["theta"])
+        if saved is not None:
+            self.records = [dict(raw) for raw in state["iterations"]]
         return saved
+
+    def _verify(self, state: Any) -> list[dict[str, Any]] | None:
+        from .._atomic import read_regular
+        from ..serialize import load_policy
+
+        if not isinstance(state, dict):
+            raise CheckpointError(f"a JSON {type(state).__name__}, not an object")
+        if "content_sha256" not in state:
+            raise CheckpointError(
+                "no content_sha256 (written by an older lstdmu, or edited)"
+            )
+        body = {k: v for k, v in state.items() if k != "content_sha256"}
+        if _sha256_json(body) != state["content_sha256"]:
+            raise CheckpointError(
+                "content that does not match its content_sha256 (changed after lstdmu "
+                "wrote it)"
+            )
+        if (state.get("format"), state.get("version")) != (
+            CHECKPOINT_FORMAT,
+            CHECKPOINT_VERSION,
+        ):
+            raise CheckpointError(
+                f"format {state.get('format')!r} version {state.get('version')!r}, not "
+                f"{CHECKPOINT_FORMAT!r} version {CHECKPOINT_VERSION}"
+            )
+        if state.get("settings_sha256") != self.digest:
+            return None
+        iterations = state["iterations"]
+        if not isinstance(iterations, list):
+            raise CheckpointError(f"iterations: a {type(iterations).__name__}, not a list")
+        saved = []
+        for i, raw in enumerate(iterations):
+            if not isinstance(raw, dict) or raw.get("iteration") != i:
+                raise CheckpointError(f"record {i}: expected iteration {i}")
+            policy_path = self.policy_path(raw, i)
+            blob = read_regular(policy_path, "policy file")
+            if hashlib.sha256(blob).hexdigest() != raw.get("policy_sha256"):
+                raise CheckpointError(
+                    f"policies/{raw['policy_file']} changed after the checkpoint was written "
+                    "(its SHA-256 is not the recorded one)"
+                )
+            rec = dict(raw)
+            rec["policy"] = load_policy(policy_path)
+            rec["mu"] = _vector(raw.get("mu"), self.n_features, i, "mu")
+            if (raw.get("theta") is None) != (i == 0):
+                raise CheckpointError(f"iteration {i}: theta: expected a vector after pi^(0)")
+            if raw["theta"] is not None:
+                rec["theta"] = _vector(raw["theta"], self.n_features, i, "theta")
+            saved.append(rec)
+        return saved
+
+    def truncate(self, n: int) -> None:
+        """Keep the first ``n`` records (a resumed run that computes from there on)."""
+        del self.records[n:]
 
     def add(self, record: Any) -> None:
         from ..serialize import save_policy
 
-        name = f"policies/iter-{record.iteration:03d}"
-        save_policy(record.policy, self.out / name)
+        name = f"iter-{record.iteration:03d}"
+        written = save_policy(record.policy, self.folder / name)
         self.records.append(
             {
                 "iteration": record.iteration,
                 "policy_file": f"{name}.json",
+                "policy_sha256": hashlib.sha256(written.read_bytes()).hexdigest(),
                 "theta": _list(record.theta),
                 "t": None if np.isnan(record.t) else record.t,
                 "mu": record.mu.tolist(),
                 "estimated_error": record.estimated_error,
             }
         )
-        _write_json(self.out / CHECKPOINT, {"digest": self.digest, "iterations": self.records})
+        body = {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "settings_sha256": self.digest,
+            "iterations": self.records,
+        }
+        _write_json(self.out / CHECKPOINT, {**body, "content_sha256": _sha256_json(body)})
+
+    def discard(self) -> None:
+        """Remove the checkpoint and the iteration files it names (``--fresh``)."""
+        (self.out / CHECKPOINT).unlink(missing_ok=True)
+        if self.folder.is_dir():
+            for path in self.folder.iterdir():
+                if re.fullmatch(r"iter-\d{3,}(\.[0-9a-f]{16}\.npz|\.json)", path.name):
+                    path.unlink()
+
+
+def _vector(value: Any, n: int, i: int, what: str) -> np.ndarray:
+    try:
+        x = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        x = None
+    if x is None or x.shape != (n,):
+        raise CheckpointError(f"iteration {i}: {what}: expected {n} numbers")
+    return x
 
 
 def _list(x: Any) -> Any:
@@ -235,8 +350,14 @@ class Replay:
     solver and estimator work.
     """
 
-    def __init__(self, estimator: Any, solver: Any, saved: list[dict[str, Any]]) -> None:
-        self.estimator, self.solver = estimator, solver
+    def __init__(
+        self,
+        estimator: Any,
+        solver: Any,
+        saved: list[dict[str, Any]],
+        on_diverge: Any = None,
+    ) -> None:
+        self.estimator, self.solver, self.on_diverge = estimator, solver, on_diverge
         self.saved = [r for r in saved if r["theta"] is not None]
         self.mus: dict[int, np.ndarray] = {}
         self.replayed = 0
@@ -267,6 +388,8 @@ class Replay:
                 self.mus[id(rec["policy"])] = rec["mu"]
                 return rec["policy"]
             self.saved = self.saved[: self.replayed]  # diverged: compute from here on
+            if self.on_diverge is not None:
+                self.on_diverge(self.replayed)
         return self.solver.solve(reward)
 
 
@@ -320,68 +443,173 @@ def learn(
 
     Writes policy.json (the chosen policy), reward.json (its reward), mixture.json
     (Abbeel & Ng's mixed policy), policies/iter-NNN.json (every iteration) and
-    summary.json, each with its arrays; lstdmu evaluate and lstdmu collect --policy
-    read the policies.
+    summary.json (with the estimator, rule and options actually used), each with its
+    arrays; lstdmu evaluate and lstdmu collect --policy read the policies.
+
+    Every option is checked before any work; a refused run leaves nothing in OUT. OUT is
+    held (OUT/.lstdmu.lock, as lstdmu reproduce) while the command runs: a second run on
+    it is refused. checkpoint.json records digests of its content, of the data and
+    settings, and of every policy file it names (plain names in OUT/policies/): one
+    changed after lstdmu wrote it is refused, and --fresh discards it and starts over.
     """
     from ..errors import LstdmuError
-    from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES, BatchProblem
+    from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES
+    from ..sweep import folder_lock
 
-    check_output_dir(out)
+    _check_numbers(
+        gamma=gamma, ridge=ridge, eps=eps, max_iter=max_iter, lspi_eps=lspi_eps,
+        lspi_max_iter=lspi_max_iter, n_actions=n_actions,
+    )
     if algorithm not in ALGORITHMS:
         fail(f"--algorithm: expected one of {sorted(ALGORITHMS)}, got {algorithm!r}")
     if estimator is not None and estimator not in ESTIMATORS:
         fail(f"--estimator: expected one of {sorted(ESTIMATORS)}, got {estimator!r}")
     if select is not None and select not in SELECTION_RULES:
         fail(f"--select: expected one of {sorted(SELECTION_RULES)}, got {select!r}")
+    if method not in METHODS:
+        fail(f"--method: expected one of {list(METHODS)}, got {method!r}")
     if algorithm != "abbeel-ng" and (estimator or select):
         fail(f"--estimator and --select: expected --algorithm abbeel-ng, got {algorithm!r}")
+    check_output_dir(out)
+    if (out / "policies").exists() and not (out / "policies").is_dir():
+        fail(f"--out: expected {out / 'policies'} to be a folder, got a file")
+    made = [p for p in (out, *out.parents) if not p.exists()]  # innermost first
+    settings = {
+        "algorithm": algorithm,
+        "gamma": gamma,
+        "ridge": ridge,
+        "method": method,
+        "eps": eps,
+        "max_iter": max_iter,
+        "lspi_eps": lspi_eps,
+        "lspi_max_iter": lspi_max_iter,
+        "estimator": estimator,
+        "select": select,
+    }
     try:
-        if not 0.0 <= gamma < 1.0:
-            fail(f"--gamma: expected a discount in [0, 1), got {gamma}")
-        batch = load_batch(expert, list(other or []), features, env, n_actions)
-        lines, warnings = plan(batch, gamma)
-        for line in lines:
-            console.print(line, highlight=False)
-        for w in warnings:
-            console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
-        problem = BatchProblem(
-            expert=batch.expert,
-            data=batch.pool,
-            phi=batch.phi,
-            psi_sa=batch.psi_sa,
-            gamma=gamma,
-            ridge=ridge,
-            lspi_eps=lspi_eps,
-            lspi_max_iter=lspi_max_iter,
+        try:
+            with folder_lock(out, {"command": "learn", **settings}, notify=_warn):
+                _learn(expert, list(other or []), features, env, n_actions, settings, out,
+                       fresh, progress)
+        except LstdmuError as exc:
+            fail(exc)
+        except OSError as exc:
+            fail(f"{exc.filename or ''}: {exc.strerror or exc}")
+    except BaseException:
+        for folder in made:  # a run refused before it wrote anything leaves nothing behind
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
+
+
+METHODS = ("projection", "max_margin")
+_FINITE_NON_NEGATIVE = "a finite number >= 0"
+_RANGES: dict[str, tuple[str, Any]] = {
+    "gamma": ("a discount in [0, 1)", lambda v: 0.0 <= v < 1.0),
+    "ridge": (_FINITE_NON_NEGATIVE, lambda v: math.isfinite(v) and v >= 0.0),
+    "eps": (_FINITE_NON_NEGATIVE, lambda v: math.isfinite(v) and v >= 0.0),
+    "lspi_eps": (_FINITE_NON_NEGATIVE, lambda v: math.isfinite(v) and v >= 0.0),
+    "max_iter": ("an integer >= 1", lambda v: v >= 1),
+    "lspi_max_iter": ("an integer >= 1", lambda v: v >= 1),
+    "n_actions": ("an integer >= 1", lambda v: v >= 1),
+}
+
+
+def _check_numbers(**values: Any) -> None:
+    """Every numeric option in its range (None: not given), before any work."""
+    for name, value in values.items():
+        allowed, ok = _RANGES[name]
+        if value is not None and not ok(value):
+            fail(f"--{name.replace('_', '-')}: expected {allowed}, got {value!r}")
+
+
+def _warn(message: str) -> None:
+    console.print(f"[yellow]warning:[/yellow] {message}", markup=True, highlight=False)
+
+
+def _learn(
+    expert: str,
+    others: list[str],
+    features: str,
+    env: str | None,
+    n_actions: int | None,
+    settings: dict[str, Any],
+    out: Path,
+    fresh: bool,
+    progress: bool,
+) -> None:
+    """The run itself, with ``out`` held."""
+    from ..irl import ALGORITHMS, BatchProblem
+
+    batch = load_batch(expert, others, features, env, n_actions)
+    lines, warnings = plan(batch, settings["gamma"])
+    for line in lines:
+        console.print(line, highlight=False)
+    for w in warnings:
+        console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
+    problem = BatchProblem(
+        expert=batch.expert,
+        data=batch.pool,
+        phi=batch.phi,
+        psi_sa=batch.psi_sa,
+        gamma=settings["gamma"],
+        ridge=settings["ridge"],
+        lspi_eps=settings["lspi_eps"],
+        lspi_max_iter=settings["lspi_max_iter"],
+    )
+    algorithm = settings["algorithm"]
+    if algorithm == "abbeel-ng":
+        learner = ALGORITHMS[algorithm].from_problem(
+            problem,
+            method=settings["method"],
+            eps=settings["eps"],
+            max_iter=settings["max_iter"],
+            estimator=settings["estimator"],
+            select=settings["select"],
         )
-        settings = {
-            "algorithm": algorithm,
-            "gamma": gamma,
-            "ridge": ridge,
-            "method": method,
-            "eps": eps,
-            "max_iter": max_iter,
-            "lspi_eps": lspi_eps,
-            "lspi_max_iter": lspi_max_iter,
-            "estimator": estimator,
-            "select": select,
-        }
-        if algorithm == "abbeel-ng":
-            learner = ALGORITHMS[algorithm].from_problem(
-                problem, method=method, eps=eps, max_iter=max_iter, estimator=estimator,
-                select=select,
-            )
-            result = _run_loop(learner, batch, settings, out, fresh, progress)
+        settings = {**settings, "estimator": _estimator_name(learner.estimator)}
+        options = _options(learner)
+        result = _run_loop(learner, batch, settings, out, fresh, progress)
+        settings["select"] = result.selected
+    else:
+        learner = ALGORITHMS[algorithm].from_problem(problem)
+        options = _options(learner)
+        with console.status(f"{algorithm}: fitting"):
+            learner.fit(batch.expert)
+        result = None
+    settings["algorithm_options"] = options
+    _write_outputs(learner, result, batch, settings, expert, others, out, warnings)
+
+
+def _estimator_name(estimator: Any) -> str:
+    from ..irl import ESTIMATORS
+
+    return next(
+        (name for name, cls in ESTIMATORS.items() if type(estimator) is cls),
+        type(estimator).__name__,
+    )
+
+
+def _options(obj: Any, depth: int = 1) -> dict[str, Any]:
+    """The resolved settings of a learner (and of its estimator and solver): its plain
+    attributes, and the class of every other one."""
+    options: dict[str, Any] = {}
+    for name, value in vars(obj).items():
+        if name.startswith("_") or name.endswith("_"):
+            continue  # private, or fitted
+        if value is None or isinstance(value, bool | int | str):
+            options[name] = value
+        elif isinstance(value, float):
+            options[name] = value if math.isfinite(value) else str(value)
+        elif isinstance(value, tuple | list) and all(
+            isinstance(v, bool | int | float | str) for v in value
+        ):
+            options[name] = list(value)
+        elif depth > 0 and name in ("estimator", "solver"):
+            options[name] = {"class": type(value).__name__, **_options(value, depth - 1)}
         else:
-            learner = ALGORITHMS[algorithm].from_problem(problem)
-            with console.status(f"{algorithm}: fitting"):
-                learner.fit(batch.expert)
-            result = None
-        _write_outputs(learner, result, batch, settings, expert, other or [], out, warnings)
-    except LstdmuError as exc:
-        fail(exc)
-    except OSError as exc:
-        fail(f"{exc.filename or ''}: {exc.strerror or exc}")
+            options[name] = type(value).__name__
+    return options
 
 
 def _run_loop(
@@ -389,23 +617,26 @@ def _run_loop(
 ) -> Any:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    # eps and max_iter only decide where the loop stops: a run may be resumed further
+    # eps and max_iter only decide where the loop stops, the rule only picks afterwards:
+    # a run may be resumed further, or with another rule
     digest = settings_digest(
-        batch, {k: v for k, v in settings.items() if k not in ("eps", "max_iter")}
+        batch, {k: v for k, v in settings.items() if k not in ("eps", "max_iter", "select")}
     )
-    checkpoint = Checkpoint(out, digest)
-    saved = [] if fresh else checkpoint.load()
+    checkpoint = Checkpoint(out, digest, batch.phi.n_features)
+    if fresh:
+        checkpoint.discard()
+    saved = checkpoint.load()
     if saved is None:
         fail(
             f"--out {out}: holds a learn run of other data or settings ({CHECKPOINT}); use "
             "another folder, or --fresh to start over there"
         )
-    checkpoint.records = [] if fresh else checkpoint.records
     if saved:
         console.print(f"resuming: {len(saved) - 1} iterations done in {out}", highlight=False)
-    replay = Replay(learner.estimator, learner.solver, saved)
+    replay = Replay(learner.estimator, learner.solver, saved, on_diverge=lambda n: (
+        checkpoint.truncate(n + 1)
+    ))
     learner.estimator = learner.solver = replay
-    n_done = len(checkpoint.records)
     columns = [
         TextColumn("{task.description}"),
         BarColumn(),
@@ -416,7 +647,7 @@ def _run_loop(
         task = bar.add_task("iterations", total=learner.max_iter + 1, error="-", t="-")
 
         def on_record(record: Any) -> None:
-            if record.iteration >= n_done:
+            if record.iteration >= len(checkpoint.records):
                 checkpoint.add(record)
             t = "-" if np.isnan(record.t) else f"{record.t:.4g}"
             bar.update(task, advance=1, error=f"{record.estimated_error:.4g}", t=t)
