@@ -299,3 +299,304 @@ def test_every_registered_algorithm_learns_from_the_command_line(grid_files, tmp
     assert reward.theta.ndim == 1
     ev = lstdmu.evaluate(policy, "lstdmu/GridWorld-v0", n_episodes=5, seed=0)
     assert len(ev.returns) == 5
+
+
+# ------------------------------------------- a checkpoint is verified, not trusted
+def _grid_learn(paths, out, *extra):
+    return _learn(paths["expert.npz"], out, "--other", paths["random.npz"], *extra)
+
+
+def _error_lines(res):
+    return [line for line in res.output.splitlines() if line.startswith("error:")]
+
+
+@pytest.fixture(scope="module")
+def finished_run(grid_files, tmp_path_factory):
+    """A finished learn run (its folder), to copy and tamper with."""
+    paths, _ = grid_files
+    out = tmp_path_factory.mktemp("finished") / "out"
+    res = _grid_learn(paths, out)
+    assert res.exit_code == 0, res.output
+    state = json.loads((out / "checkpoint.json").read_text())
+    assert len(state["iterations"]) >= 4  # pi^(0) and three more, for the swaps below
+    return out
+
+
+def _reseal(state):
+    """The content digest recomputed, as someone editing the file on purpose would."""
+    from lstdmu.cli.learn import _sha256_json
+
+    body = {k: v for k, v in state.items() if k != "content_sha256"}
+    return {**body, "content_sha256": _sha256_json(body)}
+
+
+def _edit_mu(out, state):
+    state["iterations"][2]["mu"][0] += 1.0
+
+
+def _swap_files(out, state):
+    its = state["iterations"]
+    its[1]["policy_file"], its[2]["policy_file"] = its[2]["policy_file"], its[1]["policy_file"]
+
+
+def _swap_files_resealed(out, state):
+    _swap_files(out, state)
+    return _reseal(state)
+
+
+def _outside(name):
+    def tamper(out, state):
+        (out / "x.json").write_bytes((out / "policies" / "iter-001.json").read_bytes())
+        state["iterations"][1]["policy_file"] = name if name else str(out / "x.json")
+        return _reseal(state)
+
+    return tamper
+
+
+def _no_digest(out, state):
+    del state["content_sha256"]
+
+
+def _policy_replaced(out, state):
+    from lstdmu.policies import ConstantPolicy
+    from lstdmu.serialize import save_policy
+
+    save_policy(ConstantPolicy(3, 4), out / "policies" / "iter-002")
+
+
+def _policy_removed(out, state):
+    (out / "policies" / "iter-001.json").unlink()
+
+
+TAMPERING = {
+    "edited mu": (_edit_mu, "does not match its content_sha256"),
+    "swapped policy files": (_swap_files, "does not match its content_sha256"),
+    "swapped policy files, digest recomputed": (_swap_files_resealed, "expected 'iter-001.json'"),
+    "path outside (..)": (_outside("../x.json"), "expected 'iter-001.json'"),
+    "absolute path": (_outside(None), "expected 'iter-001.json'"),
+    "digest removed": (_no_digest, "no content_sha256"),
+    "policy file replaced": (_policy_replaced, "policies/iter-002.json changed after"),
+    "policy file removed": (_policy_removed, "iter-001.json"),
+}
+
+
+@pytest.mark.parametrize("case", list(TAMPERING))
+def test_a_changed_checkpoint_is_refused_and_fresh_recomputes_it(
+    grid_files, finished_run, tmp_path, case
+):
+    import shutil
+
+    paths, _ = grid_files
+    tamper, words = TAMPERING[case]
+    out = tmp_path / "out"
+    shutil.copytree(finished_run, out)
+    before = (out / "summary.json").read_text()
+    state = json.loads((out / "checkpoint.json").read_text())
+    state = tamper(out, state) or state
+    (out / "checkpoint.json").write_text(json.dumps(state))
+    res = _grid_learn(paths, out)
+    assert res.exit_code == 2, res.output
+    assert "resuming" not in res.output and "Traceback" not in res.output
+    errors = _error_lines(res)
+    assert len(errors) == 1 and "checkpoint.json" in errors[0] and words in errors[0], res.output
+    assert "--fresh" in errors[0]
+    assert (out / "summary.json").read_text() == before  # nothing written
+    again = _grid_learn(paths, out, "--fresh")
+    assert again.exit_code == 0 and "resuming" not in again.output, again.output
+    assert (out / "summary.json").read_text() == before
+
+
+def test_a_deeply_nested_checkpoint_gives_one_error_line(grid_files, tmp_path):
+    paths, _ = grid_files
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "checkpoint.json").write_text("[" * 100_000 + "]" * 100_000)
+    res = _grid_learn(paths, out)
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    errors = _error_lines(res)
+    assert len(errors) == 1 and "nested at most 64 levels" in errors[0], res.output
+
+
+def test_a_resumed_run_that_diverges_rewrites_the_iterations_after(
+    grid_files, finished_run, tmp_path
+):
+    """A checkpoint whose iteration 2 differs (another machine's rounding, say) is
+    replayed up to there and computed from there on: files as a fresh run's."""
+    import shutil
+
+    from lstdmu.policies import ConstantPolicy
+    from lstdmu.serialize import save_policy
+
+    paths, _ = grid_files
+    out = tmp_path / "out"
+    shutil.copytree(finished_run, out)
+    state = json.loads((out / "checkpoint.json").read_text())
+    rec = state["iterations"][2]
+    rec["theta"][0] += 1e-3
+    written = save_policy(ConstantPolicy(3, 4), out / "policies" / "iter-002")
+    import hashlib
+
+    rec["policy_sha256"] = hashlib.sha256(written.read_bytes()).hexdigest()
+    (out / "checkpoint.json").write_text(json.dumps(_reseal(state)))
+    res = _grid_learn(paths, out)
+    assert res.exit_code == 0 and "resuming" in res.output, res.output
+    assert (out / "summary.json").read_text() == (finished_run / "summary.json").read_text()
+    for name in ("iter-002.json", "iter-003.json"):
+        np.testing.assert_array_equal(
+            load_policy(out / "policies" / name)(np.arange(25)),
+            load_policy(finished_run / "policies" / name)(np.arange(25)),
+        )
+    assert json.loads((out / "checkpoint.json").read_text()) == json.loads(
+        (finished_run / "checkpoint.json").read_text()
+    )
+
+
+# ------------------------------------------------ one run per output folder
+def test_a_second_run_on_a_held_folder_fails_fast(grid_files, tmp_path):
+    import subprocess
+    import sys
+
+    paths, _ = grid_files
+    out = tmp_path / "out"
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from lstdmu.sweep import folder_lock\n"
+            f"with folder_lock({str(out)!r}):\n print('held', flush=True); sys.stdin.read()",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        res = _grid_learn(paths, out)
+        assert res.exit_code == 2, res.output
+        errors = _error_lines(res)
+        assert len(errors) == 1 and ".lstdmu.lock" in errors[0], res.output
+        assert f"process {holder.pid}" in errors[0]
+        assert "expert:" not in res.output  # refused before loading anything
+        assert sorted(p.name for p in out.iterdir()) == [".lstdmu.lock"]
+    finally:
+        holder.communicate("", timeout=60)
+    assert holder.returncode == 0
+    res = _grid_learn(paths, out)
+    assert res.exit_code == 0, res.output
+    assert not (out / ".lstdmu.lock").exists()
+
+
+def test_the_folder_is_held_for_the_whole_run(grid_files, tmp_path, monkeypatch):
+    import fcntl
+
+    import lstdmu.serialize
+    from lstdmu.irl import LSPISolver
+
+    paths, _ = grid_files
+    out = tmp_path / "out"
+    seen = []
+
+    def held():
+        try:
+            fd = os.open(out / ".lstdmu.lock", os.O_RDONLY)
+        except FileNotFoundError:
+            return False
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        finally:
+            os.close(fd)
+        return False
+
+    real_solve, real_save = LSPISolver.solve, lstdmu.serialize.save_reward
+
+    def solve(self, reward):
+        seen.append(held())
+        return real_solve(self, reward)
+
+    def save_reward(*args, **kwargs):
+        seen.append(held())
+        return real_save(*args, **kwargs)
+
+    monkeypatch.setattr(LSPISolver, "solve", solve)
+    monkeypatch.setattr(lstdmu.serialize, "save_reward", save_reward)
+    res = _grid_learn(paths, out)
+    assert res.exit_code == 0, res.output
+    assert len(seen) >= 2 and all(seen), seen
+    assert not (out / ".lstdmu.lock").exists()
+
+
+# ------------------------------------------------ options checked before any work
+@pytest.mark.parametrize(
+    ("option", "value", "allowed"),
+    [
+        ("--eps", "-1", "a finite number >= 0"),
+        ("--eps", "nan", "a finite number >= 0"),
+        ("--max-iter", "0", "an integer >= 1"),
+        ("--max-iter", "-3", "an integer >= 1"),
+        ("--ridge", "-1", "a finite number >= 0"),
+        ("--ridge", "inf", "a finite number >= 0"),
+        ("--gamma", "1", "a discount in [0, 1)"),
+        ("--gamma", "nan", "a discount in [0, 1)"),
+        ("--lspi-eps", "-0.5", "a finite number >= 0"),
+        ("--lspi-max-iter", "0", "an integer >= 1"),
+        ("--n-actions", "0", "an integer >= 1"),
+    ],
+)
+def test_a_bad_number_is_refused_before_work_and_leaves_nothing(
+    grid_files, tmp_path, option, value, allowed
+):
+    paths, _ = grid_files
+    out = tmp_path / "new" / "out"
+    res = _grid_learn(paths, out, option, value)
+    assert res.exit_code == 2, res.output
+    given = repr(int(value)) if allowed.startswith("an integer") else repr(float(value))
+    assert _error_lines(res) == [f"error: {option}: expected {allowed}, got {given}"]
+    assert "expert:" not in res.output  # nothing loaded
+    assert not (tmp_path / "new").exists()
+
+
+def test_the_corrected_command_runs_after_a_refusal_in_a_used_folder(
+    grid_files, finished_run, tmp_path
+):
+    import shutil
+
+    paths, _ = grid_files
+    out = tmp_path / "out"
+    shutil.copytree(finished_run, out)
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    for bad in (["--ridge", "-1"], ["--max-iter", "-3"], ["--method", "simplex"]):
+        res = _grid_learn(paths, out, *bad)
+        assert res.exit_code == 2 and bad[0] in res.output, res.output
+        assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    res = _grid_learn(paths, out, "--ridge", "0.1")
+    assert res.exit_code == 0 and "resuming" in res.output, res.output
+
+
+def test_a_run_refused_on_its_data_leaves_no_folder(grid_files, tmp_path):
+    res = invoke("learn", tmp_path / "missing.npz", "--no-progress", "--out", tmp_path / "a" / "b")
+    assert res.exit_code == 2 and len(_error_lines(res)) == 1, res.output
+    assert not (tmp_path / "a").exists()
+
+
+# ------------------------------------------------ summary: what was actually used
+def test_summary_names_the_estimator_rule_and_options_used(grid_files, finished_run, tmp_path):
+    summary = json.loads((finished_run / "summary.json").read_text())
+    assert summary["estimator"] == "lstd"  # the default for tabular features
+    assert summary["select"] == "agreement" == summary["chosen_by"]
+    options = summary["algorithm_options"]
+    assert options["method"] == "projection" and options["max_iter"] == 6
+    assert options["estimator"]["class"] == "LSTDEstimator"
+    assert options["estimator"]["ridge"] == 0.1
+    assert options["solver"]["class"] == "LSPISolver"
+    paths, _ = grid_files
+    res = _grid_learn(paths, tmp_path / "o", "--select", "first", "--max-iter", 2)
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["estimator"] == "lstd" and summary["select"] == "first"
+    assert summary["algorithm_options"]["max_iter"] == 2
+    res = _grid_learn(paths, tmp_path / "s", "--algorithm", "scirl")
+    assert res.exit_code == 0, res.output
+    options = json.loads((tmp_path / "s" / "summary.json").read_text())["algorithm_options"]
+    assert options["missing_next"] == "drop" and options["gamma"] == 0.9

@@ -6,6 +6,9 @@ whether the discount suits the data, runs the chosen algorithm with a progress b
 and writes with :mod:`lstdmu.serialize` what ``lstdmu evaluate`` and ``lstdmu collect
 --policy`` read. Every finished iteration is saved at once (``checkpoint.json`` and
 ``policies/``): a run stopped by Ctrl-C resumes when the same command is run again.
+The checkpoint is verified before it is used (:class:`Checkpoint`), the output folder
+is held for the whole run (:func:`lstdmu.sweep.folder_lock`), and every option is
+checked before any work.
 """
 
 from __future__ import annotations
@@ -239,14 +242,11 @@ class Checkpoint:
         if not isinstance(state, dict):
             raise CheckpointError(f"a JSON {type(state).__name__}, not an object")
         if "content_sha256" not in state:
-            raise CheckpointError(
-                "no content_sha256 (written by an older lstdmu, or edited)"
-            )
+            raise CheckpointError("no content_sha256 (written by an older lstdmu, or edited)")
         body = {k: v for k, v in state.items() if k != "content_sha256"}
         if _sha256_json(body) != state["content_sha256"]:
             raise CheckpointError(
-                "content that does not match its content_sha256 (changed after lstdmu "
-                "wrote it)"
+                "content that does not match its content_sha256 (changed after lstdmu wrote it)"
             )
         if (state.get("format"), state.get("version")) != (
             CHECKPOINT_FORMAT,
@@ -416,13 +416,17 @@ def learn(
     ),
     estimator: Annotated[
         str | None,
-        typer.Option(help="Feature-expectation estimator of abbeel-ng: lstd or averager "
-                     "(default: averager; lstd for tabular features)."),
+        typer.Option(
+            help="Feature-expectation estimator of abbeel-ng: lstd or averager "
+            "(default: averager; lstd for tabular features)."
+        ),
     ] = None,
     select: Annotated[
         str | None,
-        typer.Option(help="Rule choosing the policy: first, estimate, agreement, ope, "
-                     "mixture (default: agreement)."),
+        typer.Option(
+            help="Rule choosing the policy: first, estimate, agreement, ope, "
+            "mixture (default: agreement)."
+        ),
     ] = None,
     gamma: Annotated[float, typer.Option(help="Discount.")] = 0.9,
     ridge: Annotated[float, typer.Option(help="Ridge of every LSTD system.")] = 0.1,
@@ -434,9 +438,10 @@ def learn(
     out: Annotated[Path, typer.Option(help="Output folder (resumes a run stopped there).")] = (
         Path("learnt")
     ),
-    fresh: Annotated[bool, typer.Option(help="Discard a checkpoint in OUT and start over.")] = (
-        False
-    ),
+    fresh: Annotated[
+        bool,
+        typer.Option(help="Discard the checkpoint in OUT (and policies/iter-*) and start over."),
+    ] = False,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
 ) -> None:
     """Apprenticeship learning from a batch: reward, policy and every iteration, in OUT.
@@ -457,8 +462,13 @@ def learn(
     from ..sweep import folder_lock
 
     _check_numbers(
-        gamma=gamma, ridge=ridge, eps=eps, max_iter=max_iter, lspi_eps=lspi_eps,
-        lspi_max_iter=lspi_max_iter, n_actions=n_actions,
+        gamma=gamma,
+        ridge=ridge,
+        eps=eps,
+        max_iter=max_iter,
+        lspi_eps=lspi_eps,
+        lspi_max_iter=lspi_max_iter,
+        n_actions=n_actions,
     )
     if algorithm not in ALGORITHMS:
         fail(f"--algorithm: expected one of {sorted(ALGORITHMS)}, got {algorithm!r}")
@@ -489,8 +499,17 @@ def learn(
     try:
         try:
             with folder_lock(out, {"command": "learn", **settings}, notify=_warn):
-                _learn(expert, list(other or []), features, env, n_actions, settings, out,
-                       fresh, progress)
+                _learn(
+                    expert,
+                    list(other or []),
+                    features,
+                    env,
+                    n_actions,
+                    settings,
+                    out,
+                    fresh,
+                    progress,
+                )
         except LstdmuError as exc:
             fail(exc)
         except OSError as exc:
@@ -633,9 +652,9 @@ def _run_loop(
         )
     if saved:
         console.print(f"resuming: {len(saved) - 1} iterations done in {out}", highlight=False)
-    replay = Replay(learner.estimator, learner.solver, saved, on_diverge=lambda n: (
-        checkpoint.truncate(n + 1)
-    ))
+    replay = Replay(
+        learner.estimator, learner.solver, saved, on_diverge=lambda n: checkpoint.truncate(n + 1)
+    )
     learner.estimator = learner.solver = replay
     columns = [
         TextColumn("{task.description}"),
