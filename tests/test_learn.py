@@ -404,6 +404,7 @@ def test_a_changed_checkpoint_is_refused_and_fresh_recomputes_it(
     again = _grid_learn(paths, out, "--fresh")
     assert again.exit_code == 0 and "resuming" not in again.output, again.output
     assert (out / "summary.json").read_text() == before
+    assert sorted(os.listdir(out / "policies")) == sorted(os.listdir(finished_run / "policies"))
 
 
 def test_a_deeply_nested_checkpoint_gives_one_error_line(grid_files, tmp_path):
@@ -449,6 +450,7 @@ def test_a_resumed_run_that_diverges_rewrites_the_iterations_after(
     assert json.loads((out / "checkpoint.json").read_text()) == json.loads(
         (finished_run / "checkpoint.json").read_text()
     )
+    assert sorted(os.listdir(out / "policies")) == sorted(os.listdir(finished_run / "policies"))
 
 
 # ------------------------------------------------ one run per output folder
@@ -487,7 +489,7 @@ def test_a_second_run_on_a_held_folder_fails_fast(grid_files, tmp_path):
 
 
 def test_the_folder_is_held_for_the_whole_run(grid_files, tmp_path, monkeypatch):
-    import fcntl
+    fcntl = pytest.importorskip("fcntl")
 
     import lstdmu.serialize
     from lstdmu.irl import LSPISolver

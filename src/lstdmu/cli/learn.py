@@ -170,6 +170,7 @@ def settings_digest(batch: Batch, settings: dict[str, Any]) -> str:
 CHECKPOINT_FORMAT = "lstdmu learn checkpoint"
 CHECKPOINT_VERSION = 2  # 1 (no content digest, policy paths) is refused: rerun with --fresh
 _POLICY_NAME = re.compile(r"iter-\d{3,}\.json")
+_ITERATION_FILE = re.compile(r"iter-(\d{3,})(?:\.json|\.[0-9a-f]{16}\.npz)")
 
 
 def _sha256_json(obj: Any) -> str:
@@ -283,8 +284,14 @@ class Checkpoint:
         return saved
 
     def truncate(self, n: int) -> None:
-        """Keep the first ``n`` records (a resumed run that computes from there on)."""
+        """Keep the first ``n`` records and their files (a resumed run that computes
+        from there on)."""
         del self.records[n:]
+        if self.folder.is_dir():
+            for path in self.folder.iterdir():
+                match = _ITERATION_FILE.fullmatch(path.name)
+                if match and int(match.group(1)) >= n:
+                    path.unlink()
 
     def add(self, record: Any) -> None:
         from ..serialize import save_policy
@@ -311,12 +318,9 @@ class Checkpoint:
         _write_json(self.out / CHECKPOINT, {**body, "content_sha256": _sha256_json(body)})
 
     def discard(self) -> None:
-        """Remove the checkpoint and the iteration files it names (``--fresh``)."""
+        """Remove the checkpoint and every iteration's files (``--fresh``)."""
         (self.out / CHECKPOINT).unlink(missing_ok=True)
-        if self.folder.is_dir():
-            for path in self.folder.iterdir():
-                if re.fullmatch(r"iter-\d{3,}(\.[0-9a-f]{16}\.npz|\.json)", path.name):
-                    path.unlink()
+        self.truncate(0)
 
 
 def _vector(value: Any, n: int, i: int, what: str) -> np.ndarray:
