@@ -364,6 +364,13 @@ def _policy_replaced(out, state):
     save_policy(ConstantPolicy(3, 4), out / "policies" / "iter-002")
 
 
+def _arrays_edited(out, state):
+    (npz,) = (out / "policies").glob("iter-003.*.npz")
+    blob = bytearray(npz.read_bytes())
+    blob[len(blob) // 2] ^= 0xFF
+    npz.write_bytes(bytes(blob))
+
+
 def _policy_removed(out, state):
     (out / "policies" / "iter-001.json").unlink()
 
@@ -377,6 +384,7 @@ TAMPERING = {
     "digest removed": (_no_digest, "no content_sha256"),
     "policy file replaced": (_policy_replaced, "policies/iter-002.json changed after"),
     "policy file removed": (_policy_removed, "iter-001.json"),
+    "policy arrays edited": (_arrays_edited, "expected the arrays whose SHA-256"),
 }
 
 

@@ -169,7 +169,6 @@ def settings_digest(batch: Batch, settings: dict[str, Any]) -> str:
 
 CHECKPOINT_FORMAT = "lstdmu learn checkpoint"
 CHECKPOINT_VERSION = 2  # 1 (no content digest, policy paths) is refused: rerun with --fresh
-_POLICY_NAME = re.compile(r"iter-\d{3,}\.json")
 _ITERATION_FILE = re.compile(r"iter-(\d{3,})(?:\.json|\.[0-9a-f]{16}\.npz)")
 
 
@@ -203,7 +202,7 @@ class Checkpoint:
         """The policy file of record ``i``: a plain name, inside ``policies/``."""
         name = rec.get("policy_file")
         expected = f"iter-{i:03d}.json"
-        if not isinstance(name, str) or name != expected or not _POLICY_NAME.fullmatch(name):
+        if name != expected:  # a plain name: no folder, no "..", not absolute
             raise CheckpointError(
                 f"iteration {i}: policy_file: expected {expected!r} (a plain name in "
                 f"policies/), got {name!r}"
@@ -259,7 +258,7 @@ class Checkpoint:
             )
         if state.get("settings_sha256") != self.digest:
             return None
-        iterations = state["iterations"]
+        iterations = state.get("iterations")
         if not isinstance(iterations, list):
             raise CheckpointError(f"iterations: a {type(iterations).__name__}, not a list")
         saved = []
