@@ -597,6 +597,7 @@ def test_summary_names_the_estimator_rule_and_options_used(grid_files, finished_
     assert summary["select"] == "agreement" == summary["chosen_by"]
     options = summary["algorithm_options"]
     assert options["method"] == "projection" and options["max_iter"] == 6
+    assert options["select"] == "agreement"
     assert options["estimator"]["class"] == "LSTDEstimator"
     assert options["estimator"]["ridge"] == 0.1
     assert options["solver"]["class"] == "LSPISolver"

@@ -592,7 +592,7 @@ def _learn(
         settings = {**settings, "estimator": _estimator_name(learner.estimator)}
         options = _options(learner)
         result = _run_loop(learner, batch, settings, out, fresh, progress)
-        settings["select"] = result.selected
+        settings["select"] = options["select"] = result.selected  # the default resolved
     else:
         learner = ALGORITHMS[algorithm].from_problem(problem)
         options = _options(learner)
