@@ -223,8 +223,7 @@ def plot_fig1(s: Summary, out: Path) -> list[Path]:
         ax.grid(alpha=0.3)
     axes[0].legend()
     fig.suptitle(
-        "Fig. 1 - GridWorld: error vs number of expert samples "
-        "(mean, std bars, 95% bootstrap CI band)"
+        "Fig. 1 - GridWorld: error vs number of expert samples (mean and 95% bootstrap CI)"
     )
     return save_figure(fig, out, "fig1")
 

@@ -35,7 +35,17 @@ from ..rollouts import montecarlo_mu, rollout, simulate
 from ..sweep import Task
 from .base import Claim, Experiment, register
 from .configs import PendulumExperiment, derive_seed
-from .report import COLORS, LABELS, Summary, band, metric_table, parts_text, save_figure, verdict
+from .report import (
+    COLORS,
+    LABELS,
+    Summary,
+    band,
+    legend_outside,
+    metric_table,
+    parts_text,
+    save_figure,
+    verdict,
+)
 
 __all__ = ["Pendulum", "pendulum_expert", "pendulum_features", "pendulum_run"]
 
@@ -327,7 +337,11 @@ def plot_fig23(s: Summary, out: Path, figure: str, cfg: PendulumExperiment) -> l
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(
-        1, 2 if figure == "fig3" else 1, figsize=(13 if figure == "fig3" else 7, 4.2), squeeze=False
+        1,
+        2 if figure == "fig3" else 1,
+        figsize=(17 if figure == "fig3" else 9, 4.2),
+        squeeze=False,
+        layout="constrained",
     )
     ax = axes[0, 0]
     for v in s.variants(figure):
@@ -340,7 +354,7 @@ def plot_fig23(s: Summary, out: Path, figure: str, cfg: PendulumExperiment) -> l
     ax.set_ylabel("balancing steps (policy with the lowest true error)")
     ax.set_ylim(-100, 3200)
     ax.grid(alpha=0.3)
-    ax.legend()
+    legend_outside(ax, fontsize=8)
     if figure == "fig3":
         ax2 = axes[0, 1]
         for v in s.variants(figure):
@@ -362,10 +376,10 @@ def plot_fig23(s: Summary, out: Path, figure: str, cfg: PendulumExperiment) -> l
         ax2.set_ylabel(f"share of runs balancing {cfg.success_steps:g} steps")
         ax2.set_ylim(-0.05, 1.05)
         ax2.grid(alpha=0.3)
-        ax2.legend(fontsize=7)
+        legend_outside(ax2, fontsize=7)
         fig.suptitle(
             "Fig. 3 - pendulum: balancing steps vs sub-optimal samples "
-            "(mean, std bars, 95% bootstrap CI band; right: success share by policy choice)"
+            "(mean and 95% bootstrap CI; right: success share by policy choice)"
         )
     else:
         fig.suptitle("Fig. 2 - pendulum: balancing steps vs sub-optimal samples (one run per N)")

@@ -115,10 +115,20 @@ def label(variant: str) -> str:
 
 # -------------------------------------------------------------------- figures
 def band(ax, c, color, label, marker="o"):
-    """Mean with std error bars and a CI band, from a :meth:`Summary.curve`."""
-    x, m, s, lo, hi = c
-    ax.errorbar(x, m, yerr=s, color=color, marker=marker, ms=4, capsize=3, label=label)
+    """The mean and its 95% bootstrap CI (error bars and band), from a :meth:`Summary.curve`.
+
+    Not +-1 std: for a norm or a capped count a std bar can leave the range the
+    quantity lives in, the CI of the mean cannot.
+    """
+    x, m, _, lo, hi = c
+    yerr = np.vstack([np.maximum(m - lo, 0.0), np.maximum(hi - m, 0.0)])
+    ax.errorbar(x, m, yerr=yerr, color=color, marker=marker, ms=4, capsize=3, label=label)
     ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
+
+
+def legend_outside(ax, **kwargs) -> None:
+    """A legend right of the axes, so that it covers no curve."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kwargs)
 
 
 def save_figure(fig, out: Path, name: str) -> list[Path]:
