@@ -6,7 +6,7 @@ feature expectation estimated by LSTD-mu and every intermediate MDP solved by LS
 
 from __future__ import annotations
 
-from . import evaluation, exact, features, io, irl, policies
+from . import evaluation, exact, features, io, irl, policies, wrappers
 from .collection import collect
 from .data import Transitions, concatenate
 from .envs import register_envs
@@ -36,6 +36,7 @@ from .irl import ApprenticeshipLearner
 from .policy_iteration import LSPIResult, lspi
 from .rewards import LinearReward
 from .rollouts import MonteCarloEstimate, montecarlo_mu, rollout, simulate
+from .solving import solve
 from .statistics import RelativeRidge
 
 __version__ = "0.1.0"
@@ -82,4 +83,6 @@ __all__ = [
     "register_envs",
     "rollout",
     "simulate",
+    "solve",
+    "wrappers",
 ]

@@ -18,6 +18,11 @@ Supported: :class:`~lstdmu.policies.GreedyPolicy` (its ``StateAction`` basis mus
 be describable: Tabular, RBF, Fourier), ``TabularPolicy``, ``ConstantPolicy``,
 ``UniformPolicy``, :class:`lstdmu.policies.MixturePolicy` (of supported components),
 and :class:`~lstdmu.rewards.LinearReward`.
+
+A reward file states the convention its reward was learnt under (see
+:mod:`lstdmu.rewards`): ``"terminal"`` (``"absorbing"`` or ``"self_loop"``) and
+``"gamma"`` (a number, or null when unknown). A file without them (written before
+they existed) loads as ``terminal="absorbing"`` (SPEC 2) and ``gamma=None``.
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ from .policies import (
     TabularStochasticPolicy,
     UniformPolicy,
 )
-from .rewards import LinearReward, LinearStateActionReward
+from .rewards import LinearReward, LinearStateActionReward, check_convention
 
 __all__ = ["load_policy", "load_reward", "save_policy", "save_reward"]
 
@@ -355,11 +360,16 @@ def save_reward(reward: LinearReward | Any, path: str | os.PathLike) -> Path:
             "save_reward: expected a LinearReward or a linear state-action reward (theta and "
             f"psi_sa), got {type(reward).__name__}"
         )
+    terminal, gamma = check_convention(
+        getattr(reward, "terminal", "absorbing"), getattr(reward, "gamma", None), "save_reward"
+    )
     body = {
         "reward": {
             "type": kind,
             key: _describe(features, f"{kind}.{key}"),
             "theta": {"array": "theta"},
+            "terminal": terminal,
+            "gamma": gamma,
         }
     }
     return _write(path, "lstdmu.reward", body, {"theta": np.asarray(reward.theta)})
@@ -379,9 +389,14 @@ def load_reward(path: str | os.PathLike) -> LinearReward | LinearStateActionRewa
         n = described_size(spec.get(key), f"{where}: {key}")
         theta = _sized(_array(spec.get("theta"), arrays, where), n, where, "theta")
         features = from_description(spec[key])
+        terminal, gamma = check_convention(
+            spec.get("terminal", "absorbing"), spec.get("gamma"), where
+        )
         if kind == "LinearReward":
-            return LinearReward(theta, features)
-        return LinearStateActionReward(theta, features)
+            return LinearReward(theta, features, terminal=terminal, gamma=gamma)
+        if terminal != "absorbing":
+            raise DataError(f"{where}: terminal: expected 'absorbing' for R(s, a), got {terminal!r}")
+        return LinearStateActionReward(theta, features, gamma=gamma)
     except DataError:
         raise
     except (KeyError, TypeError, ValueError) as exc:

@@ -30,3 +30,5 @@ from . import data as _data  # noqa: E402,F401  (registers collect, info, conver
 from . import evaluate as _evaluate  # noqa: E402,F401  (registers evaluate)
 from . import experiments as _experiments  # noqa: E402,F401  (registers reproduce, report)
 from . import learn as _learn  # noqa: E402,F401  (registers learn)
+from . import show as _show  # noqa: E402,F401  (registers show)
+from . import solve as _solve  # noqa: E402,F401  (registers solve)

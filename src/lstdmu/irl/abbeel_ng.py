@@ -550,5 +550,6 @@ class ApprenticeshipLearner:
             theta = next((r.theta for r in self.result_.records if r.theta is not None), None)
         if theta is None:
             theta = np.zeros_like(mu_e)
-        self.reward_ = LinearReward(theta, phi)
+        gamma = getattr(self.solver, "gamma", getattr(self.estimator, "gamma", None))
+        self.reward_ = LinearReward(theta, phi, gamma=gamma)  # SPEC's terminal convention
         return self

@@ -182,8 +182,10 @@ class StateActionReward:
     intercept, so that ``R_hat(s, a) = theta . psi(s, a)``; None otherwise.
     """
 
-    def __init__(self, regressor: Any, psi_sa: StateAction) -> None:
-        self.regressor, self.psi_sa = regressor, psi_sa
+    terminal = "absorbing"  # no action in s_T, so no term for it
+
+    def __init__(self, regressor: Any, psi_sa: StateAction, *, gamma: float | None = None) -> None:
+        self.regressor, self.psi_sa, self.gamma = regressor, psi_sa, gamma
         coef = getattr(regressor, "coef_", None)
         intercept = np.asarray(getattr(regressor, "intercept_", 0.0))
         linear = coef is not None and np.ndim(coef) == 1 and np.all(intercept == 0)
@@ -421,6 +423,6 @@ class CSI:
         self.classifier_policy_ = policy_c
         self.scores_method_ = method
         self.targets_ = r_hat
-        self.reward_ = StateActionReward(reg, psi_sa)
+        self.reward_ = StateActionReward(reg, psi_sa, gamma=float(self.gamma))
         self.policy_ = _solve(self.solver, self.reward_)
         return self

@@ -329,7 +329,7 @@ class LPAL:
             solver=self.lp_solver,
         )
         self.policy_ = self.result_.policy
-        self.reward_ = LinearReward(self.result_.weights, phi)
+        self.reward_ = LinearReward(self.result_.weights, phi, gamma=float(self.gamma))
         self.value_ = self.result_.value
         self.mu_expert_ = mu_e
         self.n_unvisited_states_ = n_unvisited

@@ -428,7 +428,9 @@ class MWAL:
         )
         self.features_ = phi
         self.policy_ = self.result_.mixture()
-        self.reward_ = LinearReward(self.result_.weights.mean(axis=0), phi)
+        self.reward_ = LinearReward(
+            self.result_.weights.mean(axis=0), phi, terminal=self.terminal, gamma=float(self.gamma)
+        )
         self.game_value_bounds_ = (self.result_.margin, self.result_.average_payoff)
         self.bound_ = mwal_bound(mu_e.size, int(self.n_iter), float(self.gamma))
         return self

@@ -664,7 +664,9 @@ class SCIRL:
         w = expert_data.sample_weights
         wrong = greedy_actions(mu @ res.theta) != expert_data.actions
         self.training_error_ = float(w @ wrong / w.sum())
-        self.reward_ = LinearReward(res.theta, as_feature_map(self.phi))
+        self.reward_ = LinearReward(
+            res.theta, as_feature_map(self.phi), terminal=self.terminal, gamma=float(self.gamma)
+        )
         if self.terminal == "self_loop":
             self.policy_ = solve_self_loop(self.solver, self.reward_)
         else:
