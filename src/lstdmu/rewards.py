@@ -35,7 +35,9 @@ TERMINAL_CONVENTIONS = ("absorbing", "self_loop")
 def check_convention(terminal: Any, gamma: Any, who: str) -> tuple[str, float | None]:
     """Validate a reward's ``terminal`` convention and its ``gamma`` (None or in [0, 1))."""
     if terminal not in TERMINAL_CONVENTIONS:
-        raise DataError(f"{who}: terminal: expected one of {TERMINAL_CONVENTIONS}, got {terminal!r}")
+        raise DataError(
+            f"{who}: terminal: expected one of {TERMINAL_CONVENTIONS}, got {terminal!r}"
+        )
     if gamma is None:
         return terminal, None
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.floating)):

@@ -395,7 +395,9 @@ def load_reward(path: str | os.PathLike) -> LinearReward | LinearStateActionRewa
         if kind == "LinearReward":
             return LinearReward(theta, features, terminal=terminal, gamma=gamma)
         if terminal != "absorbing":
-            raise DataError(f"{where}: terminal: expected 'absorbing' for R(s, a), got {terminal!r}")
+            raise DataError(
+                f"{where}: terminal: expected 'absorbing' for R(s, a), got {terminal!r}"
+            )
         return LinearStateActionReward(theta, features, gamma=gamma)
     except DataError:
         raise

@@ -183,7 +183,10 @@ def figure(items: list[Panel], title: str) -> Any:
         if p.extent is None:
             ny, nx = p.values.shape
             img = ax.imshow(
-                p.values, origin="lower", cmap="viridis", interpolation="nearest",
+                p.values,
+                origin="lower",
+                cmap="viridis",
+                interpolation="nearest",
                 extent=(-0.5, nx - 0.5, -0.5, ny - 0.5),
             )
             if nx * ny <= 100:  # small grids: the values written in
@@ -191,13 +194,24 @@ def figure(items: list[Panel], title: str) -> Any:
                 for y in range(ny):
                     for x in range(nx):
                         light = hi > lo and (p.values[y, x] - lo) / (hi - lo) > 0.6
-                        ax.text(x, y, f"{p.values[y, x]:.2g}", ha="center", va="center",
-                                color="k" if light else "w", fontsize=7)
+                        ax.text(
+                            x,
+                            y,
+                            f"{p.values[y, x]:.2g}",
+                            ha="center",
+                            va="center",
+                            color="k" if light else "w",
+                            fontsize=7,
+                        )
             ax.set_xticks(range(nx))
             ax.set_yticks(range(ny) if ny > 1 else [])
         else:
             img = ax.imshow(
-                p.values, origin="lower", cmap="viridis", extent=p.extent, aspect="auto",
+                p.values,
+                origin="lower",
+                cmap="viridis",
+                extent=p.extent,
+                aspect="auto",
                 interpolation="nearest",
             )
         ax.set_title(p.title, fontsize=9)
@@ -229,7 +243,7 @@ def _parse_fix(text: str | None) -> dict[int, float]:
                 raise ValueError
             out[int(k)] = float(v)
         except ValueError:
-            fail(f"--fix: expected DIM=VALUE pairs separated by commas (e.g. 2=0,3=0.5), got {text!r}")
+            fail(f"--fix: expected DIM=VALUE pairs, comma-separated (e.g. 2=0,3=0.5), got {text!r}")
     return out
 
 
@@ -243,18 +257,23 @@ def show_command(
     dims: Annotated[str, typer.Option(help="The two observation dimensions drawn.")] = "0,1",
     fix: Annotated[
         str | None,
-        typer.Option(help="Values of the other dimensions, DIM=VALUE,... (default: the middle "
-                     "of their range)."),
+        typer.Option(
+            help="Values of the other dimensions, DIM=VALUE,... (default: the middle "
+            "of their range)."
+        ),
     ] = None,
     action: Annotated[
         int | None,
-        typer.Option(help="For a state-action reward: the action drawn (default: the maximum "
-                     "over actions)."),
+        typer.Option(
+            help="For a state-action reward: the action drawn (default: the maximum over actions)."
+        ),
     ] = None,
     data: Annotated[
         list[str] | None,
-        typer.Option(help="Transitions to re-solve the reward on (lstdmu solve): its value is "
-                     "drawn too; repeatable."),
+        typer.Option(
+            help="Transitions to re-solve the reward on (lstdmu solve): its value is "
+            "drawn too; repeatable."
+        ),
     ] = None,
     policy: Annotated[
         str | None, typer.Option(help="A saved greedy policy whose max_a Q is drawn.")
@@ -306,8 +325,13 @@ def show_command(
         width = SIZE if isinstance(gym_env.unwrapped, GridWorldEnv) else None
         try:
             grid = state_grid(
-                learnt, gym_env.observation_space, dims=pair, fix=fixed, data=batch,
-                resolution=resolution, grid_width=width,
+                learnt,
+                gym_env.observation_space,
+                dims=pair,
+                fix=fixed,
+                data=batch,
+                resolution=resolution,
+                grid_width=width,
             )
         except ValueError as exc:
             fail(f"--env {env}: {exc}")

@@ -63,8 +63,10 @@ def solve_command(
     reward: Annotated[str, typer.Argument(help="A reward file (reward.json of lstdmu learn).")],
     data: Annotated[
         list[str],
-        typer.Argument(help="Transitions of the dynamics to solve in (any behaviour): .npz, "
-                       ".parquet/.pq or minari:DATASET_ID; several are concatenated."),
+        typer.Argument(
+            help="Transitions of the dynamics to solve in (any behaviour): .npz, "
+            ".parquet/.pq or minari:DATASET_ID; several are concatenated."
+        ),
     ],
     env: Annotated[
         str | None,
