@@ -25,7 +25,7 @@ from .rewards import is_state_action, transition_rewards
 __all__ = ["LearntReward"]
 
 
-class LearntReward(gym.Wrapper):
+class LearntReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """The environment with its reward replaced by a learnt one.
 
     Parameters
@@ -44,7 +44,8 @@ class LearntReward(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, reward: Any, *, gamma: float | None = None) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, reward=reward, gamma=gamma)
+        gym.Wrapper.__init__(self, env)
         if isinstance(reward, (str, os.PathLike)):
             from .serialize import load_reward
 
