@@ -8,7 +8,7 @@ are then measured on the true return (at most 500) over the same start states.
 
 Needs the optional extra ``[rl]`` (``pip install lstdmu[rl]``: stable-baselines3, torch).
 
-Run:  python examples/learnt_reward_dqn.py [--algorithm scirl] [--steps 30000] [--seeds 0]
+Run:  python examples/learnt_reward_dqn.py [--algorithm abbeel-ng] [--steps 20000] [--seeds 0 1]
 """
 
 from __future__ import annotations
@@ -83,9 +83,9 @@ def true_returns(model, n_episodes: int, seed: int) -> np.ndarray:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--algorithm", default="scirl", choices=sorted(ALGORITHMS))
+    parser.add_argument("--algorithm", default="abbeel-ng", choices=sorted(ALGORITHMS))
     parser.add_argument("--reward", type=Path, help="a reward.json to use instead of learning")
-    parser.add_argument("--steps", type=int, default=30_000, help="DQN steps per agent")
+    parser.add_argument("--steps", type=int, default=20_000, help="DQN steps per agent")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--out", type=Path, default=Path("out/learnt_reward_dqn"))

@@ -11,6 +11,8 @@ import gymnasium as gym
 import matplotlib.image
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 import lstdmu
@@ -142,6 +144,31 @@ def test_transition_rewards_follow_the_terminal_convention():
     np.testing.assert_allclose(
         transition_rewards(sa, obs, acts, nxt, term, gamma=GAMMA), (acts * 25 + obs) / 100.0
     )
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    states=st.lists(st.integers(0, 24), min_size=2, max_size=30),
+    gamma=st.floats(0.0, 0.99),
+    terminal=st.sampled_from(["absorbing", "self_loop"]),
+    seed=st.integers(0, 2**16),
+)
+def test_discounted_transition_rewards_are_theta_dot_mu(states, gamma, terminal, seed):
+    # an episode s_0 .. s_T ending in a termination: sum_t gamma^t r_t = theta . mu (SPEC 2,
+    # the terminal state once; or forever, gamma^T phi(s_T) / (1 - gamma), as a self-loop)
+    theta = np.random.default_rng(seed).normal(size=25)
+    reward = LinearReward(theta, Tabular(25), terminal=terminal, gamma=gamma)
+    s = np.asarray(states)
+    n = len(s) - 1
+    term = np.zeros(n, bool)
+    term[-1] = True
+    r = transition_rewards(reward, s[:-1], np.zeros(n, int), s[1:], term, gamma=gamma)
+    weight = 1.0 if terminal == "absorbing" else 1.0 / (1.0 - gamma)
+    mu = np.zeros(25)
+    for t in range(n):
+        mu[s[t]] += gamma**t
+    mu[s[n]] += weight * gamma**n
+    assert np.dot(gamma ** np.arange(n), r) == pytest.approx(theta @ mu, rel=1e-9, abs=1e-9)
 
 
 def _as_old_file(path):
