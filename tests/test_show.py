@@ -15,7 +15,7 @@ from lstdmu import io as lio
 from lstdmu.cli import app
 from lstdmu.cli.show import figure, panels, state_grid
 from lstdmu.envs.gridworld import gridworld_state_rewards
-from lstdmu.features import RBF, StateAction, Tabular, grid
+from lstdmu.features import RBF, Fourier, ScaledFeatures, StateAction, Tabular, grid
 from lstdmu.rewards import LinearReward, LinearStateActionReward
 from lstdmu.serialize import save_reward
 
@@ -96,6 +96,36 @@ def test_continuous_heat_map_over_two_dimensions_with_the_others_fixed(tmp_path)
     out = tmp_path / "cp.png"
     res = invoke("show", save_reward(reward, tmp_path / "cp"), "--env", "CartPole-v1", "--dims",
                  "0,2", "--fix", "1=0.5", "--out", out)
+    assert res.exit_code == 0, res.output
+    check_png(out)
+
+
+@pytest.mark.parametrize("kind", ["rbf-sa", "fourier", "scaled"])
+def test_every_continuous_reward_type_is_drawn_as_computed(tmp_path, kind):
+    env = gym.make("lstdmu/MountainCar-v0")
+    low, high = env.observation_space.low, env.observation_space.high
+    base = Fourier(low, high, order=2)
+    if kind == "rbf-sa":
+        psi = StateAction(RBF(grid(*np.linspace(low, high, 3).T), sigma=0.3), 3)
+        theta = np.random.default_rng(4).normal(size=psi.n_features)
+        reward = LinearStateActionReward(theta, psi)
+    elif kind == "fourier":
+        reward = LinearReward(np.random.default_rng(5).normal(size=9), base, gamma=0.99)
+    else:
+        scaled = ScaledFeatures(base, -np.ones(9), np.ones(9))
+        reward = LinearReward(np.random.default_rng(6).normal(size=9), scaled, gamma=0.99)
+    g = state_grid(reward, env.observation_space, resolution=5)
+    got = drawn(figure(panels(reward, env, g, action=1 if kind == "rbf-sa" else None), "t"))
+    if kind == "rbf-sa":
+        want = reward.all_actions(g.observations)[:, 1]
+    else:
+        want = reward(g.observations)
+    np.testing.assert_array_equal(got[0], want.reshape(5, 5))
+    xs = np.linspace(low[0], high[0], 5)  # columns: position, rows: velocity
+    np.testing.assert_allclose(g.observations.reshape(5, 5, 2)[0, :, 0], xs)
+    out = tmp_path / f"{kind}.png"
+    res = invoke("show", save_reward(reward, tmp_path / kind), "--env", "lstdmu/MountainCar-v0",
+                 "--out", out)
     assert res.exit_code == 0, res.output
     check_png(out)
 
