@@ -276,15 +276,35 @@ def test_changed_config_in_the_same_folder_raises(tmp_path, change, named):
 
 
 def _flip_digit(text: str) -> str:
-    """Change the last digit of the first float value in the rows."""
+    """Change one digit of the first float value in the rows, the last one whose change
+    gives a different float (a 17th digit can change and parse to the same float)."""
     i = text.index('"value": ') + len('"value": ')
     j = i
     while text[j] not in ",\n}":
         j += 1
     number = text[i:j]
-    k = max(n for n, ch in enumerate(number) if ch.isdigit())
-    flipped = number[:k] + str((int(number[k]) + 1) % 10) + number[k + 1 :]
-    return text[:i] + flipped + text[j:]
+    for k in sorted((n for n, ch in enumerate(number) if ch.isdigit()), reverse=True):
+        flipped = number[:k] + str((int(number[k]) + 1) % 10) + number[k + 1 :]
+        if float(flipped) != float(number):
+            return text[:i] + flipped + text[j:]
+    raise AssertionError(f"no digit of {number} changes its value")
+
+
+def _meaning_of(text: str) -> str:
+    """What a run file's text says: its parsed JSON in a canonical form (NaN included)."""
+    try:
+        return json.dumps(json.loads(text), sort_keys=True)
+    except ValueError:
+        return "not JSON: " + text
+
+
+def _meaning(path: Path) -> str:
+    if path.is_dir():
+        return "a directory"
+    try:
+        return _meaning_of(path.read_text())
+    except UnicodeDecodeError:
+        return "not UTF-8"
 
 
 def _edit_record(fn):
@@ -359,7 +379,9 @@ def test_tampered_run_file_is_set_aside_and_recomputed(tmp_path, kind):
     out = tmp_path / "out"
     run_sweep(tasks, out, progress=False)
     victim = run_path(out, tasks[1].key)
+    before_text = victim.read_text()
     tamper(victim)
+    assert _meaning(victim) != _meaning_of(before_text)  # the file now says something else
     messages: list[str] = []
     before = n_calls(calls)
     rows = run_sweep(
@@ -374,6 +396,15 @@ def test_tampered_run_file_is_set_aside_and_recomputed(tmp_path, kind):
     tamper(victim)
     with pytest.warns(sweep.SweepWarning, match="kept aside as run=001.json.2.corrupt"):
         assert run_sweep(tasks, out, progress=False, columns=("figure", "metric")) == reference
+
+
+def test_flipped_digit_always_changes_the_value():
+    # 0.37024106564971776 and ...77 are one float: a last-digit flip can mean nothing
+    rng = np.random.default_rng(16)
+    values = [0.37024106564971776, 0.1, 1e-300, 123456.0, *rng.random(200).tolist()]
+    for v in values:
+        text = json.dumps({"rows": [{"value": v}]})
+        assert json.loads(_flip_digit(text))["rows"][0]["value"] != v, v
 
 
 def test_many_bad_run_files_are_named_then_counted(tmp_path):
