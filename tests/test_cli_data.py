@@ -50,6 +50,29 @@ def test_collect_random_then_info(tmp_path):
         assert needle in r.output
 
 
+@pytest.mark.parametrize("as_json", [False, True])
+def test_info_n_states_smaller_than_the_data_is_an_error(tmp_path, as_json):
+    path = tmp_path / "grid.npz"
+    n = 4
+    lio.save(
+        lstdmu.Transitions(
+            observations=np.array([0, 1, 20, 3]),
+            actions=np.zeros(n, dtype=np.int64),
+            next_observations=np.array([1, 20, 3, 4]),
+            terminations=np.zeros(n, dtype=bool),
+            truncations=np.zeros(n, dtype=bool),
+        ),
+        path,
+    )
+    r = run("info", str(path), "--n-states", "2", *(["--json"] if as_json else []))
+    assert r.exit_code == 2, r.output
+    lines = [line for line in r.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: --n-states"), r.output
+    assert "got 2: the largest state seen is 20" in r.output
+    assert run("info", str(path), "--n-states", "21").exit_code == 0  # 0 .. 20: every state
+    assert "error" in run("info", str(path), "--n-states", "20").output
+
+
 def test_collect_with_a_saved_policy_and_vector_envs(tmp_path):
     policy = TabularPolicy(np.full(25, 2), n_actions=4)  # always east
     save_policy(policy, tmp_path / "east")
@@ -173,6 +196,7 @@ BAD = [
     ("info uint64 actions", ["info", "{d}/u64.npz"], "2**63"),
     ("info chunk size 0", ["info", "{good}", "--chunk-size", "0"], "--chunk-size"),
     ("info n-states 0", ["info", "{good}", "--n-states", "0"], "--n-states"),
+    ("info states beyond n-states", ["info", "{good}", "--n-states", "2"], "largest state seen is"),
     ("convert missing source", ["convert", "{d}/missing.npz", "{d}/y.parquet"], "missing.npz"),
     ("convert FIFO source", ["convert", "{d}/fifo.npz", "{d}/y.parquet"], "FIFO"),
     ("convert to csv", ["convert", "{good}", "{d}/y.csv"], ".csv"),

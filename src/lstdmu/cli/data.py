@@ -322,6 +322,14 @@ def info(
         summary = lio.summarize(source, n_states=n_states)
     except (LstdmuError, OSError) as exc:
         fail(exc)
+    states = summary.get("states")
+    if n_states is not None and states and not 0 <= states["min"] <= states["max"] < n_states:
+        seen = (
+            f"the largest state seen is {states['max']}"
+            if states["max"] >= n_states
+            else f"the data has state {states['min']} (largest state seen: {states['max']})"
+        )
+        fail(f"--n-states: expected more states than {path} has (0 .. N-1), got {n_states}: {seen}")
     if as_json:
         console.print_json(json.dumps(summary))
     else:
