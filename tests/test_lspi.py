@@ -11,7 +11,7 @@ import pytest
 import lstdmu
 from lstdmu import Transitions, exact, lspi, lstd_q
 from lstdmu.experiments import pendulum_features
-from lstdmu.features import RBF, StateAction, Tabular
+from lstdmu.features import RBF, ScaledFeatures, StateAction, Tabular
 from lstdmu.policies import ConstantPolicy, GreedyPolicy
 
 PENDULUM_ID = "lstdmu/InvertedPendulum-v0"
@@ -252,23 +252,88 @@ def test_pendulum_lspi_balances_like_lagoudakis_parr(pendulum):
     assert np.mean(means) >= 2500
 
 
-def test_lspi_stops_at_the_first_change_below_eps():
-    """``||w_{k+1} - w_k|| < eps`` stops; ``>= eps`` goes on (SPEC 2), checked for several eps."""
+@pytest.mark.parametrize("rule", ["absolute", "relative"])
+def test_lspi_stops_at_the_first_change_below_eps(rule):
+    """``absolute`` (SPEC 2): ``||w_{k+1} - w_k|| < eps`` stops, ``>= eps`` goes on;
+    ``relative``: the same with ``||w_{k+1} - w_k|| / ||w_{k+1}||``; for several eps."""
     rng = np.random.default_rng(3)
     sim = gym.make(PENDULUM_ID).unwrapped
     data = random_pendulum_episodes(sim, 200, rng)
     psi_sa = StateAction(RBF(PENDULUM_CENTERS, 1.0), 3)
-    kw = dict(gamma=0.95, ridge=1e-3, max_iter=12)
+    kw = dict(gamma=0.95, ridge=1e-3, max_iter=12, stop=rule)
     full = lspi(data, None, psi_sa, eps=0.0, **kw)
-    hist = np.array(full.history)
-    assert len(hist) == 12 and not full.converged
+    assert len(full.history) == 12 and not full.converged and full.stopped_by == "max_iter"
+    norms = [np.linalg.norm(w) for w in _weights_per_iteration(data, psi_sa, kw)]
+    np.testing.assert_allclose(full.relative_history, np.array(full.history) / norms, rtol=1e-12)
+    hist = np.array(full.history if rule == "absolute" else full.relative_history)
     for k in range(1, 6):
         eps = float(hist[k]) * (1 + 1e-9)  # just above the k-th change
         stop = int(np.flatnonzero(hist < eps)[0]) + 1
         res = lspi(data, None, psi_sa, eps=eps, **kw)
-        assert res.converged and res.n_iterations == stop
-        np.testing.assert_allclose(res.history, hist[:stop], rtol=1e-10)
+        assert res.converged and res.n_iterations == stop and res.stopped_by == rule
+        np.testing.assert_allclose(res.history, full.history[:stop], rtol=1e-10)
         # eps equal to that change: not below it, so LSPI goes on to the next smaller one
         at = lspi(data, None, psi_sa, eps=float(hist[stop - 1]), **kw)
         later = np.flatnonzero(hist < hist[stop - 1])
         assert at.n_iterations == (int(later[0]) + 1 if later.size else 12) > stop
+
+
+def _weights_per_iteration(data, psi_sa, kw):
+    """w_1 .. w_12, each from LSPI capped at that many iterations."""
+    return [
+        lspi(data, None, psi_sa, **{**kw, "eps": 0.0, "max_iter": k}).weights for k in range(1, 13)
+    ]
+
+
+# ------------------------------------------------------------ scale-free stopping
+def _scaled(base, c: float, n_actions: int) -> StateAction:
+    """``c * base`` as a state-action basis."""
+    k = base.n_features
+    return StateAction(ScaledFeatures(base, np.zeros(k), np.full(k, 1.0 / c)), n_actions)
+
+
+SCALES = (1e-8, 1e-4, 1.0, 1e4, 1e8)
+
+
+@pytest.mark.filterwarnings("ignore::lstdmu.errors.LstdmuWarning")
+def test_lspi_default_stopping_rule_is_scale_free():
+    """Features scaled by c and the ridge by c^2 scale the weights by 1/c: the default
+    rule stops at the same iteration with the same policy at every scale (the absolute
+    rule of SPEC 2 stops after one iteration at c = 1e8, far from the converged policy)."""
+    sim = gym.make(PENDULUM_ID).unwrapped
+    data = random_pendulum_episodes(sim, 300, np.random.default_rng(5))
+    rbf = RBF(PENDULUM_CENTERS, 1.0)
+    probe = data.next_observations
+
+    def run(c, **kw):
+        return lspi(data, sim.state_rewards, _scaled(rbf, c, 3), gamma=0.95, ridge=1e-3 * c * c,
+                    max_iter=40, **kw)  # fmt: skip
+
+    converged = run(1.0, eps=0.0)  # 40 iterations: its policy is a fixed point
+    assert converged.relative_history[-1] == 0.0
+    q = converged.policy.q_values(probe)
+    clear = np.sort(q, axis=1)[:, -1] - np.sort(q, axis=1)[:, -2] > 1e-9 * np.abs(q).max()
+    assert clear.mean() > 0.99  # ties aside
+    want = converged.policy(probe)
+    for eps in (0.1, 0.01):
+        results = [run(c, eps=eps) for c in SCALES]
+        iterations = {r.n_iterations for r in results}
+        assert len(iterations) == 1 and 1 < iterations.pop() < 40, eps
+        for c, r in zip(SCALES, results, strict=True):
+            assert r.stopped_by == "relative" and r.converged, c
+            np.testing.assert_array_equal(r.policy(probe)[clear], want[clear], err_msg=str(c))
+            np.testing.assert_allclose(r.weights * c, results[2].weights, rtol=1e-6, atol=1e-9)
+    absolute = run(1e8, eps=0.1, stop="absolute")
+    assert absolute.n_iterations == 1 and absolute.stopped_by == "absolute"
+    assert np.mean(absolute.policy(probe) == want) < 0.9
+
+
+def test_solvers_default_to_the_scale_free_rule_and_experiments_to_spec():
+    from lstdmu.experiments.base import LSPI_STOP
+    from lstdmu.irl import LSPISolver
+
+    d = lstdmu.collect("lstdmu/GridWorld-v0", "random", n_transitions=200, seed=1)
+    assert LSPISolver(d, StateAction(Tabular(25), 4), gamma=0.9).stop == "relative"
+    assert LSPI_STOP == "absolute"  # SPEC 2: the reproduction's numbers
+    with pytest.raises(lstdmu.errors.DataError, match="stop in"):
+        lspi(d, None, StateAction(Tabular(25), 4), gamma=0.9, stop="policy")

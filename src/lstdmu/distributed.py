@@ -386,6 +386,7 @@ def lspi_distributed(
     truncation_as_terminal: bool = False,
     persist: bool = True,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
+    stop: str = "relative",
 ) -> LSPIResult:
     """:func:`lstdmu.lspi` with every iteration's statistics mapped over the partitions.
 
@@ -406,7 +407,7 @@ def lspi_distributed(
     """
     gamma, ridge = check_params(gamma, ridge)
     psi_sa = check_state_action(psi_sa)
-    check_lspi_params(eps, max_iter)
+    check_lspi_params(eps, max_iter, stop)
     targets = reward_targets(reward)
     tat = bool(truncation_as_terminal)
     parts = _futures(client, partitions)
@@ -449,6 +450,7 @@ def lspi_distributed(
             eps=eps,
             max_iter=max_iter,
             initial_policy=initial_policy,
+            stop=stop,
         )
     finally:
         if prepared is not None:

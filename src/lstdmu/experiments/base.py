@@ -36,6 +36,7 @@ if TYPE_CHECKING:
     from .report import Summary
 
 __all__ = [
+    "LSPI_STOP",
     "Claim",
     "Experiment",
     "experiment_of",
@@ -43,6 +44,10 @@ __all__ = [
     "register",
     "registered",
 ]
+
+#: LSPI's stopping rule in every experiment: SPEC 2's ``||w_{k+1} - w_k|| < eps`` (the
+#: reproduction's numbers), not the library's scale-free default (:func:`lstdmu.lspi`).
+LSPI_STOP = "absolute"
 
 #: Leading columns of every row an experiment's tasks return.
 ROW_COLUMNS = ("figure", "variant", "x", "run", "seed", "metric", "value")

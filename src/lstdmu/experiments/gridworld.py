@@ -28,7 +28,7 @@ from ..irl import (
 from ..policies import TabularPolicy, UniformPolicy
 from ..rollouts import simulate
 from ..sweep import Task
-from .base import Claim, Experiment, register
+from .base import LSPI_STOP, Claim, Experiment, register
 from .configs import GridWorldExperiment, derive_seed
 from .report import COLORS, LABELS, Summary, band, metric_table, parts_text, save_figure, verdict
 
@@ -127,6 +127,7 @@ def run_grid_variant(
         eps=cfg.lspi_eps,
         max_iter=cfg.lspi_max_iter,
         truncation_as_terminal=cfg.truncation_as_terminal,
+        stop=LSPI_STOP,
     )
     learner = ApprenticeshipLearner(
         estimator,

@@ -41,7 +41,7 @@ from ..irl import CSI, SCIRL, ApprenticeshipLearner, BatchProblem
 from ..policies import ConstantPolicy, GreedyBank, GreedyPolicy, UniformPolicy
 from ..rollouts import simulate
 from ..sweep import Task
-from .base import Claim, Experiment, register
+from .base import LSPI_STOP, Claim, Experiment, register
 from .configs import ExperimentConfig, _report, derive_seed
 from .report import Summary, bootstrap_ci, save_figure
 
@@ -341,6 +341,7 @@ def fit_methods(
         ridge=cfg.ridge,
         lspi_eps=cfg.lspi_eps,
         lspi_max_iter=cfg.lspi_max_iter,
+        lspi_stop=LSPI_STOP,
     )
     policies: dict[str, Any] = {}
     extra: dict[str, dict[str, float]] = {v: {} for v in VARIANTS}

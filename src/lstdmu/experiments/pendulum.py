@@ -33,7 +33,7 @@ from ..policies import ConstantPolicy, GreedyBank, UniformPolicy
 from ..policy_iteration import lspi
 from ..rollouts import montecarlo_mu, rollout, simulate
 from ..sweep import Task
-from .base import Claim, Experiment, register
+from .base import LSPI_STOP, Claim, Experiment, register
 from .configs import PendulumExperiment, derive_seed
 from .report import COLORS, LABELS, Summary, band, metric_table, parts_text, save_figure, verdict
 
@@ -91,7 +91,14 @@ def _expert(
         rng = np.random.default_rng(derive_seed(base_seed, "pendulum-expert", attempt))
         data = simulate(env, UniformPolicy(3), n_episodes=episodes, horizon=max_steps, seed=rng)
         pol = lspi(
-            data, env.state_rewards, sa, gamma=gamma, ridge=ridge, eps=eps, max_iter=max_iter
+            data,
+            env.state_rewards,
+            sa,
+            gamma=gamma,
+            ridge=ridge,
+            eps=eps,
+            max_iter=max_iter,
+            stop=LSPI_STOP,
         ).policy
         test = rollout(env, pol, n_rollouts=test_episodes, horizon=max_steps, seed=rng)
         if np.all(test.lengths >= max_steps):
@@ -149,7 +156,13 @@ def run_pendulum_variant(
         phi, phi, sa, gamma=cfg.gamma, data=data, ridge=cfg.ridge, start_observations=starts
     )
     solver = LSPISolver(
-        data, sa, gamma=cfg.gamma, ridge=cfg.ridge, eps=cfg.lspi_eps, max_iter=cfg.lspi_max_iter
+        data,
+        sa,
+        gamma=cfg.gamma,
+        ridge=cfg.ridge,
+        eps=cfg.lspi_eps,
+        max_iter=cfg.lspi_max_iter,
+        stop=LSPI_STOP,
     )
     learner = ApprenticeshipLearner(
         estimator, solver, phi, method="projection", eps=cfg.irl_eps, max_iter=cfg.irl_max_iter
@@ -185,6 +198,7 @@ def run_pendulum_mc_batch(
                 ridge=cfg.ridge,
                 eps=cfg.lspi_eps,
                 max_iter=cfg.lspi_max_iter,
+                stop=LSPI_STOP,
             ).solve
         )
     return run_apprenticeship_batch(

@@ -76,8 +76,9 @@ class BatchProblem:
         State-action features for LSTD-Q / LSPI and state-action LSTD-mu.
     gamma, ridge : float
         Discount and the ridge of every LSTD system.
-    lspi_eps, lspi_max_iter
-        LSPI's stopping rule.
+    lspi_eps, lspi_max_iter, lspi_stop
+        LSPI's stopping rule (``lspi_stop``: ``"relative"``, scale-free, or
+        ``"absolute"``, SPEC 2; see :func:`lstdmu.lspi`).
     truncation_as_terminal : bool
         Treat time-limit truncation as termination (the authors' code).
     """
@@ -90,6 +91,7 @@ class BatchProblem:
     ridge: float = 0.1
     lspi_eps: float = 0.01
     lspi_max_iter: int = 20
+    lspi_stop: str = "relative"
     truncation_as_terminal: bool = False
 
     def prepared(self) -> Any:
@@ -112,6 +114,7 @@ class BatchProblem:
             eps=self.lspi_eps,
             max_iter=self.lspi_max_iter,
             truncation_as_terminal=self.truncation_as_terminal,
+            stop=self.lspi_stop,
         )
 
     def lstd_estimator(self, data: Any = None) -> Any:

@@ -254,6 +254,7 @@ def _solve(solver: Any, reward: StateActionReward) -> Any:
             eps=solver.eps,
             max_iter=solver.max_iter,
             truncation_as_terminal=solver.truncation_as_terminal,
+            stop=solver.stop,
         ).policy
     if isinstance(solver, ValueIterationSolver):
         n_s, n_a = solver.transition_matrix.shape[:2]

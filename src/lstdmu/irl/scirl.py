@@ -431,6 +431,7 @@ def solve_self_loop(solver: Any, reward: LinearReward) -> Any:
             eps=solver.eps,
             max_iter=solver.max_iter,
             truncation_as_terminal=solver.truncation_as_terminal,
+            stop=solver.stop,
         ).policy
     if isinstance(solver, ValueIterationSolver):
         p = np.array(solver.transition_matrix, dtype=np.float64)

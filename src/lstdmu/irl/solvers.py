@@ -25,7 +25,8 @@ __all__ = ["LSPISolver", "ValueIterationSolver"]
 
 @dataclass(eq=False)
 class LSPISolver:
-    """LSPI on a fixed batch of transitions (prepared once, reused for every reward)."""
+    """LSPI on a fixed batch of transitions (prepared once, reused for every reward);
+    ``eps``, ``max_iter`` and ``stop`` (the stopping rule) as in :func:`lstdmu.lspi`."""
 
     data: Transitions | PreparedData
     psi_sa: StateAction
@@ -35,6 +36,7 @@ class LSPISolver:
     eps: float = 0.1
     max_iter: int = 20
     truncation_as_terminal: bool = False
+    stop: str = "relative"
 
     @cached_property
     def prepared(self) -> PreparedData:
@@ -53,6 +55,7 @@ class LSPISolver:
             eps=self.eps,
             max_iter=self.max_iter,
             truncation_as_terminal=self.truncation_as_terminal,
+            stop=self.stop,
         ).policy
 
 
