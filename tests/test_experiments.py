@@ -221,7 +221,8 @@ def test_report_command_rebuilds_from_the_table(tmp_path):
 
 # ---------------------------------------------------------------- the committed reproduction
 def test_committed_reproduction_is_reproduced_value_for_value():
-    """A few tasks of docs/reproduction (100 runs), rerun, give its values bit for bit."""
+    """A few tasks of docs/reproduction (100 runs), rerun, give its values within the
+    stated tolerance (another CPU's BLAS kernels round differently)."""
     from benchmarks.check_reproduction import check
 
     out = check(sample=4)
@@ -229,20 +230,93 @@ def test_committed_reproduction_is_reproduced_value_for_value():
     assert out.differences == []
 
 
-def test_check_reproduction_finds_a_changed_value(tmp_path):
+@pytest.mark.parametrize("exact", [False, True])
+def test_check_reproduction_finds_a_changed_value(tmp_path, exact):
     import pyarrow as pa
     import pyarrow.parquet as pq
-    from benchmarks.check_reproduction import REFERENCE, check
+    from benchmarks.check_reproduction import REFERENCE, TOLERANCE, check
 
     table = pq.read_table(REFERENCE / "results.parquet")
     values = table.column("value").to_pylist()
     row = table.slice(0, 1).to_pylist()[0]
-    values[0] = float.fromhex(values[0].hex()[:-1] + "0") if values[0] else 1e-300
+    old = values[0]
+    values[0] = old * (1 + 1e-6) + 1e-8  # a real change, far outside the tolerance
+    allowed = max(TOLERANCE.rel * abs(old), TOLERANCE.abs)
+    assert abs(values[0] - old) > 100 * allowed
     table = table.set_column(table.column_names.index("value"), "value", pa.array(values))
     pq.write_table(table, tmp_path / "results.parquet")
     (tmp_path / "config.json").write_bytes((REFERENCE / "config.json").read_bytes())
-    out = check(tmp_path, keys=["grid/lstd/x=1/run=000"])
-    assert len(out.differences) == 1 and row["metric"] in out.differences[0]
+    out = check(tmp_path, keys=["grid/lstd/x=1/run=000"], exact=exact)
+    changed = [d for d in out.differences if f"'metric': '{row['metric']}'" in d]
+    assert len(changed) == 1 and not out.ok
+    if not exact:  # bit for bit, another CPU's last bits differ too
+        assert out.differences == changed
+
+
+def test_check_reproduction_tolerance_and_exact_comparison():
+    """Within the tolerance: agreed (bit for bit only with tolerance None); outside: a
+    difference; NaN only with NaN; ints, strings and types exactly."""
+    from benchmarks.check_reproduction import TOLERANCE, Outcome, compare
+
+    base = {"figure": "f", "variant": "v", "x": 1, "run": 0, "metric": "m", "seed": 7}
+    ref = [base | {"value": 0.37024106564971765}, base | {"metric": "z", "value": 0.0}]
+
+    def diffs(value, zero=0.0, tolerance=TOLERANCE, **other):
+        rows = [base | {"value": value} | other, base | {"metric": "z", "value": zero}]
+        return compare(rows, ref, tolerance)
+
+    near = 0.37024106564971776  # another CPU's last bits
+    assert diffs(near) == [] and diffs(0.3702410656497 * (1 + TOLERANCE.rel / 10)) == []
+    assert diffs(near, zero=TOLERANCE.abs / 10) == []
+    assert len(diffs(near, tolerance=None)) == 1  # bit for bit
+    assert diffs(0.37024106564971765, tolerance=None) == []
+    assert len(diffs(0.3702410656497 * (1 + 10 * TOLERANCE.rel))) == 1
+    assert len(diffs(near, zero=10 * TOLERANCE.abs)) == 1
+    assert len(diffs(float("nan"))) == 1 and len(diffs(near, seed=8)) == 1
+    assert len(diffs(near, zero=0)) == 1  # an int where a float was: exactly, with its type
+    outcome = Outcome(n_tasks=1, n_rows=2)
+    compare([base | {"value": near}], ref, TOLERANCE, outcome)
+    assert outcome.n_inexact == 1 and 0 < outcome.max_rel < 1e-15 and outcome.used < 1e-6
+
+
+def _blas_kernel(env: dict[str, str]) -> str | None:
+    """The OpenBLAS kernel a fresh Python process runs with ``env`` (None: no OpenBLAS)."""
+    code = (
+        "import numpy, threadpoolctl\n"
+        "k = [i for i in threadpoolctl.threadpool_info() if i.get('internal_api') == 'openblas']\n"
+        "print(k[0].get('architecture') if k else '')"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    return out.stdout.strip() or None
+
+
+def test_committed_reproduction_holds_with_another_blas_kernel():
+    """The committed table checked in a process running another OpenBLAS kernel family
+    (``OPENBLAS_CORETYPE``), as on another CPU: within the tolerance."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    env.pop("OPENBLAS_CORETYPE", None)
+    own = _blas_kernel(env)
+    if own is None:
+        pytest.skip("numpy does not run on OpenBLAS here: OPENBLAS_CORETYPE has no effect")
+    other = "Sandybridge" if own == "Haswell" else "Haswell"
+    env["OPENBLAS_CORETYPE"] = other
+    if _blas_kernel(env) != other:
+        pytest.skip(f"this OpenBLAS ({own}) does not switch to {other} with OPENBLAS_CORETYPE")
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), str(ROOT)])
+    code = (
+        "import json, warnings\n"
+        "warnings.simplefilter('ignore')\n"
+        "from benchmarks.check_reproduction import check\n"
+        "out = check(keys=['grid/lstd/x=100/run=051', 'grid-fig4/mc/run=000'])\n"
+        "print(json.dumps([out.n_rows, out.differences, out.n_inexact, out.used]))"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    n_rows, differences, n_inexact, used = json.loads(res.stdout.strip().splitlines()[-1])
+    assert n_rows > 60 and differences == [], (other, differences)
+    assert used < 1, (other, n_inexact, used)
 
 
 # ---------------------------------------------------------------- the registry

@@ -59,7 +59,7 @@ def test_the_tutorial_table_is_what_evaluate_measured(tutorial_run):
     folder, _ = tutorial_run
     results = json.loads((folder / "eval.json").read_text())["results"]
     names = {
-        "learnt (iteration 6, agreement rule)": "learnt",
+        "learnt (iteration 5, agreement rule)": "learnt",
         "expert (scripted)": "expert",
         "first learnt policy (iteration 1)": "first",
         "learnt with gamma 0.9": "gamma-0.9",
