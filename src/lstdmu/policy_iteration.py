@@ -15,6 +15,13 @@ Stopping rules (``stop``):
   paper's reproduction). Features scaled by ``1e8`` shrink every change below any fixed
   ``eps`` and stop LSPI after one iteration, far from convergence.
 
+Measured at feature scales 1e-8, 1e-4, 1, 1e4, 1e8 (pendulum RBFs, 300 random episodes;
+GridWorld one-hot, 3000 random transitions): ``"relative"`` with eps 0.1 / 0.01 stops
+after 6 / 7 (pendulum) and 4 / 5 (GridWorld) iterations at every scale, with the policy
+of the converged run on every state; ``"absolute"`` with eps 0.1 stops after one
+iteration at scales 1e4 and 1e8, agreeing with it on 49.9% (pendulum) and 60%
+(GridWorld) of the states.
+
 ``eps = 0`` never stops before ``max_iter`` with either rule.
 """
 
