@@ -295,7 +295,6 @@ def _scaled(base, c: float, n_actions: int) -> StateAction:
 SCALES = (1e-8, 1e-4, 1.0, 1e4, 1e8)
 
 
-@pytest.mark.filterwarnings("ignore::lstdmu.errors.LstdmuWarning")
 def test_lspi_default_stopping_rule_is_scale_free():
     """Features scaled by c and the ridge by c^2 scale the weights by 1/c: the default
     rule stops at the same iteration with the same policy at every scale (the absolute
