@@ -53,13 +53,16 @@ class Tolerance:
 
 #: How far a value rerun on another machine may be from the committed table (the one
 #: place it is set). Measured: on one AMD EPYC (AVX-512, OpenBLAS 0.3.31, default kernel
-#: SkylakeX, which wrote the table) with every other kernel family of that OpenBLAS
+#: SkylakeX, which reproduces the table bit for bit) with every other kernel family of it
 #: (``OPENBLAS_CORETYPE`` = Haswell, also chosen for Zen; Sandybridge; Nehalem; Prescott,
 #: which runs Katmai), 41 tasks (1268 values, both experiments and variants, small and
 #: large x) each: 0 differences beyond the tolerance, 126-160 values not bit for bit, the
 #: largest relative difference 3.7e-14 and, for values that are 0 up to rounding
 #: (``mixture_true_error``, ``estimated_error`` near 1e-15), the largest absolute one
-#: 7.7e-15; no discrete value (an iteration index, a balancing-step count) changed.
+#: 7.7e-15; with Haswell, 101 tasks (3230 values): 319 not bit for bit, at most 1.0e-14
+#: relative, 4.4e-15 absolute. No discrete value (an iteration index, a balancing-step
+#: count) changed; one that did (a near-tie resolved otherwise) would be listed as a
+#: difference, not hidden by the tolerance.
 #: ``rel`` is 27,000 times and ``abs`` 1,300 times the largest seen; any change the
 #: code could make by mistake is far larger.
 TOLERANCE = Tolerance(rel=1e-9, abs=1e-11)
