@@ -120,9 +120,17 @@ class BehaviourCloning:
         Default: one more than the largest expert action.
     Cs : int or sequence of float
         The grid of inverse regularisations searched by cross-validation (an int:
-        that many values log-spaced in ``[1e-4, 1e4]``, scikit-learn's default).
+        that many values log-spaced in ``c_range``).
+    c_range : (float, float)
+        Where an int ``Cs`` spreads its values: ``[1e-3, 1e2]`` by default (on standardised
+        features a larger ``C`` barely regularises, and costs the solver most of its
+        iterations; scikit-learn's own ``[1e-4, 1e4]`` took 5 minutes on CartPole's 4^4
+        Gaussian grid for the same held-out accuracy: ``benchmarks/RESULTS.md``).
     n_splits : int
         Cross-validation folds (at most the number of groups available).
+    large : int or None
+        From this many transitions on, at most 3 folds (each fold's fit has data enough);
+        None: always ``n_splits``.
     folds : "auto", "episodes" or "transitions"
         ``"episodes"``: folds by episode (needs at least two episodes); ``"transitions"``:
         stratified folds of transitions; ``"auto"``: by episode when there are at least
@@ -132,7 +140,7 @@ class BehaviourCloning:
         (on a few dozen expert transitions accuracy ties across most ``C`` and the tie
         goes to the strongest regularisation), ``"accuracy"`` the alternative.
     max_iter : int
-        Iterations of the solver (lbfgs).
+        Iterations of the solver (lbfgs, warm-started along the path of ``C``).
     seed : int
         Shuffling of the transition folds.
 
@@ -148,14 +156,17 @@ class BehaviourCloning:
         features: FeatureMap | Any,
         *,
         n_actions: int | None = None,
-        Cs: int | Any = 10,
+        Cs: int | Any = 6,
+        c_range: tuple[float, float] = (1e-3, 1e2),
         n_splits: int = 5,
+        large: int | None = 2000,
         folds: str = "auto",
         scoring: str = "neg_log_loss",
-        max_iter: int = 2000,
+        max_iter: int = 1000,
         seed: int = 0,
     ) -> None:
-        self.features, self.n_actions, self.Cs = features, n_actions, Cs
+        self.features, self.n_actions, self.Cs, self.c_range = features, n_actions, Cs, c_range
+        self.large = large
         self.n_splits, self.folds, self.max_iter, self.seed = n_splits, folds, max_iter, seed
         self.scoring = scoring
 
@@ -168,10 +179,13 @@ class BehaviourCloning:
             )
         if int(self.n_splits) < 2:
             raise DataError(f"n_splits: expected at least 2 folds, got {self.n_splits}")
+        n_splits = int(self.n_splits)
+        if self.large is not None and len(y) >= int(self.large):
+            n_splits = min(n_splits, 3)
         episodes = np.cumsum(data.episode_starts) - 1
         n_ep = int(episodes.max()) + 1 if len(episodes) else 0
         by_episode = self.folds == "episodes" or (
-            self.folds == "auto" and n_ep >= int(self.n_splits)
+            self.folds == "auto" and n_ep >= n_splits
         )
         if by_episode:
             if n_ep < 2:
@@ -179,14 +193,14 @@ class BehaviourCloning:
                     f"BehaviourCloning(folds='episodes'): expected at least 2 expert episodes "
                     f"for a held-out split, got {n_ep}"
                 )
-            k = min(int(self.n_splits), n_ep)
+            k = min(n_splits, n_ep)
             return list(GroupKFold(n_splits=k).split(y, y, groups=episodes))
         smallest = int(np.bincount(y)[np.unique(y)].min())
-        k = min(int(self.n_splits), smallest)
+        k = min(n_splits, smallest)
         if k < 2:
             from sklearn.model_selection import KFold
 
-            k = min(int(self.n_splits), len(y))
+            k = min(n_splits, len(y))
             if k < 2:
                 raise DataError(f"BehaviourCloning: expected at least 2 transitions, got {len(y)}")
             split = KFold(n_splits=k, shuffle=True, random_state=int(self.seed)).split(y)
@@ -201,6 +215,20 @@ class BehaviourCloning:
         return list(
             StratifiedKFold(n_splits=k, shuffle=True, random_state=int(self.seed)).split(y, y)
         )
+
+    def _grid(self) -> Any:
+        if not isinstance(self.Cs, int | np.integer):
+            return self.Cs
+        try:
+            low, high = (float(c) for c in self.c_range)
+        except (TypeError, ValueError):
+            low = high = float("nan")
+        if not (0 < low <= high < np.inf) or int(self.Cs) < 1:
+            raise DataError(
+                f"Cs, c_range: expected a positive number of values in 0 < low <= high, got "
+                f"Cs={self.Cs!r}, c_range={self.c_range!r}"
+            )
+        return np.logspace(np.log10(low), np.log10(high), int(self.Cs))
 
     def fit(self, expert_data: Transitions) -> BehaviourCloning:
         """Fit on the expert's transitions (their observations and actions); returns self."""
@@ -227,7 +255,7 @@ class BehaviourCloning:
         model = make_pipeline(
             StandardScaler(),
             LogisticRegressionCV(
-                Cs=self.Cs,
+                Cs=self._grid(),
                 cv=self._splits(expert_data, y),
                 scoring=self.scoring,
                 max_iter=int(self.max_iter),

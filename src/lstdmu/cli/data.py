@@ -64,6 +64,13 @@ def _policy(spec: str) -> Any:
         return "random"
     from ..errors import LstdmuError
     from ..serialize import load_policy
+    from ._policies import import_policy, is_entry_point
+
+    if is_entry_point(spec):
+        try:
+            return import_policy(spec)
+        except LstdmuError as exc:
+            fail(f"--policy {exc}")
 
     try:
         return load_policy(spec)
@@ -105,7 +112,7 @@ def _check_policy_fits(policy: Any, env: Any, env_id: str, spec: str) -> None:
     import gymnasium as gym
 
     from ..errors import LstdmuError
-    from ..policies import act
+    from ..policies import Actor, act
 
     obs_space, action_space = _spaces(env)
     if not isinstance(action_space, gym.spaces.Discrete):
@@ -123,7 +130,11 @@ def _check_policy_fits(policy: Any, env: Any, env_id: str, spec: str) -> None:
     space.seed(0)
     sample = np.asarray(space.sample())[None]
     try:
-        act(policy, sample, np.random.default_rng(0), n)
+        actor = Actor(policy, n)  # a plain callable: for a batch or for one observation
+        if actor.kind == "probe":
+            actor(sample, np.random.default_rng(0))
+        else:
+            act(policy, sample, np.random.default_rng(0), n)
     except (LstdmuError, ValueError, TypeError, IndexError) as exc:
         fail(
             f"--policy {spec}: expected a policy for the observations of {env_id} (shape "
@@ -170,7 +181,11 @@ def collect(
     env_id: Annotated[str, typer.Argument(help="A Gymnasium id with a Discrete action space.")],
     out: Annotated[str, typer.Option(help="Output: .npz, .parquet or minari:DATASET_ID.")],
     policy: Annotated[
-        str, typer.Option(help="'random' or the path of a policy saved by save_policy.")
+        str,
+        typer.Option(
+            help="'random', the path of a policy saved by save_policy, or module:function "
+            "(a callable obs -> action, or a factory of a policy, called with no argument)."
+        ),
     ] = "random",
     episodes: Annotated[int | None, typer.Option(help="Number of episodes to record.")] = None,
     transitions: Annotated[

@@ -16,6 +16,34 @@ from . import app
 from ._common import check_output_file, console, fail
 
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+# how an episode succeeds, where the task says it: reaching the goal ends it (terminated),
+# or surviving to the time limit (not terminated)
+SUCCESS = {"CartPole": "truncated", "MountainCar": "terminated", "Acrobot": "terminated",
+           "Taxi": "terminated"}  # fmt: skip
+
+
+class Success(StrEnum):
+    auto = "auto"
+    terminated = "terminated"
+    truncated = "truncated"
+    none = "none"
+
+
+def success_rule(env_id: str, success: str) -> str | None:
+    """``"terminated"``, ``"truncated"`` or None (no success share) for ``env_id``."""
+    if success != "auto":
+        return None if success == "none" else success
+    base = env_id.rsplit("/", 1)[-1].split("-v")[0]
+    return SUCCESS.get(base)
+
+
+def success_share(ev: Any, rule: str | None) -> float | None:
+    import numpy as np
+
+    if rule is None:
+        return None
+    ok = ev.terminated if rule == "terminated" else ~ev.terminated
+    return float(np.mean(ok))
 
 
 class Vectorization(StrEnum):
@@ -24,12 +52,17 @@ class Vectorization(StrEnum):
 
 
 def _named(spec: str) -> tuple[str, str]:
-    """``NAME=PATH`` or ``PATH`` (named by its stem) or ``random``."""
+    """``NAME=PATH`` or ``PATH`` (named by its stem), ``module:function`` (named by the
+    function) or ``random``."""
+    from ._policies import is_entry_point
+
     head, sep, tail = spec.partition("=")
     if sep and head and tail and "/" not in head and "\\" not in head:
         return head, tail
     if spec == "random":
         return "random", spec
+    if is_entry_point(spec):
+        return spec.rpartition(":")[2], spec
     p = Path(spec)
     return (p.stem if p.suffix == ".json" else p.name) or spec, spec
 
@@ -49,14 +82,18 @@ def _unique(pairs: list[tuple[str, str]]) -> list[tuple[str, str]]:
     return out
 
 
-def _table(title: str, results: dict[str, Any]) -> Table:
+def _table(title: str, results: dict[str, Any], rule: str | None = None) -> Table:
     table = Table(title=title)
     for col in ("policy", "mean", "std", "95% CI", "min", "max", "mean length"):
         table.add_column(col, justify="left" if col == "policy" else "right")
     table.add_column("% terminated", justify="right")
     table.add_column("% truncated", justify="right")
+    if rule is not None:
+        table.add_column(f"% success ({rule})", justify="right")
     for name, ev in results.items():
         lo, hi = ev.ci
+        share = success_share(ev, rule)
+        extra = [] if share is None else [f"{100 * share:.1f}"]
         table.add_row(
             name,
             f"{ev.mean:.4g}",
@@ -67,12 +104,14 @@ def _table(title: str, results: dict[str, Any]) -> Table:
             f"{ev.mean_length:.1f}",
             f"{100 * ev.share_terminated:.1f}",
             f"{100 * ev.share_truncated:.1f}",
+            *extra,
         )
     return table
 
 
-def _figure(results: dict[str, Any], path: Path, title: str) -> None:
-    """Mean return per policy, bars with their 95% bootstrap CI, written atomically."""
+def _figure(results: dict[str, Any], path: Path, title: str, rule: str | None = None) -> None:
+    """Mean return per policy, bars with their 95% bootstrap CI (and the success share
+    above each bar where defined), written atomically."""
     import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -89,6 +128,11 @@ def _figure(results: dict[str, Any], path: Path, title: str) -> None:
     ax.bar(x, means, color="tab:blue", alpha=0.8)
     ax.errorbar(x, means, yerr=[means - ci[:, 0], ci[:, 1] - means], fmt="none", ecolor="black",
                 capsize=5, linewidth=1.2)  # fmt: skip
+    if rule is not None:
+        for xi, k in zip(x, names, strict=True):
+            share = success_share(results[k], rule)
+            ax.annotate(f"{100 * share:.0f}% success", (xi, max(ci[xi, 1], means[xi])),
+                        xytext=(0, 3), textcoords="offset points", ha="center", fontsize=8)  # fmt: skip
     ax.set_xticks(x, names, rotation=20 if len(names) > 4 else 0)
     ax.set_ylabel("mean return (95% CI)")
     ax.set_title(title, fontsize=10)
@@ -115,7 +159,9 @@ def evaluate_command(
     policy: Annotated[
         str,
         typer.Argument(
-            metavar="POLICY", help="A saved policy (policy.json, NAME=PATH) or 'random'."
+            metavar="POLICY",
+            help="A saved policy (policy.json, NAME=PATH), module:function (NAME=module:function;"
+            " a callable obs -> action, or a factory of a policy) or 'random'.",
         ),
     ],
     env_id: Annotated[
@@ -127,7 +173,10 @@ def evaluate_command(
     ] = 0,
     compare: Annotated[
         list[str] | None,
-        typer.Option(help="Another saved policy (or NAME=PATH); repeat for more."),
+        typer.Option(
+            help="Another policy (PATH, NAME=PATH, module:function, NAME=module:function); "
+            "repeat for more: one table, one figure, the same seeds."
+        ),
     ] = None,
     random: Annotated[
         bool, typer.Option("--random", help="Add a uniform-random baseline.")
@@ -148,17 +197,27 @@ def evaluate_command(
     gamma: Annotated[
         float, typer.Option(help="Discount of the returns (1: sum of rewards).")
     ] = 1.0,
+    success: Annotated[
+        Success,
+        typer.Option(
+            help="What a successful episode is, for a '% success' column: terminated (reached "
+            "the goal), truncated (survived to the limit), none; auto: CartPole truncated, "
+            "MountainCar, Acrobot and Taxi terminated, others none."
+        ),
+    ] = Success.auto,
 ) -> None:
     """Run POLICY (and every --compare) for --episodes episodes of ENV on the same seeds.
 
     Prints mean, std, a 95% bootstrap CI of the mean return, min, max, the mean
-    episode length and the shares of terminated and truncated episodes.
+    episode length, the shares of terminated and truncated episodes and, where defined
+    (--success), the share of successful ones.
     """
     import gymnasium as gym
 
     from ..errors import LstdmuError
     from ..evaluation import check_policy, resolve_policy, save_results
     from ..evaluation import compare as run_compare
+    from ._policies import import_policy, is_entry_point
 
     # every check before any work: output paths, numbers, environment, policies
     if out is not None:
@@ -201,7 +260,9 @@ def evaluate_command(
         policies: dict[str, Any] = {}
         for name, spec in specs:
             try:
-                policies[name] = resolve_policy(spec)
+                policies[name] = import_policy(spec) if is_entry_point(spec) else (
+                    resolve_policy(spec)
+                )
                 check_policy(policies[name], env, seed)
             except LstdmuError as exc:
                 fail(f"{spec}: {exc}" if spec not in str(exc) else exc)
@@ -211,13 +272,14 @@ def evaluate_command(
 
     title = f"{env_id}: {episodes} episodes, seed {seed}"
     stdout = Console(width=None if sys.stdout.isatty() else 160)
-    stdout.print(_table(title, results))
+    rule = success_rule(env_id, success.value)
+    stdout.print(_table(title, results, rule))
     try:
         if out is not None:
             json_path, csv_path = save_results(results, out)
             stdout.print(f"results -> {json_path}, {csv_path}")
         if figure is not None:
-            _figure(results, figure, title)
+            _figure(results, figure, title, rule)
             stdout.print(f"figure -> {figure}")
     except OSError as exc:  # the table above keeps the numbers
         fail(f"could not write {exc.filename or out} ({exc.strerror or exc})")

@@ -1,0 +1,180 @@
+"""``module:function`` policies on the command line (``collect --policy``, ``evaluate``),
+several policies in one ``evaluate`` table and figure, and the success share."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import lstdmu
+from lstdmu import io as lio
+from lstdmu import serialize
+from lstdmu.cli import app
+from lstdmu.errors import DataError
+from lstdmu.evaluation import load_results
+from lstdmu.serialize import load_policy
+
+runner = CliRunner()
+
+MODULE = '''
+import numpy as np
+
+SENTINEL = []
+
+def lean(obs):
+    """One observation -> one action."""
+    return int(obs[2] + 0.5 * obs[3] > 0)
+
+def lean_batch(obs):
+    o = np.atleast_2d(obs)
+    return (o[:, 2] + 0.5 * o[:, 3] > 0).astype(np.int64)
+
+class Pusher:
+    def __call__(self, obs):
+        return np.ones(len(obs), dtype=np.int64)
+
+def make_left():
+    return lambda obs: 0
+
+NOT_CALLABLE = 3
+
+def make_nothing():
+    return 3
+'''
+
+
+@pytest.fixture
+def user_module(tmp_path, monkeypatch):
+    """A module ``mypolicies`` in the current folder, as a user writes one."""
+    (tmp_path / "mypolicies.py").write_text(textwrap.dedent(MODULE))
+    monkeypatch.chdir(tmp_path)
+    yield "mypolicies"
+    sys.modules.pop("mypolicies", None)
+
+
+def one_error_line(r, phrase: str) -> None:
+    assert r.exit_code == 2, r.output
+    assert "Traceback" not in r.output and isinstance(r.exception, SystemExit)
+    lines = [line for line in r.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.output
+    assert phrase in " ".join(r.output.split()), r.output
+
+
+def test_collect_with_a_module_function_policy(user_module, tmp_path):
+    out = tmp_path / "lean.npz"
+    r = runner.invoke(app, ["collect", "CartPole-v1", "--policy", f"{user_module}:lean",
+                            "--episodes", "3", "--seed", "4", "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    import mypolicies
+
+    same = lstdmu.collect("CartPole-v1", mypolicies.lean, n_episodes=3, seed=4)
+    got = lio.load(out)
+    np.testing.assert_array_equal(got.actions, same.actions)
+    np.testing.assert_array_equal(got.observations, same.observations)
+    assert got.n_episodes == 3 and len(got) > 3 * 20  # the leaning expert balances
+
+
+def test_collect_with_a_factory(user_module, tmp_path):
+    out = tmp_path / "left.npz"
+    r = runner.invoke(app, ["collect", "CartPole-v1", "--policy", f"{user_module}:make_left",
+                            "--episodes", "2", "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert set(lio.load(out).actions.tolist()) == {0}
+    r = runner.invoke(app, ["collect", "CartPole-v1", "--policy", f"{user_module}:Pusher",
+                            "--episodes", "2", "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert set(lio.load(out).actions.tolist()) == {1}
+
+
+@pytest.mark.parametrize(
+    ("spec", "phrase"),
+    [
+        ("no_such_module_lstdmu:f", "could not import the module 'no_such_module_lstdmu'"),
+        ("mypolicies:missing", "module 'mypolicies' has no 'missing'"),
+        ("mypolicies:NOT_CALLABLE", "expected a policy (a callable obs -> action)"),
+        ("mypolicies:make_nothing", "expected the factory to return a policy"),
+    ],
+)
+@pytest.mark.parametrize("command", ["collect", "evaluate"])
+def test_bad_module_function_is_one_error_line(user_module, tmp_path, command, spec, phrase):
+    if command == "collect":
+        argv = ["collect", "CartPole-v1", "--policy", spec, "--out", str(tmp_path / "x.npz")]
+    else:
+        argv = ["evaluate", "random", "CartPole-v1", "--compare", spec, "--episodes", "2"]
+    one_error_line(runner.invoke(app, argv), phrase)
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_a_policy_file_never_imports_a_module(user_module, tmp_path):
+    """The decoder builds lstdmu's own types only: a file naming a module is refused
+    without importing it."""
+    (tmp_path / "evil.py").write_text("import pathlib\npathlib.Path('imported').touch()\n"
+                                      "def f(obs):\n    return 0\n")  # fmt: skip
+    from lstdmu.policies import ConstantPolicy
+    from lstdmu.serialize import save_policy
+
+    path = save_policy(ConstantPolicy(0, 2), tmp_path / "p")
+    doc = json.loads(path.read_text())
+    for kind in ("evil:f", "evil"):
+        doc["policy"]["type"] = kind
+        doc[serialize._DIGEST] = hashlib.sha256(serialize._canonical(doc)).hexdigest()
+        path.write_text(json.dumps(doc))
+        with pytest.raises(DataError, match="expected a policy type among"):
+            load_policy(path)
+        r = runner.invoke(app, ["evaluate", str(path), "CartPole-v1", "--episodes", "1"])
+        assert r.exit_code == 2
+        r = runner.invoke(app, ["collect", "CartPole-v1", "--policy", str(path),
+                                "--out", str(tmp_path / "x.npz")])  # fmt: skip
+        assert r.exit_code == 2
+    assert "evil" not in sys.modules and not (tmp_path / "imported").exists()
+
+
+def test_evaluate_several_policies_one_table_one_figure(user_module, tmp_path):
+    out, fig = tmp_path / "r.json", tmp_path / "f.png"
+    r = runner.invoke(app, [
+        "evaluate", f"expert={user_module}:lean", "CartPole-v1", "--compare",
+        f"{user_module}:lean_batch", "--compare", f"left={user_module}:make_left", "--random",
+        "--episodes", "6", "--seed", "2", "--out", str(out), "--figure", str(fig),
+    ])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    import mypolicies
+
+    want = lstdmu.compare({"expert": mypolicies.lean, "lean_batch": mypolicies.lean_batch,
+                           "left": lambda o: 0, "random": "random"}, "CartPole-v1", 6, 2)  # fmt: skip
+    got = load_results(out)
+    assert list(got) == list(want)
+    for k in want:  # the same seeds for every policy
+        np.testing.assert_array_equal(got[k].returns, want[k].returns)
+        np.testing.assert_array_equal(got[k].reset_seeds, want["expert"].reset_seeds)
+    np.testing.assert_array_equal(got["expert"].returns, got["lean_batch"].returns)
+    assert "% success (truncated)" in r.output
+    rows = {line.split()[1]: line for line in r.output.splitlines() if line.startswith("│")}
+    for k, ev in want.items():
+        share = float(np.mean(~ev.terminated))
+        assert rows[k].rstrip("│ ").split()[-1] == f"{100 * share:.1f}"
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(
+    ("env_id", "flag", "header"),
+    [
+        ("MountainCar-v0", "auto", "% success (terminated)"),
+        ("lstdmu/GridWorld-v0", "auto", None),
+        ("lstdmu/GridWorld-v0", "terminated", "% success (terminated)"),
+        ("CartPole-v1", "none", None),
+    ],
+)
+def test_success_share_where_defined(env_id, flag, header):
+    r = runner.invoke(app, ["evaluate", "random", env_id, "--episodes", "2", "--max-steps", "5",
+                            "--success", flag])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    if header is None:
+        assert "% success" not in r.output
+    else:
+        assert header in r.output
