@@ -7,6 +7,7 @@ from lstdmu.baselines import BASELINES, BehaviourCloning, ClonedPolicy
 from lstdmu.data import Transitions
 from lstdmu.errors import DataError
 from lstdmu.features import RBF, Tabular, grid
+from lstdmu.features import grid as points
 from lstdmu.irl import action_agreement
 
 from .helpers import pendulum_data
@@ -79,3 +80,86 @@ def test_pendulum_controller_and_stochastic_clone():
     np.testing.assert_allclose(stoch.probabilities(data.observations).sum(axis=1), 1.0)
     with pytest.raises(DataError, match="call sample"):
         stoch(data.observations)
+
+
+# ------------------------------------------------------------------ saved and loaded
+def _cartpole_like(n: int, seed: int) -> Transitions:
+    rng = np.random.default_rng(seed)
+    s = rng.uniform(-1, 1, size=(n, 4))
+    a = (s[:, 2] + 0.5 * s[:, 3] > 0).astype(np.int64)
+    starts = np.arange(n) % 50 == 0
+    return Transitions(observations=s, actions=a, next_observations=s,
+                       terminations=np.zeros(n, bool), truncations=np.roll(starts, -1),
+                       episode_starts=starts)  # fmt: skip
+
+
+@pytest.mark.parametrize("case", ["two actions", "three of four actions"])
+def test_a_cloned_policy_saves_and_loads_exactly(tmp_path, grid, case):
+    from lstdmu.serialize import load_policy, save_policy
+
+    if case == "two actions":
+        data = _cartpole_like(300, 0)
+        phi = RBF(points([-0.5, 0.5], [-0.5, 0.5], [-0.5, 0.5], [-0.5, 0.5]), 0.7)
+        obs = _cartpole_like(97, 1).observations
+    else:
+        table = np.where(grid.pi_star == 3, 0, grid.pi_star)  # action 3 never taken
+        data = _expert_table_data(table, repeats=4, episode_length=24)
+        phi, obs = Tabular(25), np.arange(25)
+    bc = BehaviourCloning(phi, n_actions=4 if case != "two actions" else 2).fit(data)
+    path = save_policy(bc.policy_, tmp_path / "bc")
+    import json
+
+    doc = json.loads(path.read_text())
+    assert doc["policy"]["type"] == "ClonedPolicy" and "pickle" not in path.read_text()
+    with np.load(tmp_path / doc["arrays"], allow_pickle=False) as npz:
+        assert {"mean", "scale", "coef", "intercept", "classes"} <= set(npz.files)
+    back = load_policy(path)
+    assert isinstance(back, ClonedPolicy)
+    np.testing.assert_array_equal(back(obs), bc.policy_(obs))
+    np.testing.assert_array_equal(back.action_probabilities(obs),
+                                  bc.policy_.action_probabilities(obs))  # fmt: skip
+    np.testing.assert_array_equal(back.q_values(obs), bc.policy_.q_values(obs))
+    assert back(obs[0]) == bc.policy_(obs[0]) and type(back(obs[0])) is int
+    # the arrays give scikit-learn's own probabilities
+    p = bc.model_.predict_proba(phi(obs))
+    np.testing.assert_allclose(back.action_probabilities(obs)[:, bc.model_[-1].classes_], p,
+                               rtol=1e-10, atol=1e-12)  # fmt: skip
+    np.testing.assert_array_equal(bc.model_.predict(phi(obs)), back(obs))
+
+
+def test_a_cloned_policy_file_is_checked(tmp_path):
+    import hashlib
+    import json
+
+    from lstdmu import serialize
+    from lstdmu.serialize import load_policy, save_policy
+
+    bc = BehaviourCloning(Tabular(25), n_actions=4).fit(
+        _expert_table_data(np.arange(25) % 4, repeats=3, episode_length=24)
+    )
+    path = save_policy(bc.policy_, tmp_path / "bc")
+    doc = json.loads(path.read_text())
+    for field, value, phrase in [
+        ("n_actions", 1, "n_actions: expected an integer in"),
+        ("n_actions", True, "n_actions: expected an integer in"),
+        ("classes", {"array": "mean"}, "classes: expected integers"),
+        ("mean", {"array": "coef"}, "mean: expected shape (25,)"),
+    ]:
+        bad = json.loads(json.dumps(doc))
+        bad["policy"][field] = value
+        bad[serialize._DIGEST] = hashlib.sha256(serialize._canonical(bad)).hexdigest()
+        path.write_text(json.dumps(bad))
+        with pytest.raises(DataError, match=phrase.replace("(", r"\(").replace(")", r"\)")):
+            load_policy(path)
+
+
+def test_default_search_is_cheaper_on_large_data():
+    """From ``large`` transitions on, 3 folds; an int Cs spreads over c_range."""
+    bc = BehaviourCloning(Tabular(25), large=100)
+    data = _expert_table_data(np.arange(25) % 4, repeats=5, episode_length=24)
+    assert len(bc._splits(data, data.actions)) == 3
+    assert len(BehaviourCloning(Tabular(25), large=None)._splits(data, data.actions)) == 5
+    np.testing.assert_allclose(BehaviourCloning(Tabular(25), Cs=3, c_range=(1e-2, 1))._grid(),
+                               [1e-2, 1e-1, 1])  # fmt: skip
+    with pytest.raises(DataError, match="c_range"):
+        BehaviourCloning(Tabular(25), c_range=(1, 0))._grid()

@@ -10,16 +10,69 @@ states). Its ``policy_`` is a policy like any other. ``BASELINES`` names it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from .data import Transitions
 from .errors import DataError
-from .features import FeatureMap, as_feature_map
+from .features import FeatureMap, as_feature_map, known_n_features
 from .policies import Policy, feature_observation_shape, greedy_actions
 
-__all__ = ["BASELINES", "BehaviourCloning", "ClonedPolicy"]
+__all__ = ["BASELINES", "BehaviourCloning", "ClonedPolicy", "LogisticModel"]
+
+
+@dataclass(frozen=True, eq=False)
+class LogisticModel:
+    """A fitted multinomial logistic regression on standardised features, as arrays.
+
+    ``z = (x - mean) / scale``; scores ``z @ coef.T + intercept``; ``p(class | x)`` their
+    softmax, or for two classes (one row of ``coef``) the logistic function of the one
+    score, as scikit-learn's ``LogisticRegression.predict_proba``. Saved as these arrays
+    by :func:`lstdmu.serialize.save_policy` (no pickle).
+    """
+
+    mean: np.ndarray  # (k,)
+    scale: np.ndarray  # (k,)
+    coef: np.ndarray  # (1, k) for two classes, else (n_classes, k)
+    intercept: np.ndarray  # (1,) or (n_classes,)
+
+    def __post_init__(self) -> None:
+        for name in ("mean", "scale", "coef", "intercept"):
+            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=np.float64))
+        k = self.mean.shape[0] if self.mean.ndim == 1 else -1
+        rows = self.coef.shape[0] if self.coef.ndim == 2 else -1
+        if (
+            self.scale.shape != (k,)
+            or self.coef.shape != (rows, k)
+            or self.intercept.shape != (rows,)
+            or rows < 1
+        ):
+            raise DataError(
+                "LogisticModel: expected mean (k,), scale (k,), coef (r, k), intercept (r,), "
+                f"got {self.mean.shape}, {self.scale.shape}, {self.coef.shape}, "
+                f"{self.intercept.shape}"
+            )
+
+    @classmethod
+    def from_pipeline(cls, model: Any) -> LogisticModel:
+        """From scikit-learn's ``make_pipeline(StandardScaler(), LogisticRegression*())``."""
+        scaler, clf = model[0], model[-1]
+        return cls(scaler.mean_, scaler.scale_, clf.coef_, clf.intercept_)
+
+    @property
+    def n_classes(self) -> int:
+        return 2 if self.coef.shape[0] == 1 else self.coef.shape[0]
+
+    def predict_proba(self, x: np.ndarray) -> np.ndarray:
+        from scipy.special import expit, softmax
+
+        scores = ((x - self.mean) / self.scale) @ self.coef.T + self.intercept
+        if self.coef.shape[0] == 1:
+            p1 = expit(scores[:, 0])
+            return np.column_stack([1.0 - p1, p1])
+        return softmax(scores, axis=1)
 
 
 class ClonedPolicy(Policy):
@@ -30,11 +83,36 @@ class ClonedPolicy(Policy):
     model's ``p(a | s)``. The policy is deterministic, as a cloned controller is run;
     ``stochastic()`` gives the one that samples ``p(a | s)`` (with ``probabilities`` and
     ``sample``, which lstdmu's estimators and rollouts read as a stochastic policy).
+
+    ``model`` is a :class:`LogisticModel` (a scikit-learn pipeline is converted to one):
+    the policy computes with its arrays, so a saved and loaded policy gives the same
+    actions and probabilities, bit for bit.
     """
 
     def __init__(self, model: Any, features: FeatureMap, classes: np.ndarray, n_actions: int):
-        self.model, self.features = model, features
+        self.model = model if isinstance(model, LogisticModel) else LogisticModel.from_pipeline(
+            model
+        )
+        self.features = features
         self.classes, self.n_actions = np.asarray(classes, dtype=np.int64), int(n_actions)
+        if self.classes.ndim != 1 or len(self.classes) != self.model.n_classes:
+            raise DataError(
+                f"ClonedPolicy: expected {self.model.n_classes} classes (as the model), got "
+                f"{self.classes.tolist()}"
+            )
+        if np.any(np.diff(self.classes) <= 0) or np.any(self.classes < 0) or np.any(
+            self.classes >= self.n_actions
+        ):
+            raise DataError(
+                f"ClonedPolicy: expected increasing classes in [0, {self.n_actions}), got "
+                f"{self.classes.tolist()}"
+            )
+        k = known_n_features(features)
+        if k is not None and self.model.mean.shape[0] != k:
+            raise DataError(
+                f"ClonedPolicy: expected a model over {k} features, got one over "
+                f"{self.model.mean.shape[0]}"
+            )
         self.observation_shape = feature_observation_shape(features)
 
     def _probabilities(self, batch: np.ndarray) -> np.ndarray:

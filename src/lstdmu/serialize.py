@@ -148,10 +148,58 @@ def _encode_policy(policy: Any, arrays: dict[str, np.ndarray], prefix: str) -> d
                 _encode_policy(c, arrays, f"{prefix}c{i}.") for i, c in enumerate(policy.components)
             ],
         }
+    cloned = _encode_cloned(policy, ref)
+    if cloned is not None:
+        return cloned
     raise DataError(
         "save_policy: expected a GreedyPolicy, TabularPolicy, TabularStochasticPolicy, "
-        f"ConstantPolicy, UniformPolicy or MixturePolicy, got {type(policy).__name__}"
+        f"ConstantPolicy, UniformPolicy, MixturePolicy or ClonedPolicy, got "
+        f"{type(policy).__name__}"
     )
+
+
+# ------------------------------------------------ behaviour cloning's policy
+_CLONED_ARRAYS = ("mean", "scale", "coef", "intercept", "classes")
+
+
+def _encode_cloned(policy: Any, ref: Any) -> dict[str, Any] | None:
+    """A :class:`~lstdmu.baselines.ClonedPolicy` as its features' description and the
+    logistic model's arrays; None for any other policy."""
+    from .baselines import ClonedPolicy
+
+    if not isinstance(policy, ClonedPolicy):
+        return None
+    m = policy.model
+    arrays = {"mean": m.mean, "scale": m.scale, "coef": m.coef, "intercept": m.intercept,
+              "classes": policy.classes}  # fmt: skip
+    out = {
+        "type": "ClonedPolicy",
+        "features": _describe(policy.features, "ClonedPolicy.features"),
+        "n_actions": policy.n_actions,
+        **{name: ref(name, arrays[name]) for name in _CLONED_ARRAYS},
+    }
+    return _with_shape(out, policy.observation_shape)
+
+
+def _decode_cloned(spec: dict[str, Any], arrays: dict[str, np.ndarray], where: str) -> Any:
+    from .baselines import ClonedPolicy, LogisticModel
+
+    k = described_size(spec["features"], f"{where}: features")
+    got = {name: _array(spec[name], arrays, where) for name in _CLONED_ARRAYS}
+    for name in ("mean", "scale"):
+        _sized(got[name], k, where, name)
+    if got["classes"].dtype.kind not in "iu":
+        raise DataError(f"{where}: classes: expected integers, got {got['classes'].dtype}")
+    n = spec["n_actions"]
+    if isinstance(n, bool) or not isinstance(n, int) or not 2 <= n <= 2**20:
+        raise DataError(f"{where}: n_actions: expected an integer in [2, 2^20], got {n!r:.80}")
+    features = from_description(spec["features"])
+    model = LogisticModel(got["mean"], got["scale"], got["coef"], got["intercept"])
+    policy = ClonedPolicy(model, features, got["classes"], spec["n_actions"])
+    shape = _shape_of(spec, where)
+    if shape is not None:
+        policy.observation_shape = shape
+    return policy
 
 
 def _write(
@@ -341,11 +389,14 @@ def _decode_policy(spec: Any, arrays: dict[str, np.ndarray], where: str) -> Any:
                 for i, c in enumerate(spec["components"])
             ]
             return MixturePolicy(components, weights)
+        if kind == "ClonedPolicy":
+            return _decode_cloned(spec, arrays, where)
     except KeyError as exc:
         raise DataError(f"{where}: {kind}: expected a field {exc}, got none") from None
     raise DataError(
         f"{where}: expected a policy type among GreedyPolicy, TabularPolicy, "
-        f"TabularStochasticPolicy, ConstantPolicy, UniformPolicy, MixturePolicy, got {kind!r}"
+        f"TabularStochasticPolicy, ConstantPolicy, UniformPolicy, MixturePolicy, ClonedPolicy, "
+        f"got {kind!r}"
     )
 
 
