@@ -178,3 +178,49 @@ def test_success_share_where_defined(env_id, flag, header):
         assert "% success" not in r.output
     else:
         assert header in r.output
+
+
+# ------------------------------------------------------------ learn --algorithm bc
+def test_learn_bc_writes_a_policy_evaluate_takes(tmp_path):
+    from lstdmu.baselines import BehaviourCloning, ClonedPolicy
+    from lstdmu.feature_spec import parse_features
+
+    def lean(obs):
+        o = np.atleast_2d(obs)
+        return (o[:, 2] + 0.5 * o[:, 3] > 0).astype(np.int64)
+
+    data = lstdmu.collect("CartPole-v1", lean, n_episodes=4, seed=0)
+    path = lio.save(data, tmp_path / "expert.npz")
+    out = tmp_path / "bc"
+    r = runner.invoke(app, ["learn", str(path), "--algorithm", "bc", "--env", "CartPole-v1",
+                            "--features", "rbf:3", "--no-progress", "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["algorithm"] == "bc" and summary["reward"] is None
+    assert "no reward" in summary["note"]
+    assert summary["algorithm_options"]["C"] > 0
+    assert not (out / "reward.json").exists() and "no reward" in r.output
+    policy = load_policy(out / "policy.json")
+    assert isinstance(policy, ClonedPolicy)
+    # the same fit in Python gives the same policy
+    import gymnasium as gym
+
+    obs = np.concatenate([data.observations, data.next_observations])
+    phi = parse_features("rbf:3", obs, observation_space=gym.make("CartPole-v1").observation_space)
+    bc = BehaviourCloning(phi, n_actions=2).fit(data)
+    np.testing.assert_array_equal(policy(data.observations), bc.policy_(data.observations))
+    assert summary["algorithm_options"]["C"] == bc.C_
+    ev = runner.invoke(app, ["evaluate", f"bc={out / 'policy.json'}", "CartPole-v1",
+                             "--episodes", "3"])  # fmt: skip
+    assert ev.exit_code == 0, ev.output and "bc" in ev.output
+
+
+def test_learn_bc_refuses_irl_only_options(tmp_path):
+    data = lstdmu.collect("CartPole-v1", "random", n_episodes=2, seed=0)
+    path = lio.save(data, tmp_path / "expert.npz")
+    r = runner.invoke(app, ["learn", str(path), "--algorithm", "bc", "--select", "first",
+                            "--out", str(tmp_path / "o")])  # fmt: skip
+    one_error_line(r, "--estimator and --select: expected --algorithm abbeel-ng, got 'bc'")
+    r = runner.invoke(app, ["learn", str(path), "--algorithm", "bcx", "--out", str(tmp_path)])
+    one_error_line(r, "'bc'")
+    assert not (tmp_path / "o").exists()

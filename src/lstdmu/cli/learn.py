@@ -414,9 +414,13 @@ def learn(
     n_actions: Annotated[
         int | None, typer.Option(help="Actions (default: --env's, else the data's max + 1).")
     ] = None,
-    algorithm: Annotated[str, typer.Option(help="An algorithm of lstdmu.irl.ALGORITHMS.")] = (
-        "abbeel-ng"
-    ),
+    algorithm: Annotated[
+        str,
+        typer.Option(
+            help="An algorithm of lstdmu.irl.ALGORITHMS, or bc (behaviour cloning on the "
+            "features: a policy.json, no reward)."
+        ),
+    ] = "abbeel-ng",
     estimator: Annotated[
         str | None,
         typer.Option(
@@ -460,6 +464,7 @@ def learn(
     settings, and of every policy file it names (plain names in OUT/policies/): one
     changed after lstdmu wrote it is refused, and --fresh discards it and starts over.
     """
+    from ..baselines import BASELINES
     from ..errors import LstdmuError
     from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES
     from ..sweep import folder_lock
@@ -473,8 +478,10 @@ def learn(
         lspi_max_iter=lspi_max_iter,
         n_actions=n_actions,
     )
-    if algorithm not in ALGORITHMS:
-        fail(f"--algorithm: expected one of {sorted(ALGORITHMS)}, got {algorithm!r}")
+    if algorithm not in ALGORITHMS and algorithm not in BASELINES:
+        fail(
+            f"--algorithm: expected one of {sorted([*ALGORITHMS, *BASELINES])}, got {algorithm!r}"
+        )
     if estimator is not None and estimator not in ESTIMATORS:
         fail(f"--estimator: expected one of {sorted(ESTIMATORS)}, got {estimator!r}")
     if select is not None and select not in SELECTION_RULES:
@@ -580,6 +587,15 @@ def _learn(
         lspi_max_iter=settings["lspi_max_iter"],
     )
     algorithm = settings["algorithm"]
+    if algorithm == "bc":
+        from ..baselines import BehaviourCloning
+
+        learner = BehaviourCloning(batch.phi, n_actions=batch.n_actions)
+        with console.status("behaviour cloning: choosing C by cross-validation"):
+            learner.fit(batch.expert)
+        settings["algorithm_options"] = {**_options(learner), "C": learner.C_}
+        _write_outputs(learner, None, batch, settings, expert, others, out, warnings)
+        return
     if algorithm == "abbeel-ng":
         learner = ALGORITHMS[algorithm].from_problem(
             problem,
@@ -701,7 +717,9 @@ def _write_outputs(
     from ..serialize import save_policy, save_reward
 
     save_policy(learner.policy_, out / "policy")
-    save_reward(learner.reward_, out / "reward")
+    reward = getattr(learner, "reward_", None)
+    if reward is not None:
+        save_reward(reward, out / "reward")
     summary: dict[str, Any] = {
         "expert_file": expert,
         "other_files": list(others),
@@ -712,9 +730,15 @@ def _write_outputs(
         **settings,
         "warnings": warnings,
     }
+    if reward is None:
+        summary["reward"] = None
+        summary["note"] = (
+            f"{settings['algorithm']} learns a policy only: there is no reward (no reward.json)"
+        )
     if result is None:
         _write_json(out / "summary.json", summary)
-        console.print(f"wrote {out}/policy.json, reward.json, summary.json")
+        written = "policy.json, reward.json" if reward is not None else "policy.json (no reward)"
+        console.print(f"wrote {out}/{written}, summary.json", highlight=False)
         return
     rule = result.selected or "estimate"
     chosen = result.picks.get(rule, result.best_by_estimate.iteration)
