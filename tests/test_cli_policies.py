@@ -145,8 +145,9 @@ def test_evaluate_several_policies_one_table_one_figure(user_module, tmp_path):
     assert r.exit_code == 0, r.output
     import mypolicies
 
-    want = lstdmu.compare({"expert": mypolicies.lean, "lean_batch": mypolicies.lean_batch,
-                           "left": lambda o: 0, "random": "random"}, "CartPole-v1", 6, 2)  # fmt: skip
+    policies = {"expert": mypolicies.lean, "lean_batch": mypolicies.lean_batch,
+                "left": lambda o: 0, "random": "random"}  # fmt: skip
+    want = lstdmu.compare(policies, "CartPole-v1", 6, 2)
     got = load_results(out)
     assert list(got) == list(want)
     for k in want:  # the same seeds for every policy

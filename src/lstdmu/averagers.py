@@ -41,6 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
+from ._params import short_repr
 from .errors import DataError
 
 __all__ = [
@@ -74,6 +75,8 @@ class Averages:
     reason : tuple of str, one per action
         Why an action has no cell (empty where it has them), for the error message.
     """
+
+    __repr__ = short_repr
 
     matrix: sp.csr_matrix
     index: np.ndarray

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from ._params import LearnerMixin, progress, short_repr
 from .data import Transitions
 from .errors import DataError
 from .features import FeatureMap, as_feature_map, known_n_features
@@ -32,6 +33,8 @@ class LogisticModel:
     score, as scikit-learn's ``LogisticRegression.predict_proba``. Saved as these arrays
     by :func:`lstdmu.serialize.save_policy` (no pickle).
     """
+
+    __repr__ = short_repr
 
     mean: np.ndarray  # (k,)
     scale: np.ndarray  # (k,)
@@ -90,8 +93,8 @@ class ClonedPolicy(Policy):
     """
 
     def __init__(self, model: Any, features: FeatureMap, classes: np.ndarray, n_actions: int):
-        self.model = model if isinstance(model, LogisticModel) else LogisticModel.from_pipeline(
-            model
+        self.model = (
+            model if isinstance(model, LogisticModel) else LogisticModel.from_pipeline(model)
         )
         self.features = features
         self.classes, self.n_actions = np.asarray(classes, dtype=np.int64), int(n_actions)
@@ -100,8 +103,10 @@ class ClonedPolicy(Policy):
                 f"ClonedPolicy: expected {self.model.n_classes} classes (as the model), got "
                 f"{self.classes.tolist()}"
             )
-        if np.any(np.diff(self.classes) <= 0) or np.any(self.classes < 0) or np.any(
-            self.classes >= self.n_actions
+        if (
+            np.any(np.diff(self.classes) <= 0)
+            or np.any(self.classes < 0)
+            or np.any(self.classes >= self.n_actions)
         ):
             raise DataError(
                 f"ClonedPolicy: expected increasing classes in [0, {self.n_actions}), got "
@@ -186,7 +191,7 @@ def _current_defaults() -> dict[str, Any]:
     return out
 
 
-class BehaviourCloning:
+class BehaviourCloning(LearnerMixin):
     """Multinomial logistic regression of the expert's actions on ``features(s)``.
 
     Parameters
@@ -221,6 +226,8 @@ class BehaviourCloning:
         Iterations of the solver (lbfgs, warm-started along the path of ``C``).
     seed : int
         Shuffling of the transition folds.
+    verbose : bool
+        A progress bar on stderr during ``fit`` (shown on a terminal only).
 
     Attributes (after ``fit``)
     --------------------------
@@ -242,7 +249,9 @@ class BehaviourCloning:
         scoring: str = "neg_log_loss",
         max_iter: int = 1000,
         seed: int = 0,
+        verbose: bool = False,
     ) -> None:
+        self.verbose = verbose
         self.features, self.n_actions, self.Cs, self.c_range = features, n_actions, Cs, c_range
         self.large = large
         self.n_splits, self.folds, self.max_iter, self.seed = n_splits, folds, max_iter, seed
@@ -262,9 +271,7 @@ class BehaviourCloning:
             n_splits = min(n_splits, 3)
         episodes = np.cumsum(data.episode_starts) - 1
         n_ep = int(episodes.max()) + 1 if len(episodes) else 0
-        by_episode = self.folds == "episodes" or (
-            self.folds == "auto" and n_ep >= n_splits
-        )
+        by_episode = self.folds == "episodes" or (self.folds == "auto" and n_ep >= n_splits)
         if by_episode:
             if n_ep < 2:
                 raise DataError(
@@ -340,7 +347,9 @@ class BehaviourCloning:
                 **_current_defaults(),
             ),
         )
-        model.fit(x, y, logisticregressioncv__sample_weight=expert_data.weights)
+        with progress(self.verbose, "behaviour cloning: choosing C", 1) as advance:
+            model.fit(x, y, logisticregressioncv__sample_weight=expert_data.weights)
+            advance()
         self.model_ = model
         self.C_ = float(np.ravel(model[-1].C_)[0])
         self.policy_ = ClonedPolicy(model, features, model[-1].classes_, n_actions)

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ._params import short_repr
 from .design import matmul
 from .errors import DataError
 from .features import FeatureMap, StateAction
@@ -105,6 +106,8 @@ class FeatureExpectation(_Linear):
         The data's episode starts, the default sample for :meth:`at_start`.
     """
 
+    __repr__ = short_repr
+
     weights: np.ndarray
     psi: FeatureMap
     gamma: float
@@ -125,6 +128,8 @@ class FeatureExpectation(_Linear):
 class ValueEstimate(FeatureExpectation):
     """``V_hat(s) = xi^T psi(s)`` from :func:`lstd` (``weights`` of shape ``(q, 1)``)."""
 
+    __repr__ = short_repr
+
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         return super().__call__(observations)[:, 0]
 
@@ -138,6 +143,8 @@ class StateActionFeatureExpectation(_Linear):
 
     ``mu_hat^pi(s) = Xi^T psi(s, pi(s))``.
     """
+
+    __repr__ = short_repr
 
     weights: np.ndarray
     psi_sa: StateAction
@@ -170,6 +177,8 @@ class StateActionFeatureExpectation(_Linear):
 @dataclass(frozen=True, eq=False)
 class QEstimate(StateActionFeatureExpectation):
     """``Q_hat^pi(s, a) = w^T psi(s, a)`` from :func:`lstd_q` (``weights`` of shape ``(q, 1)``)."""
+
+    __repr__ = short_repr
 
     def __call__(self, observations: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
         return super().__call__(observations, actions)[:, 0]

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from ._params import short_repr
 from .data import Transitions, iter_chunks
 from .errors import DataError
 from .features import StateAction, known_n_features
@@ -49,6 +50,8 @@ class LSPIResult:
     condition_numbers : list of float
         Of each iteration's system.
     """
+
+    __repr__ = short_repr
 
     policy: GreedyPolicy
     weights: np.ndarray

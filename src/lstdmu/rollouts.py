@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ._params import short_repr
 from .data import Transitions
 from .errors import DataError
 from .features import FeatureMap, as_feature_map, known_n_features
@@ -72,6 +73,8 @@ class RolloutBatch:
     feature_sums : ndarray (n, p) or None
         ``sum_{t<min(T,H)} gamma^t phi(s_t) + 1[terminated] gamma^T phi(s_T)``.
     """
+
+    __repr__ = short_repr
 
     lengths: np.ndarray
     terminated: np.ndarray
@@ -182,6 +185,8 @@ def rollout(
 @dataclass(frozen=True, eq=False)
 class MonteCarloEstimate:
     """``mu(s0)`` by Monte Carlo: ``mean`` (p,), its ``standard_error`` (p,), ``n_rollouts``."""
+
+    __repr__ = short_repr
 
     mean: np.ndarray
     standard_error: np.ndarray

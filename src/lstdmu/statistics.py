@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
+from ._params import short_repr
 from .data import Transitions, iter_chunks
 from .design import Blocks, Dense, OneHot, cross, matmul
 from .errors import DataError, IllConditionedWarning, RidgeDominatesWarning, SingularSystemError
@@ -199,6 +200,8 @@ class LSTDStatistics:
     start_observations : ndarray or None
         The first observations of the episodes, in data order (None if there are none).
     """
+
+    __repr__ = short_repr
 
     a: np.ndarray
     b: np.ndarray
@@ -535,6 +538,8 @@ class PreparedData:
     :func:`lstdmu.lspi` when the same data are used many times (the
     apprenticeship loop).
     """
+
+    __repr__ = short_repr
 
     chunks: list[QChunk]
     psi_sa: StateAction

@@ -70,9 +70,7 @@ def import_policy(spec: str) -> Any:
         try:
             made = obj()
         except Exception as exc:
-            raise DataError(
-                f"{spec}: the factory raised {type(exc).__name__}: {exc}"
-            ) from None
+            raise DataError(f"{spec}: the factory raised {type(exc).__name__}: {exc}") from None
         if not (callable(made) or callable(getattr(made, "sample", None))):
             raise DataError(
                 f"{spec}: expected the factory to return a policy (a callable obs -> action, "

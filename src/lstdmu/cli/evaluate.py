@@ -131,8 +131,9 @@ def _figure(results: dict[str, Any], path: Path, title: str, rule: str | None = 
     if rule is not None:
         for xi, k in zip(x, names, strict=True):
             share = success_share(results[k], rule)
-            ax.annotate(f"{100 * share:.0f}% success", (xi, max(ci[xi, 1], means[xi])),
-                        xytext=(0, 3), textcoords="offset points", ha="center", fontsize=8)  # fmt: skip
+            top = max(ci[xi, 1], means[xi])
+            ax.annotate(f"{100 * share:.0f}% success", (xi, top), xytext=(0, 3),
+                        textcoords="offset points", ha="center", fontsize=8)  # fmt: skip
     ax.set_xticks(x, names, rotation=20 if len(names) > 4 else 0)
     ax.set_ylabel("mean return (95% CI)")
     ax.set_title(title, fontsize=10)
@@ -260,8 +261,8 @@ def evaluate_command(
         policies: dict[str, Any] = {}
         for name, spec in specs:
             try:
-                policies[name] = import_policy(spec) if is_entry_point(spec) else (
-                    resolve_policy(spec)
+                policies[name] = (
+                    import_policy(spec) if is_entry_point(spec) else resolve_policy(spec)
                 )
                 check_policy(policies[name], env, seed)
             except LstdmuError as exc:

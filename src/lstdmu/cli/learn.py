@@ -479,9 +479,7 @@ def learn(
         n_actions=n_actions,
     )
     if algorithm not in ALGORITHMS and algorithm not in BASELINES:
-        fail(
-            f"--algorithm: expected one of {sorted([*ALGORITHMS, *BASELINES])}, got {algorithm!r}"
-        )
+        fail(f"--algorithm: expected one of {sorted([*ALGORITHMS, *BASELINES])}, got {algorithm!r}")
     if estimator is not None and estimator not in ESTIMATORS:
         fail(f"--estimator: expected one of {sorted(ESTIMATORS)}, got {estimator!r}")
     if select is not None and select not in SELECTION_RULES:

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from .._params import LearnerMixin, progress, short_repr
 from ..data import Transitions
 from ..errors import DataError
 from ..features import FeatureMap, Tabular, as_feature_map
@@ -215,6 +216,8 @@ class IterationRecord:
     """One policy of the loop. ``iteration`` 0 is ``pi^(0)``; ``theta``/``t`` are those
     that produced the policy (none for ``pi^(0)``)."""
 
+    __repr__ = short_repr
+
     iteration: int
     policy: Any
     mu: np.ndarray
@@ -235,6 +238,8 @@ class ApprenticeshipResult:
     could not pick (what the data lacked); ``selected``: the name of the rule whose
     policy the learner kept.
     """
+
+    __repr__ = short_repr
 
     mu_expert: np.ndarray
     records: list[IterationRecord]
@@ -407,7 +412,7 @@ def attach_truth(
 DEFAULT_SELECT = "agreement"  # the measured best rule (benchmarks/SELECTION.md)
 
 
-class ApprenticeshipLearner:
+class ApprenticeshipLearner(LearnerMixin):
     """Abbeel & Ng's apprenticeship learning with pluggable estimator and solver.
 
     Parameters
@@ -438,6 +443,8 @@ class ApprenticeshipLearner:
         record true errors; never used by the loop's decisions.
     true_theta : ndarray, optional
         The true reward's weights, to record true values ``V^(j)(s0)``.
+    verbose : bool
+        A progress bar on stderr during ``fit`` (shown on a terminal only).
 
     Attributes (after ``fit``)
     --------------------------
@@ -460,8 +467,10 @@ class ApprenticeshipLearner:
         record_picks: bool = True,
         evaluator: Any = None,
         true_theta: np.ndarray | None = None,
+        verbose: bool = False,
     ) -> None:
         self.estimator, self.solver, self.phi = estimator, solver, phi
+        self.verbose = verbose
         self.method, self.eps, self.max_iter = method, eps, max_iter
         self.initial_policy, self.evaluator, self.true_theta = initial_policy, evaluator, true_theta
         self.select, self.record_picks = select, record_picks
@@ -477,6 +486,7 @@ class ApprenticeshipLearner:
         estimator: str | None = None,
         select: Any = None,
         record_picks: bool = True,
+        verbose: bool = False,
     ) -> ApprenticeshipLearner:
         """Batch apprenticeship learning on ``problem`` (Klein et al. 2011): every MDP by
         LSPI on ``problem.data``, every policy's ``mu`` by the batch estimator ``estimator``
@@ -511,6 +521,7 @@ class ApprenticeshipLearner:
             max_iter=max_iter,
             select=select,
             record_picks=record_picks,
+            verbose=verbose,
         )
 
     def fit(
@@ -537,20 +548,27 @@ class ApprenticeshipLearner:
         true_mu_e = None
         if self.evaluator is not None and expert_policy is not None:
             true_mu_e = self.evaluator.policy(expert_policy)
-        self.result_ = run_apprenticeship(
-            mu_e,
-            estimator.policy,
-            self.solver.solve,
-            phi,
-            method=self.method,
-            eps=self.eps,
-            max_iter=self.max_iter,
-            initial_policy=self.initial_policy,
-            evaluate=None if self.evaluator is None else self.evaluator.policy,
-            true_mu_expert=true_mu_e,
-            true_theta=self.true_theta,
-            callback=callback,
-        )
+        with progress(self.verbose, type(self).__name__, int(self.max_iter) + 1) as advance:
+
+            def on_record(record: IterationRecord) -> None:
+                advance(1, error=record.estimated_error, t=record.t)
+                if callback is not None:
+                    callback(record)
+
+            self.result_ = run_apprenticeship(
+                mu_e,
+                estimator.policy,
+                self.solver.solve,
+                phi,
+                method=self.method,
+                eps=self.eps,
+                max_iter=self.max_iter,
+                initial_policy=self.initial_policy,
+                evaluate=None if self.evaluator is None else self.evaluator.policy,
+                true_mu_expert=true_mu_e,
+                true_theta=self.true_theta,
+                callback=on_record,
+            )
         result = self.result_
         context = SelectionContext(expert_data, estimator)
         result.picks[rule.name] = int(rule.pick(result, context))  # its errors propagate

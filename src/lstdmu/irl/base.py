@@ -21,6 +21,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from .._params import short_repr
 from ..data import Transitions
 from ..features import FeatureMap, StateAction
 from ..rewards import LinearReward
@@ -81,6 +82,8 @@ class BatchProblem:
     truncation_as_terminal : bool
         Treat time-limit truncation as termination (the authors' code).
     """
+
+    __repr__ = short_repr
 
     expert: Transitions
     data: Transitions

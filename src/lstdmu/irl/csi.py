@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from .._params import LearnerMixin, progress
 from ..data import Transitions
 from ..errors import DataError
 from ..features import FeatureMap, StateAction, as_feature_map
@@ -269,7 +270,7 @@ def _solve(solver: Any, reward: StateActionReward) -> Any:
     )
 
 
-class CSI:
+class CSI(LearnerMixin):
     """Cascaded Supervised IRL (Klein et al. 2013; equations in the module doc).
 
     Parameters
@@ -317,8 +318,10 @@ class CSI:
         scores: str = "auto",
         heuristic: bool = True,
         truncation_as_terminal: bool = False,
+        verbose: bool = False,
     ) -> None:
         self.features = features
+        self.verbose = verbose
         self.n_actions = n_actions
         self.gamma = gamma
         self.solver = solver
@@ -422,5 +425,7 @@ class CSI:
         self.scores_method_ = method
         self.targets_ = r_hat
         self.reward_ = StateActionReward(reg, psi_sa)
-        self.policy_ = _solve(self.solver, self.reward_)
+        with progress(self.verbose, "CSI: solving the regressed reward", 1) as advance:
+            self.policy_ = _solve(self.solver, self.reward_)
+            advance()
         return self

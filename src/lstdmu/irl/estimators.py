@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .. import averagers, exact
+from .._params import short_repr
 from ..data import Transitions
 from ..errors import DataError, LstdmuWarning
 from ..estimators import PreparedData, lstd_mu, lstd_mu_q, prepare
@@ -117,6 +118,8 @@ class LSTDEstimator:
     10 (means of 20 runs, ``benchmarks/selection.py``; on-policy LSTD-mu on D_E: 9.98);
     the averager (:class:`AveragerEstimator`) cannot (10.00).
     """
+
+    __repr__ = short_repr
 
     phi: FeatureMap
     psi: FeatureMap
@@ -262,6 +265,8 @@ class AveragerEstimator:
     Neighbour structures are computed once per batch (on first use) and cached; a
     policy evaluation is then one sparse solve.
     """
+
+    __repr__ = short_repr
 
     phi: FeatureMap
     _: KW_ONLY
@@ -430,6 +435,8 @@ class MonteCarloEstimator:
     ``"trajectories"`` (average over the expert data's episodes).
     """
 
+    __repr__ = short_repr
+
     simulator: Any
     phi: FeatureMap
     _: KW_ONLY
@@ -503,6 +510,8 @@ class ExactEstimator:
     ``horizon=None``: the infinite-horizon ones; an integer: the episodic task cut
     after that many actions (the GridWorld's 20 steps).
     """
+
+    __repr__ = short_repr
 
     transition_matrix: np.ndarray
     terminal: np.ndarray

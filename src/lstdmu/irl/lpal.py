@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from .. import exact
+from .._params import LearnerMixin, progress, short_repr
 from ..data import Transitions
 from ..errors import DataError
 from ..estimators import lstd_mu
@@ -62,6 +63,8 @@ class LPResult:
     mu : ndarray of shape (k,)
         ``Phi^T d``, the policy's feature expectation at ``alpha``.
     """
+
+    __repr__ = short_repr
 
     value: float
     occupancy: np.ndarray
@@ -196,7 +199,7 @@ def _others(data: Transitions, expert: Transitions) -> Transitions | None:
     return data
 
 
-class LPAL:
+class LPAL(LearnerMixin):
     """Syed, Bowling & Schapire's LPAL on a finite MDP (module doc).
 
     Parameters
@@ -244,8 +247,10 @@ class LPAL:
         estimator: Any = None,
         ridge: float = 0.1,
         lp_solver: str | None = None,
+        verbose: bool = False,
     ) -> None:
         self.phi = phi
+        self.verbose = verbose
         self.gamma = gamma
         self.transition_matrix = transition_matrix
         self.terminal = terminal
@@ -318,16 +323,18 @@ class LPAL:
             phi_matrix = np.asarray(phi(np.arange(n_s)), dtype=np.float64)
         alpha = self._alpha(expert_data, n_s)
         mu_e = self._mu_expert(expert_data, expert_policy, p, term, phi, phi_matrix, alpha)
-        self.result_ = lpal_lp(
-            p,
-            term,
-            phi_matrix,
-            alpha,
-            mu_e,
-            float(self.gamma),
-            allowed=allowed,
-            solver=self.lp_solver,
-        )
+        with progress(self.verbose, "LPAL: the linear program", 1) as advance:
+            self.result_ = lpal_lp(
+                p,
+                term,
+                phi_matrix,
+                alpha,
+                mu_e,
+                float(self.gamma),
+                allowed=allowed,
+                solver=self.lp_solver,
+            )
+            advance()
         self.policy_ = self.result_.policy
         self.reward_ = LinearReward(self.result_.weights, phi)
         self.value_ = self.result_.value

@@ -71,6 +71,7 @@ from typing import Any
 
 import numpy as np
 
+from .._params import CountedSolver, LearnerMixin, progress, short_repr
 from ..data import Transitions
 from ..errors import DataError
 from ..features import FeatureMap, ScaledFeatures, as_feature_map
@@ -203,6 +204,8 @@ class MWALResult:
     beta : float
     """
 
+    __repr__ = short_repr
+
     weights: np.ndarray
     policies: list[Any]
     mus: np.ndarray
@@ -306,7 +309,7 @@ def _n_actions(*objs: Any) -> int | None:
     return None
 
 
-class MWAL:
+class MWAL(LearnerMixin):
     """Syed & Schapire's MWAL with pluggable estimator and solver (module doc).
 
     Parameters
@@ -343,8 +346,10 @@ class MWAL:
         n_iter: int = 100,
         scaling: Any = None,
         terminal: str = "absorbing",
+        verbose: bool = False,
     ) -> None:
         self.estimator = estimator
+        self.verbose = verbose
         self.solver = solver
         self.phi = phi
         self.gamma = gamma
@@ -423,9 +428,9 @@ class MWAL:
                 expert_data = self_loop_transitions(expert_data, n_a or 1)
         estimator = resolve_estimator(estimator, expert_data)
         mu_e = estimator.expert(expert_data, expert_policy)
-        self.result_ = run_mwal(
-            mu_e, estimator.policy, solver.solve, phi, gamma=float(self.gamma), n_iter=self.n_iter
-        )
+        with progress(self.verbose, "MWAL", int(self.n_iter)) as advance:
+            self.result_ = run_mwal(mu_e, estimator.policy, CountedSolver(solver, advance).solve,
+                                    phi, gamma=float(self.gamma), n_iter=self.n_iter)  # fmt: skip
         self.features_ = phi
         self.policy_ = self.result_.mixture()
         self.reward_ = LinearReward(self.result_.weights.mean(axis=0), phi)

@@ -98,6 +98,7 @@ from typing import Any
 import numpy as np
 
 from .. import exact
+from .._params import LearnerMixin, progress, short_repr
 from ..data import Transitions
 from ..design import cross, matmul
 from ..errors import DataError
@@ -322,6 +323,8 @@ class MarginResult:
         ``J(theta)``.
     """
 
+    __repr__ = short_repr
+
     theta: np.ndarray
     gradient_norms: np.ndarray
     best_iteration: int
@@ -478,7 +481,7 @@ def _check(est: SCIRL, expert_data: Any) -> None:
         )
 
 
-class SCIRL:
+class SCIRL(LearnerMixin):
     """Structured Classification for IRL (Klein et al. 2012; equations in the module doc).
 
     Parameters
@@ -535,9 +538,11 @@ class SCIRL:
         missing_next: str = "raise",
         terminal: str = "self_loop",
         truncation_as_terminal: bool = False,
+        verbose: bool = False,
     ) -> None:
         self.phi = phi
         self.psi_sa = psi_sa
+        self.verbose = verbose
         self.gamma = gamma
         self.solver = solver
         self.mu = mu
@@ -645,17 +650,27 @@ class SCIRL:
         _check(self, expert_data)
         check_params(self.gamma, self.ridge)
         expert_data.check_actions(self.psi_sa.n_actions)
-        mu, est, n_missing = self._mu_taken(expert_data, expert_policy)
-        if mu.ndim == 2:
-            mu = scirl_features(mu, expert_data.actions, self.psi_sa.n_actions, gamma=self.gamma)
-        res = structured_margin(
-            mu,
-            expert_data.actions,
-            expert_data.weights,
-            l2=self.l2,
-            n_iter=self.n_iter,
-            step=self.step,
-        )
+        with progress(self.verbose, "SCIRL: mu_E, classifier, solve", 3) as advance:
+            mu, est, n_missing = self._mu_taken(expert_data, expert_policy)
+            if mu.ndim == 2:
+                mu = scirl_features(
+                    mu, expert_data.actions, self.psi_sa.n_actions, gamma=self.gamma
+                )
+            advance()
+            res = structured_margin(
+                mu,
+                expert_data.actions,
+                expert_data.weights,
+                l2=self.l2,
+                n_iter=self.n_iter,
+                step=self.step,
+            )
+            advance()
+            self._fit_rest(expert_data, mu, est, n_missing, res)
+            advance()
+        return self
+
+    def _fit_rest(self, expert_data: Any, mu: Any, est: Any, n_missing: int, res: Any) -> None:
         self.mu_expert_ = mu
         self.mu_estimate_ = est
         self.n_missing_next_ = n_missing
@@ -669,4 +684,3 @@ class SCIRL:
             self.policy_ = solve_self_loop(self.solver, self.reward_)
         else:
             self.policy_ = self.solver.solve(self.reward_)
-        return self

@@ -30,6 +30,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from .._params import short_repr
 from ..data import Transitions
 from ..errors import DataError
 from ..policies import MixturePolicy, check_actions
@@ -52,6 +53,8 @@ __all__ = [
 class SelectionContext:
     """What a rule may look at besides the result: the expert's transitions and the
     loop's estimator (whose ``data`` is the batch)."""
+
+    __repr__ = short_repr
 
     expert_data: Transitions | None
     estimator: Any = None

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .. import exact
+from .._params import short_repr
 from ..data import Transitions
 from ..estimators import PreparedData, prepare
 from ..features import StateAction
@@ -26,6 +27,8 @@ __all__ = ["LSPISolver", "ValueIterationSolver"]
 @dataclass(eq=False)
 class LSPISolver:
     """LSPI on a fixed batch of transitions (prepared once, reused for every reward)."""
+
+    __repr__ = short_repr
 
     data: Transitions | PreparedData
     psi_sa: StateAction
@@ -59,6 +62,8 @@ class LSPISolver:
 @dataclass(eq=False)
 class ValueIterationSolver:
     """Exact optimal policy of a finite MDP for ``R(s) = theta . phi(s)``."""
+
+    __repr__ = short_repr
 
     transition_matrix: np.ndarray
     terminal: np.ndarray
