@@ -12,7 +12,8 @@ is fitted on the expert's episodes and scored on 10 other expert episodes (anoth
   ``lbfgs`` up to 2000 iterations (``LogisticRegressionCV`` warm-starts along the path).
 - *default*: today's defaults (see ``BehaviourCloning``).
 
-One run per configuration (a fit of several minutes is its own average); the machine
+*return* is the clone's mean return over 20 CartPole episodes (at most 500). One run per
+configuration (a fit of several minutes is its own average); the machine
 load is printed with them.
 """
 
@@ -57,16 +58,20 @@ def main() -> None:
         f"CartPole-v1: {len(experts)} expert transitions, {phi.n_features} features; "
         f"held out: {len(held_out)}; load {os.getloadavg()[0]:.1f}"
     )
-    print("| configuration | fit s | C | held-out accuracy | load |")
-    print("|---|---:|---:|---:|---:|")
+    print(
+        "| episodes | seed | configuration | fit s | C | held-out accuracy | return (20 ep.) "
+        "| load |"
+    )
+    print("|---:|---:|---|---:|---:|---:|---:|---:|")
     for name in args.configs.split(","):
         start = time.perf_counter()
         bc = BehaviourCloning(phi, n_actions=2, **CONFIGS[name]).fit(experts)
         seconds = time.perf_counter() - start
         acc = float(np.mean(bc.policy_(held_out.observations) == held_out.actions))
+        ret = lstdmu.evaluate(bc.policy_, "CartPole-v1", 20, seed=args.seed + 2000).mean
         print(
-            f"| {name} | {seconds:.1f} | {bc.C_:.3g} | {100 * acc:.2f}% | "
-            f"{os.getloadavg()[0]:.1f} |",
+            f"| {args.episodes} | {args.seed} | {name} | {seconds:.1f} | {bc.C_:.3g} | "
+            f"{100 * acc:.2f}% | {ret:.1f} | {os.getloadavg()[0]:.1f} |",
             flush=True,
         )
 

@@ -110,6 +110,7 @@ def test_repr_is_one_short_line(problem, fitted, name):
 
 def test_result_estimate_and_policy_reprs_are_one_line(problem, fitted):
     from lstdmu import lspi, lstd_mu, lstd_mu_q
+    from lstdmu.policies import GreedyBank
     from lstdmu.rewards import LinearReward
 
     result = lspi(problem.data, LinearReward(np.ones(25), Tabular(25)), problem.psi_sa,
@@ -121,7 +122,9 @@ def test_result_estimate_and_policy_reprs_are_one_line(problem, fitted):
                abbeel.estimator, fitted["mwal"].result_, fitted["mwal"].policy_,
                fitted["lpal"].result_, fitted["lpal"].policy_, fitted["scirl"].classifier_,
                fitted["bc"].policy_, fitted["bc"].policy_.model, problem, estimate,
-               fitted["csi"].reward_, q]  # fmt: skip
+               fitted["csi"].reward_, q, fitted["csi"].classifier_policy_,
+               fitted["bc"].policy_.stochastic(),
+               GreedyBank([result.policy, result.policy])]  # fmt: skip
     for obj in objects:
         text = repr(obj)
         assert "\n" not in text and len(text) < 400, (type(obj).__name__, text[:500])

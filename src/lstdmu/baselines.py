@@ -175,6 +175,9 @@ class _SampledClone:
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         raise DataError("a stochastic cloned policy: call sample(observations, rng)")
 
+    def __repr__(self) -> str:
+        return f"stochastic {self.clone!r}"
+
 
 def _current_defaults() -> dict[str, Any]:
     """Arguments newer scikit-learn versions ask for explicitly (plain L2, new attributes);

@@ -432,6 +432,9 @@ class GreedyBank:
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         raise DataError("GreedyBank acts per group: use act_grouped(observations, groups)")
 
+    def __repr__(self) -> str:
+        return f"GreedyBank({len(self.components)} policies, {self.psi_sa!r})"
+
 
 class MixturePolicy:
     """Abbeel & Ng's mixed policy: one component drawn per episode with probabilities ``weights``.

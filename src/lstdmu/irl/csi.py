@@ -223,6 +223,9 @@ class ClassifierPolicy:
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         return greedy_actions(self.scores(observations))
 
+    def __repr__(self) -> str:
+        return f"ClassifierPolicy({type(self.classifier).__name__}, {self.n_actions} actions)"
+
 
 def _fit_weighted(model: Any, x: np.ndarray, y: np.ndarray, w: np.ndarray | None, who: str):
     if w is None:
