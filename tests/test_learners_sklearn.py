@@ -82,8 +82,11 @@ def test_nested_params_reach_a_scikit_learn_model(problem):
 
 
 # the checks of sklearn.utils.estimator_checks that do not fit on X, y arrays
+# (the others fit on arrays X, y: they do not apply to learners of Transitions)
 CHECKS = ["check_get_params_invariance", "check_set_params", "check_no_attributes_set_in_init",
-          "check_do_not_raise_errors_in_init_or_set_params"]  # fmt: skip
+          "check_do_not_raise_errors_in_init_or_set_params", "check_estimator_cloneable",
+          "check_estimator_repr", "check_parameters_default_constructible",
+          "check_estimator_tags_renamed", "check_mixin_order", "check_valid_tag_types"]  # fmt: skip
 
 
 @pytest.mark.filterwarnings("ignore")

@@ -144,6 +144,14 @@ class LearnerMixin:
             getattr(self, name).set_params(**sub_params)
         return self
 
+    def __sklearn_tags__(self) -> Any:
+        """scikit-learn's tags (>= 1.6): no estimator type of its own; ``fit`` takes
+        ``Transitions``, not ``X, y`` arrays."""
+        from sklearn.utils import Tags, TargetTags
+
+        return Tags(estimator_type=None, target_tags=TargetTags(required=False),
+                    non_deterministic=False)  # fmt: skip
+
     def __repr__(self) -> str:
         sig = inspect.signature(type(self).__init__)
         parts = []
