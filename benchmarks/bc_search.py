@@ -10,7 +10,8 @@ is fitted on the expert's episodes and scored on 10 other expert episodes (anoth
 
 - *legacy*: the former default, 10 values of ``C`` log-spaced in ``[1e-4, 1e4]``, 5 folds,
   ``lbfgs`` up to 2000 iterations (``LogisticRegressionCV`` warm-starts along the path).
-- *default*: today's defaults (see ``BehaviourCloning``).
+- *default*: today's defaults (see ``BehaviourCloning``): 6 values in ``[1e-2, 1e3]``,
+  5 folds (3 from 20000 transitions on), ``lbfgs`` up to 1000 iterations.
 
 *return* is the clone's mean return over 20 CartPole episodes (at most 500). One run per
 configuration (a fit of several minutes is its own average); the machine
@@ -34,6 +35,8 @@ CONFIGS = {
     "legacy": LEGACY,
     "default": {},
     "wide": {"Cs": 7, "c_range": (1e-2, 1e4)},
+    "a": {"Cs": 6, "c_range": (1e-2, 1e3), "large": None},
+    "b": {"Cs": 5, "c_range": (1e-1, 1e3), "large": None},
     "legacy-3folds": {**LEGACY, "large": 2000},
 }
 

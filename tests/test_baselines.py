@@ -155,6 +155,7 @@ def test_a_cloned_policy_file_is_checked(tmp_path):
 
 def test_default_search_is_cheaper_on_large_data():
     """From ``large`` transitions on, 3 folds; an int Cs spreads over c_range."""
+    assert BehaviourCloning(Tabular(25)).large == 20_000
     bc = BehaviourCloning(Tabular(25), large=100)
     data = _expert_table_data(np.arange(25) % 4, repeats=5, episode_length=24)
     assert len(bc._splits(data, data.actions)) == 3

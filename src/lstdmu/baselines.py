@@ -208,15 +208,15 @@ class BehaviourCloning(LearnerMixin):
         The grid of inverse regularisations searched by cross-validation (an int:
         that many values log-spaced in ``c_range``).
     c_range : (float, float)
-        Where an int ``Cs`` spreads its values: ``[1e-3, 1e2]`` by default (on standardised
-        features a larger ``C`` barely regularises, and costs the solver most of its
-        iterations; scikit-learn's own ``[1e-4, 1e4]`` took 5 minutes on CartPole's 4^4
-        Gaussian grid for the same held-out accuracy: ``benchmarks/RESULTS.md``).
+        Where an int ``Cs`` spreads its values: ``[1e-2, 1e3]`` by default. The former
+        default, 10 values over scikit-learn's ``[1e-4, 1e4]``, fitted 50 models for the
+        same held-out accuracy on CartPole's 4^4 Gaussian grid (6 values here: 30 models,
+        about half the time; ``benchmarks/RESULTS.md``, ``python -m benchmarks.bc_search``).
     n_splits : int
         Cross-validation folds (at most the number of groups available).
     large : int or None
-        From this many transitions on, at most 3 folds (each fold's fit has data enough);
-        None: always ``n_splits``.
+        From this many transitions on, at most 3 folds (each fold's fit has data enough,
+        and each costs in proportion to the data); None: always ``n_splits``.
     folds : "auto", "episodes" or "transitions"
         ``"episodes"``: folds by episode (needs at least two episodes); ``"transitions"``:
         stratified folds of transitions; ``"auto"``: by episode when there are at least
@@ -245,9 +245,9 @@ class BehaviourCloning(LearnerMixin):
         *,
         n_actions: int | None = None,
         Cs: int | Any = 6,
-        c_range: tuple[float, float] = (1e-3, 1e2),
+        c_range: tuple[float, float] = (1e-2, 1e3),
         n_splits: int = 5,
-        large: int | None = 2000,
+        large: int | None = 20_000,
         folds: str = "auto",
         scoring: str = "neg_log_loss",
         max_iter: int = 1000,
