@@ -18,6 +18,7 @@ from lstdmu import serialize
 from lstdmu.cli import app
 from lstdmu.errors import DataError
 from lstdmu.evaluation import load_results
+from lstdmu.features import Tabular
 from lstdmu.serialize import load_policy
 
 runner = CliRunner()
@@ -193,6 +194,10 @@ def test_learn_bc_writes_a_policy_evaluate_takes(tmp_path):
     data = lstdmu.collect("CartPole-v1", lean, n_episodes=4, seed=0)
     path = lio.save(data, tmp_path / "expert.npz")
     out = tmp_path / "bc"
+    from lstdmu.rewards import LinearReward
+    from lstdmu.serialize import save_reward
+
+    save_reward(LinearReward(np.zeros(2), Tabular(2)), out / "reward")  # an earlier run's
     r = runner.invoke(app, ["learn", str(path), "--algorithm", "bc", "--env", "CartPole-v1",
                             "--features", "rbf:3", "--no-progress", "--out", str(out)])  # fmt: skip
     assert r.exit_code == 0, r.output
@@ -201,6 +206,7 @@ def test_learn_bc_writes_a_policy_evaluate_takes(tmp_path):
     assert "no reward" in summary["note"]
     assert summary["algorithm_options"]["C"] > 0
     assert not (out / "reward.json").exists() and "no reward" in r.output
+    assert not list(out.glob("reward.*.npz"))
     policy = load_policy(out / "policy.json")
     assert isinstance(policy, ClonedPolicy)
     # the same fit in Python gives the same policy

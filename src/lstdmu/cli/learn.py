@@ -728,7 +728,11 @@ def _write_outputs(
         **settings,
         "warnings": warnings,
     }
-    if reward is None:
+    if reward is None:  # an earlier run's reward would pass for this policy's
+        arrays = re.compile(r"reward\.[0-9a-f]{16}\.npz")
+        for stale in [out / "reward.json", *out.glob("reward.*.npz")]:
+            if stale.name == "reward.json" or arrays.fullmatch(stale.name):
+                stale.unlink(missing_ok=True)
         summary["reward"] = None
         summary["note"] = (
             f"{settings['algorithm']} learns a policy only: there is no reward (no reward.json)"
