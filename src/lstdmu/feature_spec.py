@@ -97,7 +97,7 @@ def _entry_point(spec: str, observations: np.ndarray) -> FeatureMap:
         if not hasattr(obj, part):
             raise DataError(f"--features {spec!r}: module {module_name!r} has no {attr!r}")
         obj = getattr(obj, part)
-    factory = callable(obj) and not isinstance(obj, FeatureMap) and _no_arg(obj)
+    factory = callable(obj) and not isinstance(obj, FeatureMap) and takes_no_argument(obj)
     if isinstance(obj, type) or factory:
         obj = obj()
     if not (isinstance(obj, FeatureMap) or callable(obj)):
@@ -110,7 +110,7 @@ def _entry_point(spec: str, observations: np.ndarray) -> FeatureMap:
     return fmap
 
 
-def _no_arg(fn: Any) -> bool:
+def takes_no_argument(fn: Any) -> bool:
     """A factory: a callable that takes no argument (a feature map takes observations)."""
     import inspect
 

@@ -39,7 +39,7 @@ def import_policy(spec: str) -> Any:
     Raises :class:`DataError` (one line) when the module cannot be imported, has no such
     attribute, or the attribute is neither a policy nor a factory of one.
     """
-    from ..feature_spec import _no_arg
+    from ..feature_spec import takes_no_argument
 
     module_name, _, attr = spec.partition(":")
     cwd = str(Path.cwd())
@@ -66,7 +66,7 @@ def import_policy(spec: str) -> Any:
             f"{spec}: expected a policy (a callable obs -> action) or a factory of one, got "
             f"{type(obj).__name__}"
         )
-    if isinstance(obj, type) or _no_arg(obj):
+    if isinstance(obj, type) or takes_no_argument(obj):
         try:
             made = obj()
         except Exception as exc:
