@@ -570,6 +570,8 @@ def _learn(
 
     batch = load_batch(expert, others, features, env, n_actions)
     lines, warnings = plan(batch, settings["gamma"])
+    if settings["algorithm"] == "bc":  # no LSTD system, no discount: the data and features
+        lines, warnings = lines[:2], []
     for line in lines:
         console.print(line, highlight=False)
     for w in warnings:
