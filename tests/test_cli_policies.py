@@ -207,6 +207,7 @@ def test_learn_bc_writes_a_policy_evaluate_takes(tmp_path):
     assert summary["algorithm_options"]["C"] > 0
     assert not (out / "reward.json").exists() and "no reward" in r.output
     assert not list(out.glob("reward.*.npz"))
+    assert "LSTD systems" not in r.output and "features:" in r.output
     policy = load_policy(out / "policy.json")
     assert isinstance(policy, ClonedPolicy)
     # the same fit in Python gives the same policy

@@ -197,7 +197,8 @@ class LearnerMixin:
     @classmethod
     def load(cls, folder: str | Path) -> Any:
         """A learner written by :meth:`save`: its parameters (those not saved, such as a
-        solver, are None: set them before fitting again), ``policy_`` and ``reward_``."""
+        solver, are None: set them before fitting again), ``policy_`` and ``reward_``
+        (the other fitted attributes, such as ``result_``, are not kept)."""
         from ._json import read_json
         from .serialize import load_policy, load_reward
 
