@@ -380,6 +380,12 @@ class CSI(LearnerMixin):
 
         ``expert_policy`` is not used (CSI needs only the expert's transitions).
         """
+        with progress(self.verbose, "CSI: classifier, regressor, solve", 1) as advance:
+            self._fit(expert_data)
+            advance()
+        return self
+
+    def _fit(self, expert_data: Transitions) -> CSI:
         if not isinstance(expert_data, Transitions):
             raise DataError(
                 f"expert_data: expected lstdmu.Transitions, got {type(expert_data).__name__}"
@@ -428,7 +434,5 @@ class CSI(LearnerMixin):
         self.scores_method_ = method
         self.targets_ = r_hat
         self.reward_ = StateActionReward(reg, psi_sa)
-        with progress(self.verbose, "CSI: solving the regressed reward", 1) as advance:
-            self.policy_ = _solve(self.solver, self.reward_)
-            advance()
+        self.policy_ = _solve(self.solver, self.reward_)
         return self
