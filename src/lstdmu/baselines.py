@@ -10,16 +10,72 @@ states). Its ``policy_`` is a policy like any other. ``BASELINES`` names it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ._params import LearnerMixin, progress, short_repr
 from .data import Transitions
 from .errors import DataError
-from .features import FeatureMap, as_feature_map
+from .features import FeatureMap, as_feature_map, known_n_features
 from .policies import Policy, feature_observation_shape, greedy_actions
 
-__all__ = ["BASELINES", "BehaviourCloning", "ClonedPolicy"]
+__all__ = ["BASELINES", "BehaviourCloning", "ClonedPolicy", "LogisticModel"]
+
+
+@dataclass(frozen=True, eq=False)
+class LogisticModel:
+    """A fitted multinomial logistic regression on standardised features, as arrays.
+
+    ``z = (x - mean) / scale``; scores ``z @ coef.T + intercept``; ``p(class | x)`` their
+    softmax, or for two classes (one row of ``coef``) the logistic function of the one
+    score, as scikit-learn's ``LogisticRegression.predict_proba``. Saved as these arrays
+    by :func:`lstdmu.serialize.save_policy` (no pickle).
+    """
+
+    __repr__ = short_repr
+
+    mean: np.ndarray  # (k,)
+    scale: np.ndarray  # (k,)
+    coef: np.ndarray  # (1, k) for two classes, else (n_classes, k)
+    intercept: np.ndarray  # (1,) or (n_classes,)
+
+    def __post_init__(self) -> None:
+        for name in ("mean", "scale", "coef", "intercept"):
+            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=np.float64))
+        k = self.mean.shape[0] if self.mean.ndim == 1 else -1
+        rows = self.coef.shape[0] if self.coef.ndim == 2 else -1
+        if (
+            self.scale.shape != (k,)
+            or self.coef.shape != (rows, k)
+            or self.intercept.shape != (rows,)
+            or rows < 1
+        ):
+            raise DataError(
+                "LogisticModel: expected mean (k,), scale (k,), coef (r, k), intercept (r,), "
+                f"got {self.mean.shape}, {self.scale.shape}, {self.coef.shape}, "
+                f"{self.intercept.shape}"
+            )
+
+    @classmethod
+    def from_pipeline(cls, model: Any) -> LogisticModel:
+        """From scikit-learn's ``make_pipeline(StandardScaler(), LogisticRegression*())``."""
+        scaler, clf = model[0], model[-1]
+        return cls(scaler.mean_, scaler.scale_, clf.coef_, clf.intercept_)
+
+    @property
+    def n_classes(self) -> int:
+        return 2 if self.coef.shape[0] == 1 else self.coef.shape[0]
+
+    def predict_proba(self, x: np.ndarray) -> np.ndarray:
+        from scipy.special import expit, softmax
+
+        scores = ((x - self.mean) / self.scale) @ self.coef.T + self.intercept
+        if self.coef.shape[0] == 1:
+            p1 = expit(scores[:, 0])
+            return np.column_stack([1.0 - p1, p1])
+        return softmax(scores, axis=1)
 
 
 class ClonedPolicy(Policy):
@@ -30,11 +86,38 @@ class ClonedPolicy(Policy):
     model's ``p(a | s)``. The policy is deterministic, as a cloned controller is run;
     ``stochastic()`` gives the one that samples ``p(a | s)`` (with ``probabilities`` and
     ``sample``, which lstdmu's estimators and rollouts read as a stochastic policy).
+
+    ``model`` is a :class:`LogisticModel` (a scikit-learn pipeline is converted to one):
+    the policy computes with its arrays, so a saved and loaded policy gives the same
+    actions and probabilities, bit for bit.
     """
 
     def __init__(self, model: Any, features: FeatureMap, classes: np.ndarray, n_actions: int):
-        self.model, self.features = model, features
+        self.model = (
+            model if isinstance(model, LogisticModel) else LogisticModel.from_pipeline(model)
+        )
+        self.features = features
         self.classes, self.n_actions = np.asarray(classes, dtype=np.int64), int(n_actions)
+        if self.classes.ndim != 1 or len(self.classes) != self.model.n_classes:
+            raise DataError(
+                f"ClonedPolicy: expected {self.model.n_classes} classes (as the model), got "
+                f"{self.classes.tolist()}"
+            )
+        if (
+            np.any(np.diff(self.classes) <= 0)
+            or np.any(self.classes < 0)
+            or np.any(self.classes >= self.n_actions)
+        ):
+            raise DataError(
+                f"ClonedPolicy: expected increasing classes in [0, {self.n_actions}), got "
+                f"{self.classes.tolist()}"
+            )
+        k = known_n_features(features)
+        if k is not None and self.model.mean.shape[0] != k:
+            raise DataError(
+                f"ClonedPolicy: expected a model over {k} features, got one over "
+                f"{self.model.mean.shape[0]}"
+            )
         self.observation_shape = feature_observation_shape(features)
 
     def _probabilities(self, batch: np.ndarray) -> np.ndarray:
@@ -92,6 +175,9 @@ class _SampledClone:
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         raise DataError("a stochastic cloned policy: call sample(observations, rng)")
 
+    def __repr__(self) -> str:
+        return f"stochastic {self.clone!r}"
+
 
 def _current_defaults() -> dict[str, Any]:
     """Arguments newer scikit-learn versions ask for explicitly (plain L2, new attributes);
@@ -108,7 +194,7 @@ def _current_defaults() -> dict[str, Any]:
     return out
 
 
-class BehaviourCloning:
+class BehaviourCloning(LearnerMixin):
     """Multinomial logistic regression of the expert's actions on ``features(s)``.
 
     Parameters
@@ -120,9 +206,17 @@ class BehaviourCloning:
         Default: one more than the largest expert action.
     Cs : int or sequence of float
         The grid of inverse regularisations searched by cross-validation (an int:
-        that many values log-spaced in ``[1e-4, 1e4]``, scikit-learn's default).
+        that many values log-spaced in ``c_range``).
+    c_range : (float, float)
+        Where an int ``Cs`` spreads its values: ``[1e-2, 1e3]`` by default. The former
+        default, 10 values over scikit-learn's ``[1e-4, 1e4]``, fitted 50 models for the
+        same held-out accuracy on CartPole's 4^4 Gaussian grid (6 values here: 30 models,
+        about half the time; ``benchmarks/RESULTS.md``, ``python -m benchmarks.bc_search``).
     n_splits : int
         Cross-validation folds (at most the number of groups available).
+    large : int or None
+        From this many transitions on, at most 3 folds (each fold's fit has data enough,
+        and each costs in proportion to the data); None: always ``n_splits``.
     folds : "auto", "episodes" or "transitions"
         ``"episodes"``: folds by episode (needs at least two episodes); ``"transitions"``:
         stratified folds of transitions; ``"auto"``: by episode when there are at least
@@ -132,9 +226,11 @@ class BehaviourCloning:
         (on a few dozen expert transitions accuracy ties across most ``C`` and the tie
         goes to the strongest regularisation), ``"accuracy"`` the alternative.
     max_iter : int
-        Iterations of the solver (lbfgs).
+        Iterations of the solver (lbfgs, warm-started along the path of ``C``).
     seed : int
         Shuffling of the transition folds.
+    verbose : bool
+        A progress bar on stderr during ``fit`` (shown on a terminal only).
 
     Attributes (after ``fit``)
     --------------------------
@@ -148,14 +244,19 @@ class BehaviourCloning:
         features: FeatureMap | Any,
         *,
         n_actions: int | None = None,
-        Cs: int | Any = 10,
+        Cs: int | Any = 6,
+        c_range: tuple[float, float] = (1e-2, 1e3),
         n_splits: int = 5,
+        large: int | None = 20_000,
         folds: str = "auto",
         scoring: str = "neg_log_loss",
-        max_iter: int = 2000,
+        max_iter: int = 1000,
         seed: int = 0,
+        verbose: bool = False,
     ) -> None:
-        self.features, self.n_actions, self.Cs = features, n_actions, Cs
+        self.verbose = verbose
+        self.features, self.n_actions, self.Cs, self.c_range = features, n_actions, Cs, c_range
+        self.large = large
         self.n_splits, self.folds, self.max_iter, self.seed = n_splits, folds, max_iter, seed
         self.scoring = scoring
 
@@ -168,25 +269,26 @@ class BehaviourCloning:
             )
         if int(self.n_splits) < 2:
             raise DataError(f"n_splits: expected at least 2 folds, got {self.n_splits}")
+        n_splits = int(self.n_splits)
+        if self.large is not None and len(y) >= int(self.large):
+            n_splits = min(n_splits, 3)
         episodes = np.cumsum(data.episode_starts) - 1
         n_ep = int(episodes.max()) + 1 if len(episodes) else 0
-        by_episode = self.folds == "episodes" or (
-            self.folds == "auto" and n_ep >= int(self.n_splits)
-        )
+        by_episode = self.folds == "episodes" or (self.folds == "auto" and n_ep >= n_splits)
         if by_episode:
             if n_ep < 2:
                 raise DataError(
                     f"BehaviourCloning(folds='episodes'): expected at least 2 expert episodes "
                     f"for a held-out split, got {n_ep}"
                 )
-            k = min(int(self.n_splits), n_ep)
+            k = min(n_splits, n_ep)
             return list(GroupKFold(n_splits=k).split(y, y, groups=episodes))
         smallest = int(np.bincount(y)[np.unique(y)].min())
-        k = min(int(self.n_splits), smallest)
+        k = min(n_splits, smallest)
         if k < 2:
             from sklearn.model_selection import KFold
 
-            k = min(int(self.n_splits), len(y))
+            k = min(n_splits, len(y))
             if k < 2:
                 raise DataError(f"BehaviourCloning: expected at least 2 transitions, got {len(y)}")
             split = KFold(n_splits=k, shuffle=True, random_state=int(self.seed)).split(y)
@@ -201,6 +303,20 @@ class BehaviourCloning:
         return list(
             StratifiedKFold(n_splits=k, shuffle=True, random_state=int(self.seed)).split(y, y)
         )
+
+    def _grid(self) -> Any:
+        if not isinstance(self.Cs, int | np.integer):
+            return self.Cs
+        try:
+            low, high = (float(c) for c in self.c_range)
+        except (TypeError, ValueError):
+            low = high = float("nan")
+        if not (0 < low <= high < np.inf) or int(self.Cs) < 1:
+            raise DataError(
+                f"Cs, c_range: expected a positive number of values in 0 < low <= high, got "
+                f"Cs={self.Cs!r}, c_range={self.c_range!r}"
+            )
+        return np.logspace(np.log10(low), np.log10(high), int(self.Cs))
 
     def fit(self, expert_data: Transitions) -> BehaviourCloning:
         """Fit on the expert's transitions (their observations and actions); returns self."""
@@ -227,14 +343,16 @@ class BehaviourCloning:
         model = make_pipeline(
             StandardScaler(),
             LogisticRegressionCV(
-                Cs=self.Cs,
+                Cs=self._grid(),
                 cv=self._splits(expert_data, y),
                 scoring=self.scoring,
                 max_iter=int(self.max_iter),
                 **_current_defaults(),
             ),
         )
-        model.fit(x, y, logisticregressioncv__sample_weight=expert_data.weights)
+        with progress(self.verbose, "behaviour cloning: choosing C", 1) as advance:
+            model.fit(x, y, logisticregressioncv__sample_weight=expert_data.weights)
+            advance()
         self.model_ = model
         self.C_ = float(np.ravel(model[-1].C_)[0])
         self.policy_ = ClonedPolicy(model, features, model[-1].classes_, n_actions)

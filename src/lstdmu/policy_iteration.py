@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from ._params import short_repr
 from .data import Transitions, iter_chunks
 from .errors import DataError
 from .features import StateAction, known_n_features
@@ -77,6 +78,8 @@ class LSPIResult:
         What ended the loop: ``"relative"`` or ``"absolute"`` (that rule held) or
         ``"max_iter"``.
     """
+
+    __repr__ = short_repr
 
     policy: GreedyPolicy
     weights: np.ndarray

@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from .._params import LearnerMixin, progress
 from ..data import Transitions
 from ..errors import DataError
 from ..features import FeatureMap, StateAction, as_feature_map
@@ -224,6 +225,9 @@ class ClassifierPolicy:
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         return greedy_actions(self.scores(observations))
 
+    def __repr__(self) -> str:
+        return f"ClassifierPolicy({type(self.classifier).__name__}, {self.n_actions} actions)"
+
 
 def _fit_weighted(model: Any, x: np.ndarray, y: np.ndarray, w: np.ndarray | None, who: str):
     if w is None:
@@ -272,7 +276,7 @@ def _solve(solver: Any, reward: StateActionReward) -> Any:
     )
 
 
-class CSI:
+class CSI(LearnerMixin):
     """Cascaded Supervised IRL (Klein et al. 2013; equations in the module doc).
 
     Parameters
@@ -320,8 +324,10 @@ class CSI:
         scores: str = "auto",
         heuristic: bool = True,
         truncation_as_terminal: bool = False,
+        verbose: bool = False,
     ) -> None:
         self.features = features
+        self.verbose = verbose
         self.n_actions = n_actions
         self.gamma = gamma
         self.solver = solver
@@ -377,6 +383,12 @@ class CSI:
 
         ``expert_policy`` is not used (CSI needs only the expert's transitions).
         """
+        with progress(self.verbose, "CSI: classifier, regressor, solve", 1) as advance:
+            self._fit(expert_data)
+            advance()
+        return self
+
+    def _fit(self, expert_data: Transitions) -> CSI:
         if not isinstance(expert_data, Transitions):
             raise DataError(
                 f"expert_data: expected lstdmu.Transitions, got {type(expert_data).__name__}"
