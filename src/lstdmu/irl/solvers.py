@@ -1,26 +1,58 @@
 """MDP solvers for a linear state reward; each satisfies :class:`lstdmu.irl.base.MDPSolver`.
 
-- :class:`LSPISolver`: LSPI on a fixed batch (model-free).
+- :class:`LSPISolver`: LSPI on a fixed batch (model-free; the paper's).
+- :class:`FQISolver`: fitted Q-iteration with extremely randomised trees (Ernst, Geurts &
+  Wehenkel 2005, JMLR 6), on a fixed batch.
+- :class:`KernelSolver`: the batch as a finite MDP over its own transitions (Ormoneit &
+  Sen 2002): ``Q(s, a)`` a kernel average of the backed-up values of the ``k`` nearest
+  transitions with action ``a``; on integer (tabular) states the cells are the exact
+  matches, so it solves the batch's empirical MDP exactly.
 - :class:`ValueIterationSolver`: value iteration on a finite MDP's exact model.
+
+The batch solvers see one scalar reward per transition, SPEC 2's convention
+(:func:`transition_rewards`): ``r_t = R(s_t) + gamma term_t R(s'_t)``, nothing
+bootstraps after an absorbing transition. :func:`make_solver` builds one by name
+(``SOLVERS``: ``"lspi"``, ``"fqi"``, ``"kernel"``), as ``lstdmu learn --solver`` does.
 """
 
 from __future__ import annotations
 
-from dataclasses import KW_ONLY, dataclass
+import dataclasses
+import itertools
+from collections.abc import Callable, Sequence
+from dataclasses import KW_ONLY, dataclass, field
 from functools import cached_property
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 
 from .. import exact
+from ..averagers import (
+    LU_MAX_ROWS,
+    Averages,
+    averager_fixed_point,
+    exact_averages,
+    policy_operator,
+)
 from ..data import Transitions
+from ..errors import DataError
 from ..estimators import PreparedData, prepare
 from ..features import StateAction
-from ..policies import TabularPolicy
+from ..policies import TabularPolicy, greedy_actions
 from ..policy_iteration import lspi
+from ..qpolicies import KernelQPolicy, TreeQPolicy, kernel_cells
 from ..rewards import LinearReward
 
-__all__ = ["LSPISolver", "ValueIterationSolver"]
+__all__ = [
+    "SOLVERS",
+    "FQISolver",
+    "KernelSolver",
+    "LSPISolver",
+    "ValueIterationSolver",
+    "make_solver",
+    "transition_rewards",
+]
 
 
 @dataclass(eq=False)
@@ -70,3 +102,528 @@ class ValueIterationSolver:
         r = self.phi_matrix @ reward.theta
         _, _, best = exact.value_iteration(self.transition_matrix, r, self.gamma, self.terminal)
         return TabularPolicy(best, n_actions=self.transition_matrix.shape[1])
+
+
+# ----------------------------------------------------------------------------- batch solvers
+def transition_rewards(
+    data: Transitions,
+    reward: Callable[[np.ndarray], np.ndarray] | None,
+    gamma: float,
+    *,
+    terminal_weight: float | None = None,
+) -> np.ndarray:
+    """One scalar per transition, SPEC 2: ``r_t = R(s_t) + gamma term_t R(s'_t)`` (the
+    terminal state's reward once; ``terminal_weight`` replaces ``gamma``, e.g.
+    ``gamma / (1 - gamma)`` for a rewarding self-loop), or the recorded rewards for
+    ``reward=None``."""
+    if reward is None:
+        if data.rewards is None:
+            raise DataError("reward: expected a reward, or data with recorded rewards; got neither")
+        return np.asarray(data.rewards, dtype=np.float64).copy()
+    if not callable(reward):
+        raise DataError(f"reward: expected a callable obs -> (n,), got {type(reward).__name__}")
+    r = np.asarray(reward(data.observations), dtype=np.float64).reshape(-1).copy()
+    if r.shape != (len(data),):
+        raise DataError(f"reward: expected {len(data)} values, got shape {r.shape}")
+    term = np.flatnonzero(data.terminations)
+    if term.size:
+        w = float(gamma) if terminal_weight is None else float(terminal_weight)
+        r[term] += w * np.asarray(reward(data.next_observations[term]), dtype=np.float64)
+    return r
+
+
+def _check_batch(data: Any, who: str) -> Transitions:
+    if not isinstance(data, Transitions):
+        raise DataError(f"{who}.data: expected lstdmu.Transitions, got {type(data).__name__}")
+    return data
+
+
+def _check_gamma(gamma: Any, who: str) -> float:
+    g = float(gamma)
+    if not 0.0 <= g < 1.0:
+        raise DataError(f"{who}.gamma: expected a discount in [0, 1), got {gamma}")
+    return g
+
+
+def _check_int(value: Any, name: str, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise DataError(f"{name}: expected an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _check_positive(value: Any, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise DataError(f"{name}: expected a positive number, got {value!r}") from None
+    if not v > 0:
+        raise DataError(f"{name}: expected a positive number, got {value!r}")
+    return v
+
+
+def _generator(rng: Any, who: str) -> np.random.Generator:
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0:
+        return np.random.default_rng(int(rng))
+    raise DataError(f"{who}.rng: expected a numpy Generator or a seed >= 0, got {rng!r}")
+
+
+class _BatchSolver:
+    """The reward forms every batch solver takes: a state reward (``solve``), the SCIRL /
+    MWAL self-loop goal (``solve_self_loop``), a state-action reward (``solve_state_action``,
+    CSI) and the recorded rewards (``solve(None)``)."""
+
+    data: Transitions
+    gamma: float
+    truncation_as_terminal: bool
+
+    def solve_rewards(self, rewards: np.ndarray) -> Any:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    @property
+    def _alive(self) -> np.ndarray:
+        d = self.data
+        dead = d.terminations | d.truncations if self.truncation_as_terminal else d.terminations
+        return ~np.asarray(dead, dtype=bool)
+
+    def solve(self, reward: LinearReward | Callable[[np.ndarray], np.ndarray] | None) -> Any:
+        return self.solve_rewards(transition_rewards(self.data, reward, self.gamma))
+
+    def solve_self_loop(self, reward: LinearReward) -> Any:
+        g = self.gamma
+        return self.solve_rewards(
+            transition_rewards(self.data, reward, g, terminal_weight=g / (1.0 - g))
+        )
+
+    def solve_state_action(self, reward: Any) -> Any:
+        d = self.data
+        return self.solve_rewards(
+            np.asarray(reward(d.observations, d.actions), dtype=np.float64).reshape(-1)
+        )
+
+
+def _n_actions(data: Transitions, n_actions: Any, who: str) -> int:
+    n = _check_int(n_actions, f"{who}.n_actions", 1)
+    data.check_actions(n)
+    return n
+
+
+FQI_MODELS = ("joint", "per_action")
+
+
+@dataclass(eq=False)
+class FQISolver(_BatchSolver):
+    """Fitted Q-iteration with extremely randomised trees (Ernst et al. 2005).
+
+    ``Q_0 = 0``; ``Q_k`` is scikit-learn's ``ExtraTreesRegressor`` fitted to the targets
+    ``y_t = r_t + gamma alive_t max_a Q_{k-1}(s'_t, a)`` (SPEC 2's rewards, nothing
+    bootstrapping after an absorbing transition); the policy is greedy in the last ``Q``.
+
+    Parameters
+    ----------
+    data : Transitions
+    n_actions : int
+    gamma : float
+    n_estimators : int
+        Trees of the final fits.
+    early_estimators : int
+        Trees while the targets still move by more than ``10 tol`` (relative), and at
+        most for the first half of ``max_iter``: early iterations are only a start.
+    max_iter : int
+        At most this many regressions.
+    tol : float
+        Stop (once at full size) when the targets change by at most ``tol`` times their
+        range on average: ``mean_t |y_t^k - y_t^{k-1}| <= tol (max y^k - min y^k)`` (the
+        largest change stays at the trees' own noise, a tenth of the range or more).
+    min_samples_leaf : int
+        Of every tree (Ernst et al.: fully grown, ``n_min = 2`` to split).
+    model : "per_action" or "joint"
+        One regressor per action on the states, or one on ``(state, one-hot action)``.
+    rng : numpy Generator or int seed
+        Each solve draws the trees' seeds from it.
+    truncation_as_terminal : bool
+
+    After ``solve``: ``history_`` (the relative target change per iteration) and
+    ``n_iterations_``.
+    """
+
+    data: Transitions
+    n_actions: int
+    _: KW_ONLY
+    gamma: float
+    n_estimators: int = 50
+    early_estimators: int = 10
+    max_iter: int = 60
+    tol: float = 2e-3
+    min_samples_leaf: int = 2
+    model: str = "per_action"
+    rng: Any = 0
+    truncation_as_terminal: bool = False
+    history_: list[float] = field(default_factory=list, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        who = "FQISolver"
+        self.data = _check_batch(self.data, who)
+        self.n_actions = _n_actions(self.data, self.n_actions, who)
+        self.gamma = _check_gamma(self.gamma, who)
+        self.n_estimators = _check_int(self.n_estimators, f"{who}.n_estimators", 1)
+        self.early_estimators = _check_int(self.early_estimators, f"{who}.early_estimators", 1)
+        self.max_iter = _check_int(self.max_iter, f"{who}.max_iter", 1)
+        self.min_samples_leaf = _check_int(self.min_samples_leaf, f"{who}.min_samples_leaf", 1)
+        self.tol = float(self.tol)
+        if not (np.isfinite(self.tol) and self.tol >= 0):
+            raise DataError(f"{who}.tol: expected a number >= 0, got {self.tol}")
+        if self.model not in FQI_MODELS:
+            raise DataError(f"{who}.model: expected one of {FQI_MODELS}, got {self.model!r}")
+        self.rng = _generator(self.rng, who)
+        if np.asarray(self.data.observations).dtype.kind not in "iufb":
+            raise DataError(f"{who}.data: expected numeric observations")
+
+    @property
+    def n_iterations_(self) -> int:
+        return len(self.history_)
+
+    def _inputs(self, x: np.ndarray, a: int) -> np.ndarray:
+        onehot = np.zeros((len(x), self.n_actions))
+        onehot[:, a] = 1.0
+        return np.hstack([x, onehot])
+
+    def solve_rewards(self, rewards: np.ndarray) -> TreeQPolicy:
+        from sklearn.ensemble import ExtraTreesRegressor
+
+        d = self.data
+        r = np.asarray(rewards, dtype=np.float64)
+        if r.shape != (len(d),) or not np.all(np.isfinite(r)):
+            raise DataError(f"rewards: expected {len(d)} finite values, got shape {r.shape}")
+        x = np.asarray(d.observations, dtype=np.float64).reshape(len(d), -1)
+        xn = np.asarray(d.next_observations, dtype=np.float64).reshape(len(d), -1)
+        w = d.weights
+        alive = self._alive
+        seed = int(self.rng.integers(2**31 - 1))
+        if self.model == "joint":
+            groups = [np.arange(len(d))]
+            inputs = np.hstack([x, np.eye(self.n_actions)[d.actions]])
+        else:
+            groups = [np.flatnonzero(d.actions == a) for a in range(self.n_actions)]
+            inputs = x
+            empty = [a for a, g in enumerate(groups) if g.size == 0]
+            if empty:
+                raise DataError(
+                    f"FQISolver: expected transitions of every action for model='per_action', "
+                    f"got none of action {empty[0]} (use model='joint')"
+                )
+        xn_alive = xn[alive]
+
+        def fit(y: np.ndarray, n_trees: int, it: int) -> list[Any]:
+            models = []
+            for a, g in enumerate(groups):
+                m = ExtraTreesRegressor(
+                    n_estimators=n_trees, min_samples_leaf=self.min_samples_leaf,
+                    max_features=1.0, n_jobs=1, random_state=(seed + a) % 2**31,
+                )  # fmt: skip
+                m.fit(inputs[g], y[g], sample_weight=None if w is None else w[g])
+                models.append(m)
+            return models
+
+        def next_values(models: list[Any]) -> np.ndarray:
+            # one predict per action over every live next state
+            q = np.empty((len(xn_alive), self.n_actions))
+            for a in range(self.n_actions):
+                if self.model == "joint":
+                    q[:, a] = models[0].predict(self._inputs(xn_alive, a))
+                else:
+                    q[:, a] = models[a].predict(xn_alive)
+            out = np.zeros(len(d))
+            out[alive] = q.max(axis=1)
+            return out
+
+        self.history_ = []
+        y = r.copy()
+        full = False
+        for it in range(self.max_iter):
+            if not full and (it >= self.max_iter // 2 or it == self.max_iter - 1):
+                full = True
+            models = fit(y, self.n_estimators if full else self.early_estimators, it)
+            if it == self.max_iter - 1:
+                break
+            y_new = r + self.gamma * next_values(models)
+            spread = float(y_new.max() - y_new.min())
+            change = float(np.abs(y_new - y).mean()) / spread if spread > 0 else 0.0
+            self.history_.append(change)
+            y = y_new
+            if full and change <= self.tol:
+                models = fit(y, self.n_estimators, it + 1)  # Q of the final targets
+                break
+            if not full and change <= 10 * self.tol:
+                full = True
+        return TreeQPolicy.from_sklearn(
+            models, n_actions=self.n_actions, n_inputs=x.shape[1], mode=self.model
+        )
+
+
+def _candidates(value: Any, name: str, check: Callable[[Any, str], Any]) -> tuple[Any, ...]:
+    values = tuple(value) if isinstance(value, (list, tuple)) else (value,)
+    if not values:
+        raise DataError(f"{name}: expected at least one value, got none")
+    return tuple(check(v, name) for v in values)
+
+
+def _check_bandwidth(value: Any, name: str) -> float:
+    if value is None or (isinstance(value, str) and value == "inf"):
+        return float("inf")
+    return _check_positive(value, name)
+
+
+@dataclass(eq=False)
+class KernelSolver(_BatchSolver):
+    """Kernel-based RL on the batch's own transitions (Ormoneit & Sen 2002).
+
+    The unknowns are ``q_t ~ Q(s_t, a_t)``, one per transition; ``Q(x, a) = sum_j
+    K_a(x, j) q_j`` averages over the cell ``N_a(x)`` of ``(x, a)``, and value iteration
+    solves ``q_t = r_t + gamma alive_t max_a Q(s'_t, a)`` (a ``gamma``-contraction: the
+    cells' weights are non-negative and sum to one). Cells:
+
+    - integer states of shape ``(n,)`` (``tabular="auto"``): every ``j`` with ``s_j = x``,
+      ``a_j = a`` (:func:`lstdmu.averagers.exact_averages`), so the answer is the exact
+      optimal policy of the batch's empirical MDP (finished by policy iteration, each
+      policy evaluated by one sparse solve); a :class:`~lstdmu.policies.TabularPolicy`;
+    - otherwise the ``k`` nearest transitions with ``a_j = a`` on standardised states,
+      weighted ``exp(-(d / (bandwidth d_k))^2 / 2)`` (``d_k`` the k-th distance; ``None``
+      = the plain average); a :class:`~lstdmu.qpolicies.KernelQPolicy`.
+
+    ``k`` and ``bandwidth`` may be lists of candidates: each is solved on a random
+    ``1 - validation`` of the transitions and scored by its mean squared Bellman residual
+    on the rest (``Q(s_t, a_t)`` against ``r_t + gamma alive_t max_a Q(s'_t, a)``, both
+    from the training cells); the best is solved on the whole batch (``validation_``
+    holds the table, ``k_`` and ``bandwidth_`` the choice).
+    """
+
+    data: Transitions
+    n_actions: int
+    _: KW_ONLY
+    gamma: float
+    k: int | Sequence[int] = 10
+    bandwidth: float | Sequence[float] | None = None
+    tabular: bool | str = "auto"
+    n_states: int | None = None
+    validation: float = 0.2
+    tol: float = 1e-8
+    max_iter: int = 100_000
+    rng: Any = 0
+    truncation_as_terminal: bool = False
+    validation_: list[dict[str, float]] = field(default_factory=list, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        who = "KernelSolver"
+        self.data = _check_batch(self.data, who)
+        self.n_actions = _n_actions(self.data, self.n_actions, who)
+        self.gamma = _check_gamma(self.gamma, who)
+        self._ks = _candidates(self.k, f"{who}.k", lambda v, n: _check_int(v, n, 1))
+        self._bws = _candidates(self.bandwidth, f"{who}.bandwidth", _check_bandwidth)
+        self.max_iter = _check_int(self.max_iter, f"{who}.max_iter", 1)
+        self.tol = float(self.tol)
+        if not (np.isfinite(self.tol) and self.tol >= 0):
+            raise DataError(f"{who}.tol: expected a number >= 0, got {self.tol}")
+        v = float(self.validation)
+        if not 0.0 < v < 1.0:
+            raise DataError(f"{who}.validation: expected a fraction in (0, 1), got {v}")
+        self.rng = _generator(self.rng, who)
+        obs = np.asarray(self.data.observations)
+        integer = obs.ndim == 1 and obs.dtype.kind in "iu"
+        if self.tabular == "auto":
+            self.tabular = bool(integer)
+        elif self.tabular not in (True, False):
+            raise DataError(f"{who}.tabular: expected True, False or 'auto', got {self.tabular!r}")
+        if self.tabular and not integer:
+            raise DataError(f"{who}: expected integer states of shape (n,) with tabular=True")
+        if self.tabular:
+            top = int(max(obs.max(), np.asarray(self.data.next_observations).max())) + 1
+            self.n_states = (
+                top if self.n_states is None else _check_int(self.n_states, f"{who}.n_states", top)
+            )
+        self.k_, self.bandwidth_ = self._ks[0], self._bws[0]
+
+    # ------------------------------------------------------------------ the finite MDP
+    def _iterate(self, r, alive, cells: Averages, q0=None) -> np.ndarray:
+        """Value iteration on ``q = r + gamma alive max_a (M q)[index[:, a]]``."""
+        m, index = cells.matrix, cells.index
+        has = index >= 0
+        dead_end = alive & ~has.any(axis=1)
+        if dead_end.any():
+            t = int(np.flatnonzero(dead_end)[0])
+            raise DataError(
+                f"KernelSolver: transition {t} bootstraps from a next state where the data "
+                "have no action (the empirical model is undefined there); expected data from "
+                "every non-absorbing next state (or truncation_as_terminal=True)"
+            )
+        safe = np.where(has, index, 0)
+        g = self.gamma
+        q = r.copy() if q0 is None else q0.copy()
+        scale = max(float(np.abs(r).max()) / (1.0 - g), 1e-300)
+        stop = self.tol * scale * (1.0 - g) / max(g, 1e-300)
+        for _ in range(self.max_iter):
+            qc = m @ q
+            v = np.where(has, qc[safe], -np.inf).max(axis=1)
+            new = r + g * np.where(alive, v, 0.0)
+            delta = float(np.abs(new - q).max())
+            q = new
+            if delta <= stop:
+                break
+        return q
+
+    def _greedy(self, q: np.ndarray, cells: Averages) -> np.ndarray:
+        has = cells.index >= 0
+        qc = cells.matrix @ q
+        vals = np.where(has, qc[np.where(has, cells.index, 0)], -np.inf)
+        return greedy_actions(np.where(has, vals, np.finfo(np.float64).min))
+
+    def _policy_iteration(self, r, alive, cells: Averages, q: np.ndarray) -> np.ndarray:
+        """Finish exactly: evaluate the greedy policy by one sparse solve, improve, repeat
+        until the policy is stable (then it is optimal for this finite MDP)."""
+        pi = self._greedy(q, cells)
+        for _ in range(1000):
+            onehot = np.eye(self.n_actions)[pi]
+            op = policy_operator(cells, onehot, alive)
+            mu, _ = averager_fixed_point(r[:, None], op, cells.matrix, self.gamma, solver="lu")
+            q = mu[:, 0]
+            new = self._greedy(q, cells)
+            if np.array_equal(new, pi):
+                break
+            pi = new
+        return q
+
+    # ------------------------------------------------------------------ cells
+    def _standardiser(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        mean, scale = x.mean(axis=0), x.std(axis=0)
+        scale[scale == 0] = 1.0
+        return mean, scale
+
+    def _knn_cells(self, z, acts, queries, k, bw, w) -> Averages:
+        from scipy.spatial import cKDTree
+
+        members = [np.flatnonzero(acts == a) for a in range(self.n_actions)]
+        missing = [a for a, mem in enumerate(members) if mem.size == 0]
+        if missing:
+            raise DataError(
+                f"KernelSolver: expected transitions of every action, none of {missing[0]}"
+            )
+        trees = [cKDTree(z[mem]) for mem in members]
+        nb, wt = kernel_cells(trees, members, queries, k, bw, w)
+        m = len(queries)
+        rows, cols, vals = [], [], []
+        index = np.empty((m, self.n_actions), dtype=np.int64)
+        for a in range(self.n_actions):
+            kk = nb[a].shape[1]
+            rows.append(np.repeat(np.arange(a * m, (a + 1) * m), kk))
+            cols.append(nb[a].ravel())
+            vals.append(wt[a].ravel())
+            index[:, a] = np.arange(a * m, (a + 1) * m)
+        matrix = sp.csr_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+            shape=(m * self.n_actions, len(z)),
+        )
+        return Averages(matrix, index, ("",) * self.n_actions)
+
+    def _solve_knn(self, z, acts, zn, r, alive, k, bw, w) -> np.ndarray:
+        cells = self._knn_cells(z, acts, zn, k, bw, w)
+        q = self._iterate(r, alive, cells)
+        if min(len(r), cells.matrix.shape[0]) <= LU_MAX_ROWS // 5:
+            q = self._policy_iteration(r, alive, cells, q)
+        return q
+
+    def _validate(self, z, acts, zn, r, alive, w) -> tuple[int, float]:
+        n = len(r)
+        test = np.zeros(n, dtype=bool)
+        test[self.rng.permutation(n)[: max(1, int(round(self.validation * n)))]] = True
+        tr = np.flatnonzero(~test)
+        te = np.flatnonzero(test)
+        w_tr = None if w is None else w[tr]
+        self.validation_ = []
+        best, best_score = (self._ks[0], self._bws[0]), np.inf
+        for k, bw in itertools.product(self._ks, self._bws):
+            q = self._solve_knn(z[tr], acts[tr], zn[tr], r[tr], alive[tr], k, bw, w_tr)
+            here = self._knn_cells(z[tr], acts[tr], z[te], k, bw, w_tr)
+            there = self._knn_cells(z[tr], acts[tr], zn[te], k, bw, w_tr)
+            q_here = (here.matrix @ q)[here.index[np.arange(len(te)), acts[te]]]
+            v_there = (there.matrix @ q)[there.index].max(axis=1)
+            resid = q_here - (r[te] + self.gamma * np.where(alive[te], v_there, 0.0))
+            wt = np.ones(len(te)) if w is None else w[te]
+            score = float(np.sum(wt * resid**2) / wt.sum())
+            self.validation_.append({"k": k, "bandwidth": bw, "bellman_mse": score})
+            if score < best_score:
+                best, best_score = (k, bw), score
+        return best
+
+    def solve_rewards(self, rewards: np.ndarray) -> Any:
+        d = self.data
+        r = np.asarray(rewards, dtype=np.float64)
+        if r.shape != (len(d),) or not np.all(np.isfinite(r)):
+            raise DataError(f"rewards: expected {len(d)} finite values, got shape {r.shape}")
+        alive, w = self._alive, d.weights
+        if self.tabular:
+            s = np.asarray(d.observations).astype(np.int64)
+            cells = exact_averages(s, d.actions, d.next_observations, n_actions=self.n_actions,
+                                   weights=w)  # fmt: skip
+            q = self._policy_iteration(r, alive, cells, self._iterate(r, alive, cells))
+            states = exact_averages(s, d.actions, np.arange(self.n_states),
+                                    n_actions=self.n_actions, weights=w)  # fmt: skip
+            return TabularPolicy(self._greedy(q, states), n_actions=self.n_actions)
+        x = np.asarray(d.observations, dtype=np.float64).reshape(len(d), -1)
+        xn = np.asarray(d.next_observations, dtype=np.float64).reshape(len(d), -1)
+        mean, scale = self._standardiser(x)
+        z, zn = (x - mean) / scale, (xn - mean) / scale
+        acts = np.asarray(d.actions).astype(np.int64)
+        if len(self._ks) * len(self._bws) > 1:
+            self.k_, self.bandwidth_ = self._validate(z, acts, zn, r, alive, w)
+        q = self._solve_knn(z, acts, zn, r, alive, self.k_, self.bandwidth_, w)
+        return KernelQPolicy(x, acts, q, mean, scale, n_actions=self.n_actions, k=self.k_,
+                             bandwidth=self.bandwidth_, weights=w)  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- by name
+SOLVERS: dict[str, type] = {"lspi": LSPISolver, "fqi": FQISolver, "kernel": KernelSolver}
+_GIVEN = ("data", "psi_sa", "n_actions", "gamma", "truncation_as_terminal")
+
+
+def solver_options(name: str) -> tuple[str, ...]:
+    """The options :func:`make_solver` takes for solver ``name``."""
+    cls = _solver_class(name)
+    return tuple(f.name for f in dataclasses.fields(cls) if f.init and f.name not in _GIVEN)
+
+
+def _solver_class(name: str) -> type:
+    if name not in SOLVERS:
+        raise DataError(f"solver: expected one of {sorted(SOLVERS)}, got {name!r}")
+    return SOLVERS[name]
+
+
+def make_solver(
+    name: str,
+    data: Transitions | PreparedData,
+    *,
+    psi_sa: StateAction,
+    gamma: float,
+    truncation_as_terminal: bool = False,
+    **options: Any,
+) -> Any:
+    """The solver ``name`` (a key of ``SOLVERS``) on ``data``, with its ``options``.
+
+    ``psi_sa`` is LSPI's basis (its ``n_actions`` gives the others' actions). Options:
+    ``lspi``: ridge, eps, max_iter; ``fqi``: n_estimators, early_estimators, max_iter,
+    tol, min_samples_leaf, model, rng; ``kernel``: k, bandwidth, tabular, n_states,
+    validation, tol, max_iter, rng. An unknown name or option is a :class:`DataError`.
+    """
+    cls = _solver_class(name)
+    allowed = solver_options(name)
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise DataError(
+            f"solver {name!r}: expected options among {list(allowed)}, got {unknown[0]!r}"
+        )
+    common = {"gamma": gamma, "truncation_as_terminal": truncation_as_terminal}
+    if cls is LSPISolver:
+        return LSPISolver(data, psi_sa, **common, **options)
+    if isinstance(data, PreparedData):
+        raise DataError(f"solver {name!r}: expected Transitions, got a PreparedData")
+    return cls(data, psi_sa.n_actions, **common, **options)
