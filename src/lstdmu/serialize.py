@@ -17,6 +17,8 @@ both loadable. Files of version 1 (without ``description_sha256``) still load.
 Supported: :class:`~lstdmu.policies.GreedyPolicy` (its ``StateAction`` basis must
 be describable: Tabular, RBF, Fourier), ``TabularPolicy``, ``ConstantPolicy``,
 ``UniformPolicy``, :class:`lstdmu.policies.MixturePolicy` (of supported components),
+:class:`~lstdmu.qpolicies.TreeQPolicy` and :class:`~lstdmu.qpolicies.KernelQPolicy`
+(fitted Q-iteration's and the kernel solver's: plain arrays, checked on loading),
 and :class:`~lstdmu.rewards.LinearReward`.
 """
 
@@ -45,6 +47,7 @@ from .policies import (
     TabularStochasticPolicy,
     UniformPolicy,
 )
+from .qpolicies import KernelQPolicy, TreeQPolicy
 from .rewards import LinearReward, LinearStateActionReward
 
 __all__ = ["load_policy", "load_reward", "save_policy", "save_reward"]
@@ -122,10 +125,34 @@ def _encode_policy(policy: Any, arrays: dict[str, np.ndarray], prefix: str) -> d
                 _encode_policy(c, arrays, f"{prefix}c{i}.") for i, c in enumerate(policy.components)
             ],
         }
+    if isinstance(policy, TreeQPolicy):
+        return {
+            "type": "TreeQPolicy",
+            "mode": policy.mode,
+            "n_actions": policy.n_actions,
+            "n_inputs": policy.n_inputs,
+            **{k: ref(k, getattr(policy, k)) for k in _TREE_ARRAYS},
+        }
+    if isinstance(policy, KernelQPolicy):
+        out = {
+            "type": "KernelQPolicy",
+            "n_actions": policy.n_actions,
+            "k": policy.k,
+            "bandwidth": None if np.isinf(policy.bandwidth) else policy.bandwidth,
+            **{k: ref(k, getattr(policy, k)) for k in _KERNEL_ARRAYS},
+        }
+        if policy.weights is not None:
+            out["weights"] = ref("weights", policy.weights)
+        return out
     raise DataError(
         "save_policy: expected a GreedyPolicy, TabularPolicy, TabularStochasticPolicy, "
-        f"ConstantPolicy, UniformPolicy or MixturePolicy, got {type(policy).__name__}"
+        "ConstantPolicy, UniformPolicy, MixturePolicy, TreeQPolicy or KernelQPolicy, got "
+        f"{type(policy).__name__}"
     )
+
+
+_TREE_ARRAYS = ("feature", "threshold", "left", "right", "value", "roots", "tree_action")
+_KERNEL_ARRAYS = ("points", "actions", "q", "mean", "scale")
 
 
 def _write(
@@ -314,11 +341,26 @@ def _decode_policy(spec: Any, arrays: dict[str, np.ndarray], where: str) -> Any:
                 for i, c in enumerate(spec["components"])
             ]
             return MixturePolicy(components, weights)
+        if kind == "TreeQPolicy":
+            return TreeQPolicy(
+                *(_array(spec[k], arrays, where) for k in _TREE_ARRAYS),
+                n_actions=spec["n_actions"], n_inputs=spec["n_inputs"], mode=spec["mode"],
+            )  # fmt: skip
+        if kind == "KernelQPolicy":
+            bw = spec["bandwidth"]
+            weights = spec.get("weights")
+            return KernelQPolicy(
+                *(_array(spec[k], arrays, where) for k in _KERNEL_ARRAYS),
+                n_actions=spec["n_actions"], k=spec["k"],
+                bandwidth=float("inf") if bw is None else bw,
+                weights=None if weights is None else _array(weights, arrays, where),
+            )  # fmt: skip
     except KeyError as exc:
         raise DataError(f"{where}: {kind}: expected a field {exc}, got none") from None
     raise DataError(
         f"{where}: expected a policy type among GreedyPolicy, TabularPolicy, "
-        f"TabularStochasticPolicy, ConstantPolicy, UniformPolicy, MixturePolicy, got {kind!r}"
+        f"TabularStochasticPolicy, ConstantPolicy, UniformPolicy, MixturePolicy, TreeQPolicy, "
+        f"KernelQPolicy, got {kind!r}"
     )
 
 

@@ -10,7 +10,8 @@ The package is laid out by its axes of variation (contracts in :mod:`.base`):
   program over occupancy measures, Syed, Bowling & Schapire 2008);
 - feature-expectation estimators: :mod:`.estimators` (LSTD-mu, the kNN averager, Monte
   Carlo, exact; ``ESTIMATORS`` names the batch ones);
-- MDP solvers: :mod:`.solvers` (LSPI, value iteration);
+- MDP solvers: :mod:`.solvers` (LSPI, fitted Q-iteration, the kernel solver, value
+  iteration; ``SOLVERS`` names the batch ones, :func:`make_solver` builds one);
 - selection rules (which policy of a run to keep, from the batch only):
   :mod:`.selection` (``SELECTION_RULES``).
 
@@ -61,7 +62,15 @@ from .selection import (
     action_agreement,
     get_rule,
 )
-from .solvers import LSPISolver, ValueIterationSolver
+from .solvers import (
+    SOLVERS,
+    FQISolver,
+    KernelSolver,
+    LSPISolver,
+    ValueIterationSolver,
+    make_solver,
+    solver_options,
+)
 
 ALGORITHMS: dict[str, type] = {
     "abbeel-ng": ApprenticeshipLearner,
@@ -77,6 +86,7 @@ __all__ = [
     "DEFAULT_SELECT",
     "ESTIMATORS",
     "SELECTION_RULES",
+    "SOLVERS",
     "AgreementRule",
     "Algorithm",
     "AveragerEstimator",
@@ -86,9 +96,11 @@ __all__ = [
     "CSI",
     "EstimateRule",
     "ExactEstimator",
+    "FQISolver",
     "FeatureExpectationEstimator",
     "FirstRule",
     "IterationRecord",
+    "KernelSolver",
     "LPAL",
     "LSPISolver",
     "LSTDEstimator",
@@ -109,11 +121,13 @@ __all__ = [
     "attach_truth",
     "get_rule",
     "make_estimator",
+    "make_solver",
     "max_margin_step",
     "mixture_weights",
     "projection_step",
     "resolve_estimator",
     "run_apprenticeship",
     "run_apprenticeship_batch",
+    "solver_options",
     "trajectory_mu",
 ]

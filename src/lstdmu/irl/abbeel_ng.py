@@ -485,7 +485,7 @@ class ApprenticeshipLearner:
             ridge=problem.ridge,
             truncation_as_terminal=problem.truncation_as_terminal,
         )
-        solver = problem.lspi_solver(prepared)
+        solver = problem.mdp_solver(prepared)
         return cls(
             mu_estimator, solver, problem.phi, method=method, eps=eps, max_iter=max_iter,
             select=select, record_picks=record_picks,

@@ -16,6 +16,7 @@ in any order.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -80,6 +81,12 @@ class BatchProblem:
         LSPI's stopping rule.
     truncation_as_terminal : bool
         Treat time-limit truncation as termination (the authors' code).
+    solver : str
+        The MDP solver of the algorithms built from this problem (a key of
+        ``lstdmu.irl.SOLVERS``: ``"lspi"``, ``"fqi"``, ``"kernel"``), see :meth:`mdp_solver`.
+    solver_options : mapping, optional
+        Its options (:func:`lstdmu.irl.make_solver`); LSPI's default to ``ridge``,
+        ``lspi_eps`` and ``lspi_max_iter``.
     """
 
     expert: Transitions
@@ -91,6 +98,38 @@ class BatchProblem:
     lspi_eps: float = 0.01
     lspi_max_iter: int = 20
     truncation_as_terminal: bool = False
+    solver: str = "lspi"
+    solver_options: Mapping[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        from .solvers import check_solver_options
+
+        check_solver_options(self.solver, self.solver_options or {})
+
+    def mdp_solver(self, data: Any = None) -> Any:
+        """The problem's MDP solver (``solver``, ``solver_options``) on ``data`` (default
+        ``self.data``): :meth:`lspi_solver` for ``"lspi"`` (a prepared copy is shared);
+        the others need the transitions themselves, so a prepared copy stands for
+        ``self.data``."""
+        from ..statistics import PreparedData
+        from .solvers import make_solver
+
+        options = dict(self.solver_options or {})
+        if self.solver == "lspi":
+            if not options:
+                return self.lspi_solver(data)
+            options = {"ridge": self.ridge, "eps": self.lspi_eps,
+                       "max_iter": self.lspi_max_iter, **options}  # fmt: skip
+        elif data is None or isinstance(data, PreparedData):
+            data = self.data
+        return make_solver(
+            self.solver,
+            self.data if data is None else data,
+            psi_sa=self.psi_sa,
+            gamma=self.gamma,
+            truncation_as_terminal=self.truncation_as_terminal,
+            **options,
+        )
 
     def prepared(self) -> Any:
         """``data`` prepared for the state-action systems (:func:`lstdmu.statistics.prepare`);

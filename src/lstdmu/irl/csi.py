@@ -358,7 +358,7 @@ class CSI:
     def from_problem(cls, problem: Any, **options: Any) -> CSI:
         """CSI on a :class:`~lstdmu.irl.BatchProblem`: the classifier on the reward
         features, the regressor on ``psi_sa``, the reward solved by LSPI on the batch."""
-        solver = problem.lspi_solver()
+        solver = problem.mdp_solver()
         return cls(
             problem.phi,
             n_actions=problem.psi_sa.n_actions,

@@ -361,7 +361,7 @@ class MWAL:
         options = {"scaling": "data", "terminal": "self_loop", **options}
         # self_loop: fit rewrites the data (then estimator and solver each prepare it once)
         data = problem.data if options["terminal"] == "self_loop" else problem.prepared()
-        estimator, solver = problem.lstd_estimator(data), problem.lspi_solver(data)
+        estimator, solver = problem.lstd_estimator(data), problem.mdp_solver(data)
         return cls(estimator, solver, problem.phi, gamma=problem.gamma, **options)
 
     def _features(self, expert_data: Transitions | None) -> tuple[FeatureMap, Any, Any]:

@@ -556,7 +556,7 @@ class SCIRL:
         transitions, the reward solved by LSPI on the whole batch, both with the goal a
         rewarding self-loop (``terminal="self_loop"``, the default); an episode's last
         transition without a next action is dropped from the LSTD-mu system (counted)."""
-        solver = problem.lspi_solver()
+        solver = problem.mdp_solver()
         options = {"missing_next": "drop", "ridge": problem.ridge, **options}
         return cls(
             problem.phi,

@@ -50,7 +50,9 @@ __all__ = [
     "KernelSolver",
     "LSPISolver",
     "ValueIterationSolver",
+    "check_solver_options",
     "make_solver",
+    "solver_options",
     "transition_rewards",
 ]
 
@@ -475,8 +477,10 @@ class KernelSolver(_BatchSolver):
     def _greedy(self, q: np.ndarray, cells: Averages) -> np.ndarray:
         has = cells.index >= 0
         qc = cells.matrix @ q
-        vals = np.where(has, qc[np.where(has, cells.index, 0)], -np.inf)
-        return greedy_actions(np.where(has, vals, np.finfo(np.float64).min))
+        vals = np.where(has, qc[np.where(has, cells.index, 0)], np.inf)
+        # an action without data is never chosen (a state without any: action 0)
+        low = np.where(has.any(axis=1), vals.min(axis=1), 0.0)
+        return greedy_actions(np.where(has, vals, (low - 1.0 - np.abs(low))[:, None]))
 
     def _policy_iteration(self, r, alive, cells: Averages, q: np.ndarray) -> np.ndarray:
         """Finish exactly: evaluate the greedy policy by one sparse solve, improve, repeat
@@ -598,6 +602,19 @@ def _solver_class(name: str) -> type:
     return SOLVERS[name]
 
 
+def check_solver_options(name: str, options: Any) -> type:
+    """The class of solver ``name``; a :class:`DataError` naming the choices if the name
+    or one of the ``options`` (their names) is unknown."""
+    cls = _solver_class(name)
+    allowed = solver_options(name)
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise DataError(
+            f"solver {name!r}: expected options among {list(allowed)}, got {unknown[0]!r}"
+        )
+    return cls
+
+
 def make_solver(
     name: str,
     data: Transitions | PreparedData,
@@ -614,13 +631,7 @@ def make_solver(
     tol, min_samples_leaf, model, rng; ``kernel``: k, bandwidth, tabular, n_states,
     validation, tol, max_iter, rng. An unknown name or option is a :class:`DataError`.
     """
-    cls = _solver_class(name)
-    allowed = solver_options(name)
-    unknown = sorted(set(options) - set(allowed))
-    if unknown:
-        raise DataError(
-            f"solver {name!r}: expected options among {list(allowed)}, got {unknown[0]!r}"
-        )
+    cls = check_solver_options(name, options)
     common = {"gamma": gamma, "truncation_as_terminal": truncation_as_terminal}
     if cls is LSPISolver:
         return LSPISolver(data, psi_sa, **common, **options)

@@ -1,0 +1,230 @@
+"""The batch MDP solvers (FQI, kernel) against exact answers on finite MDPs, and by name."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+import lstdmu
+from lstdmu import DataError, exact
+from lstdmu.features import RBF, StateAction, Tabular
+from lstdmu.irl import (
+    SOLVERS,
+    ApprenticeshipLearner,
+    BatchProblem,
+    FQISolver,
+    KernelSolver,
+    LSPISolver,
+    make_solver,
+)
+from lstdmu.irl.solvers import transition_rewards
+from lstdmu.qpolicies import KernelQPolicy, TreeQPolicy
+from lstdmu.rewards import LinearReward
+from lstdmu.serialize import load_policy, save_policy
+
+
+def _sampled_batch(m, n_per_pair: int, rng: np.random.Generator) -> lstdmu.Transitions:
+    """``n_per_pair`` sampled transitions from every non-terminal (s, a)."""
+    s_list, a_list, s2_list = [], [], []
+    for s in np.flatnonzero(~m.terminal):
+        for a in range(m.n_actions):
+            s2 = rng.choice(m.n_states, size=n_per_pair, p=m.p[s, a])
+            s_list += [s] * n_per_pair
+            a_list += [a] * n_per_pair
+            s2_list += list(s2)
+    s2 = np.array(s2_list, dtype=np.int64)
+    return lstdmu.Transitions(
+        observations=np.array(s_list, dtype=np.int64),
+        actions=np.array(a_list, dtype=np.int64),
+        next_observations=s2,
+        terminations=m.terminal[s2],
+        truncations=np.zeros(len(s2), dtype=bool),
+    )
+
+
+def _empirical_optimum(batch, n_states, n_actions, rewards, gamma, terminal):
+    """Q* of the batch's empirical MDP by plain value iteration: ``P_hat`` from counts; a
+    terminal state's value is its reward (counted once)."""
+    p_hat = np.zeros((n_states, n_actions, n_states))
+    for s, a, s2 in zip(batch.observations, batch.actions, batch.next_observations, strict=True):
+        p_hat[s, a, s2] += 1.0
+    totals = p_hat.sum(axis=2, keepdims=True)
+    p_hat = np.divide(p_hat, totals, out=np.zeros_like(p_hat), where=totals > 0)
+    v = np.where(terminal, rewards, 0.0)
+    for _ in range(5000):
+        q = np.zeros((n_states, n_actions))
+        for s in range(n_states):
+            for a in range(n_actions):
+                q[s, a] = rewards[s] + gamma * sum(
+                    p_hat[s, a, s2] * v[s2] for s2 in range(n_states)
+                )
+        v_new = np.where(terminal, rewards, q.max(axis=1))
+        if np.max(np.abs(v_new - v)) < 1e-13:
+            break
+        v = v_new
+    return q
+
+
+def _gap(q: np.ndarray) -> np.ndarray:
+    top = np.sort(q, axis=1)
+    return top[:, -1] - top[:, -2]
+
+
+@settings(max_examples=30, deadline=None)
+@given(data=st.data(), seed=st.integers(0, 2**16))
+def test_kernel_solver_is_the_empirical_mdps_optimal_policy(data, seed, draw_mdp):
+    m = draw_mdp(data)
+    batch = _sampled_batch(m, 4, np.random.default_rng(seed))
+    r_s = m.phi[:, 0]
+    reward = LinearReward(r_s, Tabular(m.n_states))  # R(s) = r_s[s]
+    q = _empirical_optimum(batch, m.n_states, m.n_actions, r_s, m.gamma, m.terminal)
+    live = ~m.terminal
+    assume(np.all(_gap(q[live]) > 1e-6))
+    pol = KernelSolver(batch, m.n_actions, gamma=m.gamma, n_states=m.n_states).solve(reward)
+    np.testing.assert_array_equal(pol.table[live], q[live].argmax(axis=1))
+
+
+@settings(max_examples=20, deadline=None)
+@given(data=st.data())
+def test_kernel_solver_on_the_model_batch_is_value_iteration(data, draw_mdp):
+    # the model written as a weighted batch: its empirical MDP is the MDP itself
+    m = draw_mdp(data)
+    batch = exact.model_transitions(m.p, m.terminal)
+    r_s = m.phi[:, 0]
+    _, q, best = exact.value_iteration(m.p, r_s, m.gamma, m.terminal)
+    live = ~m.terminal
+    assume(np.all(_gap(q[live]) > 1e-6))
+    pol = KernelSolver(batch, m.n_actions, gamma=m.gamma, n_states=m.n_states).solve(
+        LinearReward(r_s, Tabular(m.n_states))
+    )
+    np.testing.assert_array_equal(pol.table[live], best[live])
+
+
+@settings(max_examples=3, deadline=None)
+@given(data=st.data(), model=st.sampled_from(["per_action", "joint"]))
+def test_fqi_recovers_the_optimal_policy_where_the_gaps_are_clear(data, model, draw_mdp):
+    # tabular states: each fully grown tree's leaf is one state, so each regression is
+    # the exact Bellman backup of the model batch; 40 iterations at gamma 0.4 converge
+    m = draw_mdp(data)
+    batch = exact.model_transitions(m.p, m.terminal)
+    r_s = m.phi[:, 0]
+    _, q, best = exact.value_iteration(m.p, r_s, 0.4, m.terminal)
+    live = ~m.terminal
+    assume(np.all(_gap(q[live]) > 1e-3))
+    solver = FQISolver(
+        batch, m.n_actions, gamma=0.4, n_estimators=1, early_estimators=1, max_iter=40,
+        tol=0.0, min_samples_leaf=1, model=model, rng=1,
+    )  # fmt: skip
+    pol = solver.solve(LinearReward(r_s, Tabular(m.n_states)))
+    states = np.flatnonzero(live)
+    np.testing.assert_array_equal(pol(states.astype(np.float64)[:, None]), best[live])
+    np.testing.assert_allclose(pol.q_values(states[:, None].astype(float)), q[live], atol=1e-9)
+
+
+def _continuous_batch(n: int, seed: int) -> lstdmu.Transitions:
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1, 1, size=(n, 2))
+    a = rng.integers(0, 2, size=n)
+    x2 = np.clip(x + np.where(a[:, None] == 1, 0.1, -0.1) + rng.normal(0, 0.02, (n, 2)), -1, 1)
+    term = np.abs(x2[:, 0]) > 0.95
+    return lstdmu.Transitions(
+        observations=x, actions=a, next_observations=x2, terminations=term,
+        truncations=np.zeros(n, dtype=bool),
+    )  # fmt: skip
+
+
+def _reward(obs: np.ndarray) -> np.ndarray:
+    return -np.abs(np.atleast_2d(obs)[:, 0])
+
+
+def test_tree_policy_predicts_as_scikit_learn():
+    from sklearn.ensemble import ExtraTreesRegressor
+
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=(300, 3)), rng.normal(size=300)
+    model = ExtraTreesRegressor(7, min_samples_leaf=3, random_state=0).fit(x, y)
+    pol = TreeQPolicy.from_sklearn([model, model], n_actions=2, n_inputs=3, mode="per_action")
+    xt = rng.normal(size=(50, 3))
+    np.testing.assert_allclose(pol.q_values(xt)[:, 1], model.predict(xt), rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["fqi", "kernel"])
+def test_batch_solvers_are_deterministic_and_save(name, tmp_path):
+    batch = _continuous_batch(400, 1)
+    sa = StateAction(RBF.from_data(batch.observations, 3), 2)
+    opts = {"n_estimators": 5, "max_iter": 10, "rng": 3} if name == "fqi" else {"k": [3, 8]}
+    a = make_solver(name, batch, psi_sa=sa, gamma=0.8, **opts).solve(_reward)
+    b = make_solver(name, batch, psi_sa=sa, gamma=0.8, **opts).solve(_reward)
+    probe = np.random.default_rng(2).uniform(-1, 1, size=(200, 2))
+    np.testing.assert_array_equal(a.q_values(probe), b.q_values(probe))
+    save_policy(a, tmp_path / "p")
+    back = load_policy(tmp_path / "p")
+    assert type(back) is type(a)
+    np.testing.assert_array_equal(back(probe), a(probe))
+    np.testing.assert_allclose(back.q_values(probe), a.q_values(probe), rtol=1e-12)
+
+
+def test_kernel_validation_table_and_choice():
+    batch = _continuous_batch(300, 4)
+    solver = KernelSolver(batch, 2, gamma=0.8, k=[2, 6], bandwidth=[None, 0.5])
+    pol = solver.solve(_reward)
+    assert isinstance(pol, KernelQPolicy)
+    assert len(solver.validation_) == 4
+    best = min(solver.validation_, key=lambda r: r["bellman_mse"])
+    assert (solver.k_, solver.bandwidth_) == (best["k"], best["bandwidth"])
+    assert (pol.k, pol.bandwidth) == (best["k"], best["bandwidth"])
+
+
+def test_transition_rewards_count_the_terminal_reward_once():
+    batch = _continuous_batch(50, 5)
+    assert batch.terminations.any()
+    r = transition_rewards(batch, _reward, 0.8)
+    want = _reward(batch.observations) + 0.8 * batch.terminations * _reward(batch.next_observations)
+    np.testing.assert_allclose(r, want)
+
+
+def test_kernel_q_is_the_fixed_point_on_the_batch():
+    # q_t = r_t + gamma alive_t max_a Q(s'_t, a), Q read through the saved policy
+    batch = _continuous_batch(200, 6)
+    solver = KernelSolver(batch, 2, gamma=0.7, k=4, bandwidth=0.7, tol=1e-13)
+    pol = solver.solve(_reward)
+    r = transition_rewards(batch, _reward, 0.7)
+    v = pol.q_values(batch.next_observations).max(axis=1)
+    np.testing.assert_allclose(pol.q, r + 0.7 * ~batch.terminations * v, atol=1e-9)
+
+
+def test_make_solver_names_the_choices():
+    batch = _continuous_batch(50, 7)
+    sa = StateAction(RBF.from_data(batch.observations, 2), 2)
+    assert set(SOLVERS) == {"lspi", "fqi", "kernel"}
+    with pytest.raises(DataError, match=r"expected one of \['fqi', 'kernel', 'lspi'\], got 'dqn'"):
+        make_solver("dqn", batch, psi_sa=sa, gamma=0.9)
+    with pytest.raises(DataError, match=r"solver 'fqi': expected options among .*got 'k'"):
+        make_solver("fqi", batch, psi_sa=sa, gamma=0.9, k=3)
+    with pytest.raises(DataError, match=r"FQISolver.model: expected one of"):
+        make_solver("fqi", batch, psi_sa=sa, gamma=0.9, model="forest")
+    with pytest.raises(DataError, match=r"KernelSolver.k: expected an integer >= 1"):
+        make_solver("kernel", batch, psi_sa=sa, gamma=0.9, k=0)
+    assert isinstance(make_solver("lspi", batch, psi_sa=sa, gamma=0.9, eps=0.1), LSPISolver)
+    with pytest.raises(DataError, match="expected one of"):
+        BatchProblem(expert=batch, data=batch, phi=sa.base, psi_sa=sa, gamma=0.9, solver="x")
+
+
+@pytest.mark.filterwarnings("ignore::lstdmu.irl.UnboundedEstimateWarning")
+@pytest.mark.parametrize("name", ["lspi", "fqi", "kernel"])
+def test_algorithms_take_the_problems_solver(name):
+    batch = _continuous_batch(300, 8)
+    phi = RBF.from_data(batch.observations, 2)
+    sa = StateAction(phi, 2)
+    options = {"n_estimators": 3, "max_iter": 5} if name == "fqi" else None
+    problem = BatchProblem(
+        expert=batch[:60], data=batch, phi=phi, psi_sa=sa, gamma=0.8, solver=name,
+        solver_options=options,
+    )  # fmt: skip
+    learner = ApprenticeshipLearner.from_problem(problem, max_iter=2, estimator="lstd")
+    want = {"lspi": LSPISolver, "fqi": FQISolver, "kernel": KernelSolver}[name]
+    assert isinstance(learner.solver, want)
+    learner.fit(batch[:60])
+    assert learner.policy_(batch.observations[:5]).shape == (5,)
