@@ -239,7 +239,8 @@ class FQISolver(_BatchSolver):
         range on average: ``mean_t |y_t^k - y_t^{k-1}| <= tol (max y^k - min y^k)`` (the
         largest change stays at the trees' own noise, a tenth of the range or more).
     min_samples_leaf : int
-        Of every tree (Ernst et al.: fully grown, ``n_min = 2`` to split).
+        Of every tree (Ernst et al. grow them fully, ``n_min = 2``; 5 fits a third
+        faster on CartPole's batch, with smaller saved policies).
     model : "per_action" or "joint"
         One regressor per action on the states, or one on ``(state, one-hot action)``.
     rng : numpy Generator or int seed
@@ -258,7 +259,7 @@ class FQISolver(_BatchSolver):
     early_estimators: int = 10
     max_iter: int = 60
     tol: float = 2e-3
-    min_samples_leaf: int = 2
+    min_samples_leaf: int = 5
     model: str = "per_action"
     rng: Any = 0
     truncation_as_terminal: bool = False
