@@ -31,9 +31,10 @@ from .quality.control import cartpole_expert
 ROWS: dict[str, tuple[str, float, dict[str, Any]]] = {
     "lspi rbf:4 g0.9": ("lspi", 0.9, {"ridge": 0.1, "eps": 0.01, "max_iter": 30}),
     "lspi rbf:4 g0.99": ("lspi", 0.99, {"ridge": 0.1, "eps": 0.01, "max_iter": 30}),
-    "fqi per-action g0.9": ("fqi", 0.9, {"model": "per_action"}),
     "fqi joint g0.9": ("fqi", 0.9, {"model": "joint"}),
-    "fqi per-action g0.99": ("fqi", 0.99, {"model": "per_action"}),
+    "fqi per-action g0.9": ("fqi", 0.9, {"model": "per_action"}),
+    "fqi joint 50 trees throughout g0.9": ("fqi", 0.9, {"model": "joint", "full_iter": 60}),
+    "fqi joint g0.99": ("fqi", 0.99, {"model": "joint"}),
     "kernel k=validated g0.9": ("kernel", 0.9, {"k": [5, 10, 20, 50], "bandwidth": [None, 0.3]}),
     "kernel k=50 g0.9": ("kernel", 0.9, {"k": 50}),
 }

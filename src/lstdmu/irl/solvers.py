@@ -228,21 +228,27 @@ class FQISolver(_BatchSolver):
     n_actions : int
     gamma : float
     n_estimators : int
-        Trees of the final fits.
+        Trees of the last ``full_iter`` regressions (the returned ``Q`` among them).
     early_estimators : int
-        Trees while the targets still move by more than ``10 tol`` (relative), and at
-        most for the first half of ``max_iter``: early iterations are only a start.
+        Trees of the regressions before: they only carry the backups forward, and the
+        full ensembles at the end average their noise out (2.5 times faster on
+        CartPole's batch than full ensembles throughout).
+    full_iter : int
+        Regressions at full size, once the targets have settled (or at the end of
+        ``max_iter``); ``full_iter = max_iter`` is Ernst et al.'s plain form.
     max_iter : int
         At most this many regressions.
     tol : float
-        Stop (once at full size) when the targets change by at most ``tol`` times their
-        range on average: ``mean_t |y_t^k - y_t^{k-1}| <= tol (max y^k - min y^k)`` (the
-        largest change stays at the trees' own noise, a tenth of the range or more).
+        The targets have settled when they change by at most ``tol`` times their range
+        on average: ``mean_t |y_t^k - y_t^{k-1}| <= tol (max y^k - min y^k)`` (the largest
+        change stays at the trees' own noise, a tenth of the range or more).
     min_samples_leaf : int
         Of every tree (Ernst et al. grow them fully, ``n_min = 2``; 5 fits a third
         faster on CartPole's batch, with smaller saved policies).
-    model : "per_action" or "joint"
-        One regressor per action on the states, or one on ``(state, one-hot action)``.
+    model : "joint" or "per_action"
+        One regressor on ``(state, one-hot action)``, or one per action on the states
+        (CartPole, true reward, gamma 0.9, 3 batches: 387 / 475 / 500 against
+        407 / 447 / 454, ``benchmarks/solvers.py``).
     rng : numpy Generator or int seed
         Each solve draws the trees' seeds from it.
     truncation_as_terminal : bool
@@ -257,10 +263,11 @@ class FQISolver(_BatchSolver):
     gamma: float
     n_estimators: int = 50
     early_estimators: int = 10
+    full_iter: int = 3
     max_iter: int = 60
     tol: float = 2e-3
     min_samples_leaf: int = 5
-    model: str = "per_action"
+    model: str = "joint"
     rng: Any = 0
     truncation_as_terminal: bool = False
     history_: list[float] = field(default_factory=list, init=False, repr=False)
@@ -273,6 +280,7 @@ class FQISolver(_BatchSolver):
         self.n_estimators = _check_int(self.n_estimators, f"{who}.n_estimators", 1)
         self.early_estimators = _check_int(self.early_estimators, f"{who}.early_estimators", 1)
         self.max_iter = _check_int(self.max_iter, f"{who}.max_iter", 1)
+        self.full_iter = _check_int(self.full_iter, f"{who}.full_iter", 1)
         self.min_samples_leaf = _check_int(self.min_samples_leaf, f"{who}.min_samples_leaf", 1)
         self.tol = float(self.tol)
         if not (np.isfinite(self.tol) and self.tol >= 0):
@@ -343,23 +351,22 @@ class FQISolver(_BatchSolver):
 
         self.history_ = []
         y = r.copy()
-        full = False
+        final_left = None  # regressions left at full size
         for it in range(self.max_iter):
-            if not full and (it >= self.max_iter // 2 or it == self.max_iter - 1):
-                full = True
-            models = fit(y, self.n_estimators if full else self.early_estimators, it)
-            if it == self.max_iter - 1:
-                break
+            if final_left is None and it >= self.max_iter - self.full_iter:
+                final_left = self.max_iter - it
+            models = fit(y, self.early_estimators if final_left is None else self.n_estimators, it)
+            if final_left is not None:
+                final_left -= 1
+                if final_left == 0:
+                    break
             y_new = r + self.gamma * next_values(models)
             spread = float(y_new.max() - y_new.min())
             change = float(np.abs(y_new - y).mean()) / spread if spread > 0 else 0.0
             self.history_.append(change)
             y = y_new
-            if full and change <= self.tol:
-                models = fit(y, self.n_estimators, it + 1)  # Q of the final targets
-                break
-            if not full and change <= 10 * self.tol:
-                full = True
+            if final_left is None and change <= self.tol:
+                final_left = self.full_iter
         return TreeQPolicy.from_sklearn(
             models, n_actions=self.n_actions, n_inputs=x.shape[1], mode=self.model
         )
@@ -628,7 +635,7 @@ def make_solver(
     """The solver ``name`` (a key of ``SOLVERS``) on ``data``, with its ``options``.
 
     ``psi_sa`` is LSPI's basis (its ``n_actions`` gives the others' actions). Options:
-    ``lspi``: ridge, eps, max_iter; ``fqi``: n_estimators, early_estimators, max_iter,
+    ``lspi``: ridge, eps, max_iter; ``fqi``: n_estimators, early_estimators, full_iter, max_iter,
     tol, min_samples_leaf, model, rng; ``kernel``: k, bandwidth, tabular, n_states,
     validation, tol, max_iter, rng. An unknown name or option is a :class:`DataError`.
     """
