@@ -9,7 +9,8 @@ LSPI on ``rbf:4`` (a 4^4 Gaussian grid over the data's range) at gamma 0.9 is th
 reference. Prints the mean return per seed, the mean, and the solve time (seconds,
 median over seeds; the machine's load included).
 
-``--solvers`` picks rows by name (default: all); ``--seeds 2`` is the small size.
+``--solvers`` picks rows by name (default: all but the costly FQI with full ensembles
+throughout); ``--seeds 2`` is the small size.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--random", type=int, default=5000)
     ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--solvers", default=",".join(ROWS))
+    ap.add_argument("--solvers", default=",".join(n for n in ROWS if "throughout" not in n))
     args = ap.parse_args(argv)
     names = [s.strip() for s in args.solvers.split(",") if s.strip()]
     unknown = [s for s in names if s not in ROWS]

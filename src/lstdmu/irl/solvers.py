@@ -230,12 +230,15 @@ class FQISolver(_BatchSolver):
     n_estimators : int
         Trees of the last ``full_iter`` regressions (the returned ``Q`` among them).
     early_estimators : int
-        Trees of the regressions before: they only carry the backups forward, and the
-        full ensembles at the end average their noise out (2.5 times faster on
-        CartPole's batch than full ensembles throughout).
+        Trees of the regressions before: they carry the backups forward at a fifth of
+        the cost.
     full_iter : int
         Regressions at full size, once the targets have settled (or at the end of
-        ``max_iter``); ``full_iter = max_iter`` is Ernst et al.'s plain form.
+        ``max_iter``); they stop early when the targets settle again.
+        ``full_iter = max_iter`` is Ernst et al.'s plain form. The noise of small
+        ensembles is maximised over in every backup, so too few full regressions cost
+        return (CartPole, true reward, gamma 0.9, one batch: 475 with 30 of 60 at full
+        size, 450 with all 60, 403 with the last 3).
     max_iter : int
         At most this many regressions.
     tol : float
@@ -263,7 +266,7 @@ class FQISolver(_BatchSolver):
     gamma: float
     n_estimators: int = 50
     early_estimators: int = 10
-    full_iter: int = 3
+    full_iter: int = 30
     max_iter: int = 60
     tol: float = 2e-3
     min_samples_leaf: int = 5
@@ -365,8 +368,8 @@ class FQISolver(_BatchSolver):
             change = float(np.abs(y_new - y).mean()) / spread if spread > 0 else 0.0
             self.history_.append(change)
             y = y_new
-            if final_left is None and change <= self.tol:
-                final_left = self.full_iter
+            if change <= self.tol:  # settled: to full size, or one last full fit
+                final_left = self.full_iter if final_left is None else 1
         return TreeQPolicy.from_sklearn(
             models, n_actions=self.n_actions, n_inputs=x.shape[1], mode=self.model
         )
