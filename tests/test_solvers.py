@@ -228,3 +228,31 @@ def test_algorithms_take_the_problems_solver(name):
     assert isinstance(learner.solver, want)
     learner.fit(batch[:60])
     assert learner.policy_(batch.observations[:5]).shape == (5,)
+
+
+@settings(max_examples=20, deadline=None)
+@given(data=st.data(), seed=st.integers(0, 2**16))
+def test_kernel_solver_self_loop_and_state_action_forms_are_exact(data, seed, draw_mdp):
+    # SCIRL's and MWAL's self-loop goal, and CSI's R(s, a), against value iteration
+    from lstdmu.irl import ValueIterationSolver
+    from lstdmu.irl.csi import value_iteration_sa
+    from lstdmu.irl.scirl import solve_self_loop
+
+    m = draw_mdp(data)
+    batch = exact.model_transitions(m.p, m.terminal)
+    live = ~m.terminal
+    solver = KernelSolver(batch, m.n_actions, gamma=m.gamma, n_states=m.n_states)
+    reward = LinearReward(m.phi[:, 0], Tabular(m.n_states))
+    model = ValueIterationSolver(m.p, m.terminal, np.eye(m.n_states), gamma=m.gamma)
+    p = m.p.copy()
+    idx = np.flatnonzero(m.terminal)
+    p[idx] = 0.0
+    p[idx, :, idx] = 1.0
+    _, q_loop, _ = exact.value_iteration(p, m.phi[:, 0], m.gamma, np.zeros(m.n_states, bool))
+    r_sa = np.random.default_rng(seed).uniform(-1, 1, size=(m.n_states, m.n_actions))
+    _, q_sa, best_sa = value_iteration_sa(m.p, r_sa, m.gamma, m.terminal)
+    assume(np.all(_gap(q_loop[live]) > 1e-6) and np.all(_gap(q_sa[live]) > 1e-6))
+    want = solve_self_loop(model, reward)
+    np.testing.assert_array_equal(solver.solve_self_loop(reward).table[live], want.table[live])
+    got = solver.solve_state_action(lambda s, a: r_sa[np.asarray(s), np.asarray(a)])
+    np.testing.assert_array_equal(got.table[live], best_sa[live])
