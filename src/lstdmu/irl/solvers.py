@@ -230,15 +230,16 @@ class FQISolver(_BatchSolver):
     n_estimators : int
         Trees of the last ``full_iter`` regressions (the returned ``Q`` among them).
     early_estimators : int
-        Trees of the regressions before: they carry the backups forward at a fifth of
-        the cost.
+        Trees of the regressions while the targets still move by more than ``10 tol``
+        (and before the last ``full_iter``): they carry the backups forward at a fifth
+        of the cost.
     full_iter : int
-        Regressions at full size, once the targets have settled (or at the end of
-        ``max_iter``); they stop early when the targets settle again.
-        ``full_iter = max_iter`` is Ernst et al.'s plain form. The noise of small
-        ensembles is maximised over in every backup, so too few full regressions cost
-        return (CartPole, true reward, gamma 0.9, one batch: 475 with 30 of 60 at full
-        size, 450 with all 60, 403 with the last 3).
+        At least this many regressions at the end are at full size.
+        ``full_iter = max_iter`` is Ernst et al.'s plain form. Small ensembles' noise is
+        maximised over in every backup, so too few full regressions cost return
+        (CartPole, true reward, gamma 0.9, one batch: 475 with about 40 of 60 at full
+        size, 450 with all 60, 424 with the last 30, 403 with the last 3; 20-episode
+        evaluations, so differences of 30 are within noise).
     max_iter : int
         At most this many regressions.
     tol : float
@@ -368,8 +369,10 @@ class FQISolver(_BatchSolver):
             change = float(np.abs(y_new - y).mean()) / spread if spread > 0 else 0.0
             self.history_.append(change)
             y = y_new
-            if change <= self.tol:  # settled: to full size, or one last full fit
-                final_left = self.full_iter if final_left is None else 1
+            if final_left is None and change <= 10 * self.tol:  # nearly settled: full size
+                final_left = self.max_iter - it - 1
+            elif final_left is not None and change <= self.tol:  # settled: one last full fit
+                final_left = 1
         return TreeQPolicy.from_sklearn(
             models, n_actions=self.n_actions, n_inputs=x.shape[1], mode=self.model
         )
