@@ -413,6 +413,14 @@ class KernelSolver(_BatchSolver):
     on the rest (``Q(s_t, a_t)`` against ``r_t + gamma alive_t max_a Q(s'_t, a)``, both
     from the training cells); the best is solved on the whole batch (``validation_``
     holds the table, ``k_`` and ``bandwidth_`` the choice).
+
+    Measured (``benchmarks/solvers.py``: CartPole, true reward, 10 expert episodes +
+    5,000 random transitions, gamma 0.9, two batches): 197 / 217 at ``k = 50``, 104 / 89
+    with ``k`` and ``bandwidth`` chosen by the held-out Bellman residual (it picks
+    ``k = 20 / 10``, bandwidth 0.3: the residual does not track the return there), where
+    LSPI ``rbf:4`` gets 243 / 388 and FQI 420-500. Translating the neighbours'
+    transitions to the query state (``s + s'_j - s_j``, values interpolated) did not
+    help (68 at ``k = 10``). Its place is tabular data, where it is exact.
     """
 
     data: Transitions
