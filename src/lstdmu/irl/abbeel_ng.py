@@ -511,7 +511,7 @@ class ApprenticeshipLearner(LearnerMixin):
             ridge=problem.ridge,
             truncation_as_terminal=problem.truncation_as_terminal,
         )
-        solver = problem.lspi_solver(prepared)
+        solver = problem.mdp_solver(prepared)
         return cls(
             mu_estimator,
             solver,
