@@ -611,3 +611,21 @@ def test_summary_names_the_estimator_rule_and_options_used(grid_files, finished_
     assert res.exit_code == 0, res.output
     options = json.loads((tmp_path / "s" / "summary.json").read_text())["algorithm_options"]
     assert options["missing_next"] == "drop" and options["gamma"] == 0.9
+
+
+def test_the_solver_is_chosen_on_the_command_line(grid_files, tmp_path):
+    """``--solver kernel`` on tabular data: every iteration's policy is the exact optimum
+    of the batch's empirical MDP, a TabularPolicy; an unknown solver is one error line."""
+    paths, _ = grid_files
+    out = tmp_path / "kernel"
+    res = _learn(paths["expert.npz"], out, "--other", paths["random.npz"], "--solver", "kernel")
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["solver"] == "kernel"
+    policy = load_policy(out / "policy.json")
+    assert isinstance(policy, TabularPolicy)
+    res = _learn(paths["expert.npz"], tmp_path / "bad", "--solver", "qlearning")
+    assert res.exit_code == 2
+    assert _error_lines(res) == ["error: --solver: expected one of ['fqi', 'kernel', 'lspi'], "
+                                 "got 'qlearning'"]  # fmt: skip
+    assert not (tmp_path / "bad").exists()

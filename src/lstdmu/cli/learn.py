@@ -440,6 +440,14 @@ def learn(
     method: Annotated[str, typer.Option(help="projection or max_margin.")] = "projection",
     eps: Annotated[float, typer.Option(help="Stop when t <= eps.")] = 0.1,
     max_iter: Annotated[int, typer.Option(help="At most this many policies.")] = 40,
+    solver: Annotated[
+        str,
+        typer.Option(
+            help="MDP solver of every intermediate problem: lspi (the paper's), fqi (fitted "
+            "Q-iteration with extra trees: better policies, minutes per solve) or kernel "
+            "(the batch as a finite MDP: exact on tabular data)."
+        ),
+    ] = "lspi",
     lspi_eps: Annotated[float, typer.Option(help="LSPI threshold.")] = 0.1,
     lspi_max_iter: Annotated[int, typer.Option(help="LSPI iteration cap.")] = 20,
     out: Annotated[Path, typer.Option(help="Output folder (resumes a run stopped there).")] = (
@@ -466,7 +474,7 @@ def learn(
     """
     from ..baselines import BASELINES
     from ..errors import LstdmuError
-    from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES
+    from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES, SOLVERS
     from ..sweep import folder_lock
 
     _check_numbers(
@@ -486,6 +494,8 @@ def learn(
         fail(f"--select: expected one of {sorted(SELECTION_RULES)}, got {select!r}")
     if method not in METHODS:
         fail(f"--method: expected one of {list(METHODS)}, got {method!r}")
+    if solver not in SOLVERS:
+        fail(f"--solver: expected one of {sorted(SOLVERS)}, got {solver!r}")
     if algorithm != "abbeel-ng" and (estimator or select):
         fail(f"--estimator and --select: expected --algorithm abbeel-ng, got {algorithm!r}")
     check_output_dir(out)
@@ -501,6 +511,7 @@ def learn(
         "max_iter": max_iter,
         "lspi_eps": lspi_eps,
         "lspi_max_iter": lspi_max_iter,
+        "solver": solver,
         "estimator": estimator,
         "select": select,
     }
@@ -585,6 +596,7 @@ def _learn(
         ridge=settings["ridge"],
         lspi_eps=settings["lspi_eps"],
         lspi_max_iter=settings["lspi_max_iter"],
+        solver=settings["solver"],
     )
     algorithm = settings["algorithm"]
     if algorithm == "bc":
