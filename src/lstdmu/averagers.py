@@ -125,6 +125,8 @@ def knn_averages(
     weights : ndarray of shape (n,), optional
         Sample weights; a cell's neighbours are averaged with them.
 
+    Notes
+    -----
     One KD-tree (``scipy.spatial.cKDTree``) per action, queried once for all queries.
     Ties in distance go to the lower data index (the tree's order is deterministic).
     """
@@ -226,6 +228,8 @@ def policy_operator(averages: Averages, probs: np.ndarray, alive: np.ndarray) ->
     alive : ndarray of shape (m,), bool
         False where nothing bootstraps (absorbing transitions).
 
+    Notes
+    -----
     Raises :class:`DataError` where the policy needs a cell that does not exist.
     """
     p = np.asarray(probs, dtype=np.float64) * np.asarray(alive, dtype=bool)[:, None]

@@ -262,6 +262,8 @@ class AveragerEstimator:
     start_observations, truncation_as_terminal : as :class:`LSTDEstimator`
     solver : "auto", "lu" or "iterate" (see :func:`lstdmu.averagers.averager_fixed_point`)
 
+    Notes
+    -----
     Neighbour structures are computed once per batch (on first use) and cached; a
     policy evaluation is then one sparse solve.
     """

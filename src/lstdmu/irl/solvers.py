@@ -265,6 +265,8 @@ class FQISolver(_BatchSolver):
         Each solve draws the trees' seeds from it.
     truncation_as_terminal : bool
 
+    Notes
+    -----
     After ``solve``: ``history_`` (the relative target change per iteration) and
     ``n_iterations_``.
     """
