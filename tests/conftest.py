@@ -129,3 +129,11 @@ def draw_mdp():
         return data.draw(finite_mdps(deterministic), label="mdp")
 
     return draw
+
+
+@pytest.fixture(scope="session")
+def doc_pages(tmp_path_factory):
+    """The README's and docs/'s steps, each run once per session (``tests/doc_runs.py``)."""
+    from tests.doc_runs import Pages
+
+    return Pages(tmp_path_factory)

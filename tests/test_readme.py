@@ -1,110 +1,55 @@
-"""The README's examples run as shown: its Python blocks, and its shell commands.
+"""The README: short, its set-up gives a new shell the environment, every step runs.
 
-Shell commands run one by one with ``bash`` in one temporary folder, in README order,
-with the venv's ``lstdmu`` first on the ``PATH``. Skipped, with the reason: ``make``
-targets (minutes, and ``make test`` would run this test again), the full reproduction
-(``--runs 100``), and a Dask cluster on another host (network). The 20-run reproduction
-runs as written but is marked slow. The folder first holds the files the README says
-the user brings: ``expert.npz`` and ``random.npz`` ("your own expert data", GridWorld)
-and ``expert_policy.json`` (a policy saved with ``lstdmu.serialize.save_policy``).
+How and where the steps run (a new shell after the set-up line, the files the user
+brings, the skipped ones and why): ``tests/doc_runs.py``.
 """
 
-import os
-import re
-import subprocess
-import sys
+from __future__ import annotations
+
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
-TEXT = README.read_text()
-# blocks that open with "# sketch" use names from elsewhere and are not run
-BLOCKS = [
-    b for b in re.findall(r"```python\n(.*?)```", TEXT, flags=re.S) if not b.startswith("# sketch")
-]
+from tests.doc_runs import README, VENV, Step, check, new_shell, run_in_shell, setup_lines, steps_of
 
-SKIP = [  # (pattern, reason)
-    (r"^make\b", "make targets take minutes (and make test runs these tests)"),
-    (r"--runs 100\b", "the full reproduction takes minutes"),
-    (r"--scheduler tcp://host", "needs a Dask cluster on the network"),
-]
-SLOW = [r"^lstdmu reproduce "]
+STEPS = steps_of("README.md")
 
 
-def _commands() -> list[str]:
-    out = []
-    for block in re.findall(r"```bash\n(.*?)```", TEXT, flags=re.S):
-        for line in block.splitlines():
-            cmd = line.split("  #")[0].strip()
-            if cmd and not cmd.startswith("#"):
-                out.append(cmd)
-    return out
-
-
-COMMANDS = _commands()
-
-
-def _param(cmd: str):
-    for pattern, reason in SKIP:
-        if re.search(pattern, cmd):
-            return pytest.param(cmd, marks=pytest.mark.skip(reason=reason), id=cmd[:60])
-    if any(re.search(p, cmd) for p in SLOW):
-        return pytest.param(cmd, marks=pytest.mark.slow, id=cmd[:60])
-    return pytest.param(cmd, id=cmd[:60])
+def _param(step: Step):
+    marks = []
+    if step.skip_reason():
+        marks.append(pytest.mark.skip(reason=step.skip_reason()))
+    elif step.slow:
+        marks.append(pytest.mark.slow)
+    return pytest.param(step, marks=marks, id=step.id)
 
 
 def test_readme_has_examples():
-    assert BLOCKS and COMMANDS
+    kinds = {s.kind for s in STEPS}
+    assert kinds == {"bash", "python"}
 
 
-@pytest.mark.parametrize("code", BLOCKS, ids=[f"block{i}" for i in range(len(BLOCKS))])
-def test_readme_block_runs(code, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    exec(compile(code, str(README), "exec"), {"__name__": "__readme__"})
+def test_readme_is_under_150_lines():
+    n = len(README.read_text().splitlines())
+    assert n < 150, f"README.md: expected under 150 lines (the rest in docs/), got {n}"
 
 
-@pytest.fixture(scope="module")
-def user_folder(tmp_path_factory):
-    """A folder with the files the README's commands start from."""
-    import gymnasium as gym
-
-    import lstdmu
-    from lstdmu import exact
-    from lstdmu import io as lio
-    from lstdmu.policies import TabularPolicy, UniformPolicy
-    from lstdmu.serialize import save_policy
-
-    folder = tmp_path_factory.mktemp("readme")
-    (folder / "examples").symlink_to(README.parent / "examples")
-    u = gym.make("lstdmu/GridWorld-v0").unwrapped
-    _, _, best = exact.value_iteration(
-        u.transition_matrix(), u.state_rewards(), 0.9, u.terminal_states()
-    )
-    expert = TabularPolicy(best, 4)
-    rng = np.random.default_rng(0)
-    lio.save(
-        lstdmu.rollouts.simulate(u, expert, n_episodes=50, horizon=20, seed=rng),
-        folder / "expert.npz",
-    )
-    random_data = lstdmu.rollouts.simulate(
-        u, UniformPolicy(4), n_episodes=200, horizon=20, seed=rng
-    )
-    lio.save(random_data, folder / "random.npz")
-    save_policy(expert, folder / "expert_policy")
-    return folder
+def test_the_setup_is_make_install_then_activate():
+    assert setup_lines() == ["make install", "source .venv/bin/activate"]
 
 
-@pytest.mark.parametrize("cmd", [_param(c) for c in COMMANDS])
-def test_readme_shell_command_runs(cmd, user_folder):
-    bin_dir = Path(sys.executable).parent
-    if not (bin_dir / "lstdmu").exists():
-        pytest.skip(f"no lstdmu console script beside {sys.executable} (not installed)")
-    env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}"}
-    env["MPLBACKEND"] = "Agg"
-    res = subprocess.run(
-        ["bash", "-c", cmd], cwd=user_folder, env=env, capture_output=True, text=True, timeout=600
-    )
-    assert res.returncode == 0, f"{cmd}\n{res.stdout[-2000:]}\n{res.stderr[-2000:]}"
-    assert "Traceback" not in res.stderr
+def test_a_new_shell_after_the_setup_has_the_environment(doc_pages, tmp_path):
+    """What the issue met: after the set-up, ``lstdmu`` and the dependencies are there."""
+    if not new_shell():
+        pytest.skip(f"no {VENV} (run `make install`, the README's set-up)")
+    script = "command -v lstdmu; command -v python; python -c 'import gymnasium, lstdmu'"
+    res = run_in_shell(script, tmp_path, doc_pages.home)
+    assert res.returncode == 0, res.stderr
+    lstdmu_path, python_path = res.stdout.split()
+    for path in (lstdmu_path, python_path):
+        assert Path(path).parent.resolve() == (VENV / "bin").resolve(), res.stdout
+
+
+@pytest.mark.parametrize("step", [_param(s) for s in STEPS])
+def test_readme_step_runs(step, doc_pages):
+    check(doc_pages["README.md"].result(step.index), step)

@@ -3,20 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
-import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TUTORIAL = ROOT / "docs" / "tutorial.md"
-
-
-def bash_blocks(text: str) -> list[str]:
-    return re.findall(r"```bash\n(.*?)```", text, flags=re.S)
 
 
 def table_rows(text: str) -> dict[str, tuple[float, float]]:
@@ -30,21 +22,16 @@ def table_rows(text: str) -> dict[str, tuple[float, float]]:
 
 
 @pytest.fixture(scope="module")
-def tutorial_run(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("tutorial")
-    (folder / "examples").symlink_to(ROOT / "examples")
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    env["MPLBACKEND"] = "Agg"
+def tutorial_run(doc_pages):
+    """Every step of the tutorial, run as the user does (``tests/doc_runs.py``)."""
+    page = doc_pages["docs/tutorial.md"]
+    page.run_all()
     outputs = []
-    for block in bash_blocks(TUTORIAL.read_text()):
-        for command in block.strip().splitlines():
-            res = subprocess.run(
-                ["bash", "-c", command], cwd=folder, env=env, capture_output=True, text=True,
-                timeout=600,
-            )
-            assert res.returncode == 0, (command, res.stdout, res.stderr)
-            outputs.append((command, res.stdout + res.stderr))
-    return folder, outputs
+    for step in page.steps:
+        res = page.results[step.index]
+        assert res.returncode == 0, (step.text, res.stdout, res.stderr)
+        outputs.append((step.text, res.stdout + res.stderr))
+    return page.folder, outputs
 
 
 def test_every_command_of_the_tutorial_runs(tutorial_run):
