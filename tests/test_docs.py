@@ -91,3 +91,12 @@ def test_make_docs_builds_the_site(tmp_path):
     api = (tmp_path / "api" / "index.html").read_text()
     assert "ApprenticeshipLearner" in api and "lstd_mu" in api
     assert (tmp_path / "index.html").exists() and (tmp_path / "tutorial" / "index.html").exists()
+
+
+@pytest.mark.parametrize("path", LINKED, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_code_fence_is_closed(path):
+    """An unclosed fence swallows the rest of the page (and its steps, unseen by the tests)."""
+    fences = [
+        i for i, line in enumerate(path.read_text().splitlines(), 1) if line.startswith("```")
+    ]
+    assert len(fences) % 2 == 0, f"{path.relative_to(ROOT)}: a fence opened at line {fences[-1]}"
