@@ -181,6 +181,116 @@ def test_mixture_weights_agree_with_wolfe(seed, k, p, duplicate):
     np.testing.assert_allclose(lam @ mus - mu_e, nearest, atol=1e-8)
 
 
+def _qp_mixture(mus, mu_e):
+    """The simplex QP by cvxpy (Clarabel): the reference the numpy solver replaced."""
+    import cvxpy as cp
+
+    lam = cp.Variable(len(mus), nonneg=True)
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(mus.T @ lam - mu_e)), [cp.sum(lam) == 1])
+    prob.solve(solver=cp.CLARABEL)
+    assert prob.status == "optimal"
+    return np.asarray(lam.value)
+
+
+def _assert_kkt(lam, mus, mu_e):
+    """Optimality on the simplex: with x = lam @ mus - mu_E, every (mu_j - mu_E) . x is at
+    least x . x, with equality on the support."""
+    x = lam @ mus - mu_e
+    g = (mus - mu_e) @ x
+    scale = max(1.0, float(np.max(np.sum((mus - mu_e) ** 2, axis=1))))
+    assert lam.min() >= 0 and lam.sum() == pytest.approx(1.0, abs=1e-12)
+    assert np.all(g >= x @ x - 1e-9 * scale)
+    assert np.all(np.abs(g[lam > 1e-9] - x @ x) <= 1e-9 * scale)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(0, 10_000),
+    st.integers(2, 41),
+    st.integers(1, 25),
+    st.sampled_from(["normal", "duplicates", "collinear", "scaled"]),
+)
+def test_mixture_weights_match_the_cvxpy_qp(seed, k, p, kind):
+    """The numpy solver against the QP it replaced: same objective (to the QP's tolerance)
+    on any instance, same weights where the minimiser is unique, and the KKT conditions."""
+    rng = np.random.default_rng(seed)
+    mus = rng.normal(size=(k, p))
+    if kind == "duplicates":  # the loop often returns the same policy again
+        mus[k // 2 :] = mus[: k - k // 2]
+    elif kind == "collinear":
+        mus = rng.normal(size=(k, 1)) * rng.normal(size=p)
+    elif kind == "scaled":  # feature expectations of 1 / (1 - gamma)
+        mus = mus * 100 + 50
+    mu_e = mus.mean(axis=0) + rng.normal(size=p) * rng.uniform(0, 3) * mus.std()
+    lam = mixture_weights(mus, mu_e)
+    _assert_kkt(lam, mus, mu_e)
+    ref = _qp_mixture(mus, mu_e)
+    scale = max(1.0, float(np.abs(mus).max()))
+    got_obj, ref_obj = np.linalg.norm(lam @ mus - mu_e), np.linalg.norm(ref @ mus - mu_e)
+    assert got_obj <= ref_obj + 1e-6 * scale
+    assert ref_obj <= got_obj + 1e-4 * scale
+    if kind == "normal" and k <= p:  # affinely independent points: unique weights
+        sv = np.linalg.svd(mus[1:] - mus[0], compute_uv=False)
+        assume(sv.min() > 1e-2 * sv.max())
+        np.testing.assert_allclose(lam, ref, atol=1e-4)
+
+
+def test_mixture_weights_hand_made():
+    square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    # inside the hull: objective 0
+    lam = mixture_weights(square, np.array([0.5, 1.5]))
+    assert np.linalg.norm(lam @ square - [0.5, 1.5]) <= 1e-12
+    # outside, nearest an edge: the foot of the perpendicular, weights on that edge only
+    lam = mixture_weights(square, np.array([3.0, 0.5]))
+    np.testing.assert_allclose(lam, [0.0, 0.75, 0.25, 0.0], atol=1e-12)
+    # outside, nearest a vertex: that vertex alone
+    lam = mixture_weights(square, np.array([5.0, 6.0]))
+    np.testing.assert_allclose(lam, [0.0, 0.0, 1.0, 0.0], atol=1e-12)
+    # at a vertex given twice: the weights on the copies sum to 1
+    twice = np.vstack([square, square[1]])
+    lam = mixture_weights(twice, square[1])
+    assert lam[1] + lam[4] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_mixture_weights_reject_nan():
+    with pytest.raises(DataError, match="finite"):
+        mixture_weights(np.array([[0.0, np.nan], [1.0, 1.0]]), np.zeros(2))
+
+
+def test_mixture_weights_need_no_cvxpy():
+    """The mixture is numpy: cvxpy (seconds to import) stays for the max-margin SOCP."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from lstdmu.irl import mixture_weights\n"
+        "mixture_weights(np.eye(3), np.ones(3))\n"
+        "assert 'cvxpy' not in sys.modules, 'cvxpy imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_result_solves_the_mixture_once(monkeypatch):
+    from lstdmu.irl import abbeel_ng
+
+    calls = []
+    real = abbeel_ng.mixture_weights
+    monkeypatch.setattr(abbeel_ng, "mixture_weights", lambda *a: calls.append(1) or real(*a))
+    mus = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
+    records = [
+        abbeel_ng.IterationRecord(i, ConstantPolicy(0), m, 0.0) for i, m in enumerate(mus)
+    ]
+    result = abbeel_ng.ApprenticeshipResult(np.array([3.0, 3.0]), records, False, 1.0)
+    assert calls == []  # nothing until asked
+    first = result.mixture_weights()
+    np.testing.assert_allclose(result.mixture().weights, first)
+    assert len(calls) == 1
+    records[0].mu = np.array([3.0, 3.0])  # the records changed: solved again
+    np.testing.assert_allclose(result.mixture_weights(), [1.0, 0.0, 0.0], atol=1e-12)
+    assert len(calls) == 2
+
+
 @pytest.mark.parametrize("method", ["projection", "max_margin"])
 def test_exact_loop_reaches_small_true_error(grid, method):
     """Abbeel & Ng's guarantee: exact mu and exact solver drive the error below 0.1 in 40."""

@@ -174,7 +174,7 @@ def grid_run(params: dict[str, Any], seed: int) -> list[dict[str, Any]]:
         return out
     best, pick = res.best_by_true_error, res.best_by_estimate
     mus = np.stack([r.true_mu for r in res.records])
-    lam = res.mixture().weights
+    lam = res.mixture_weights()
     rows = [
         row("fig1", "expert_transitions", n_trans),
         row("fig1", "best_true_error", best.true_error),

@@ -114,37 +114,36 @@ def mixture_weights(mus: np.ndarray, mu_expert: np.ndarray) -> np.ndarray:
     """``lambda = argmin_{lambda in simplex} ||mu_E - sum_j lambda_j mu^(j)||_2``.
 
     ``mus`` has shape ``(k, p)``; returns ``lambda`` of shape ``(k,)`` (Abbeel & Ng 2004,
-    section 3). A QP (cvxpy, Clarabel) gives the support; its active set is then polished
-    exactly: on the support ``S`` the KKT system of the affine minimum-norm problem
-    ``[[Q_S Q_S^T, 1], [1^T, 0]] [a; nu] = [0; 1]`` (``Q = mus - mu_E``) is solved, and
-    Wolfe's (1976) minor and major cycles drop the weights that turn negative and add
-    the point that most violates optimality (``min_j q_j . x >= x . x``), until the
-    conditions hold. So the weights are exact to rounding (a vertex gives a unit vector,
-    an interior point its barycentric weights), not to the QP's tolerance on the
-    squared norm.
+    section 3): the weights of the minimum-norm point of the convex hull of the rows of
+    ``Q = mus - mu_E``, by Wolfe's (1976) algorithm in numpy. From the nearest ``mu^(j)``,
+    each major cycle adds the point that most violates optimality (``min_j q_j . x >=
+    x . x``); each minor cycle solves the KKT system of the affine minimum-norm problem on
+    the support ``S``, ``[[Q_S Q_S^T, 1], [1^T, 0]] [a; nu] = [0; 1]``, and drops the
+    weights that turn negative. The weights are exact to rounding (a vertex gives a unit
+    vector, an interior point its barycentric weights).
     """
-    import cvxpy as cp
-
     m = np.atleast_2d(np.asarray(mus, dtype=np.float64))
     mu_e = np.asarray(mu_expert, dtype=np.float64)
     if m.shape[1:] != mu_e.shape:
         raise DataError(
             f"mixture_weights: expected mus of shape (k, {mu_e.shape[0]}), got {m.shape}"
         )
+    if not (np.all(np.isfinite(m)) and np.all(np.isfinite(mu_e))):
+        raise DataError("mixture_weights: expected finite mus and mu_expert, got a NaN or inf")
     if len(m) == 1:
         return np.ones(1)
-    lam = cp.Variable(len(m), nonneg=True)
-    prob = cp.Problem(cp.Minimize(cp.sum_squares(m.T @ lam - mu_e)), [cp.sum(lam) == 1])
-    _solve_cvx(prob)
-    w = np.clip(np.asarray(lam.value, dtype=np.float64), 0.0, None)
-    w = w / w.sum()
-    polished = _polish_mixture(m - mu_e, w)
-    if (
-        polished is not None
-        and np.linalg.norm(polished @ m - mu_e) <= np.linalg.norm(w @ m - mu_e) * (1 + 1e-9) + 1e-15
-    ):
-        return polished
-    return w
+    q = m - mu_e
+    lam = _min_norm_weights(q)
+    # the affine minimiser of the support in index order: the weights do not depend on the
+    # order the cycles met the points (and equal those of the QP + polish this replaced)
+    support = np.flatnonzero(lam > 0)
+    a = _affine_min_norm(q[support])
+    if a is not None and np.all(a > 0):
+        exact = np.zeros_like(lam)
+        exact[support] = a
+        if np.linalg.norm(exact @ q) <= np.linalg.norm(lam @ q):
+            lam = exact
+    return lam / lam.sum()
 
 
 def _affine_min_norm(q: np.ndarray) -> np.ndarray | None:
@@ -164,23 +163,34 @@ def _affine_min_norm(q: np.ndarray) -> np.ndarray | None:
     return a
 
 
-def _polish_mixture(q: np.ndarray, w: np.ndarray, max_iter: int = 200) -> np.ndarray | None:
-    """Wolfe's minimum-norm-point algorithm on the rows of ``q`` (shape ``(k, p)``),
-    warm-started from the QP's weights ``w``; ``None`` when it does not settle."""
+def _min_norm_weights(q: np.ndarray, max_iter: int = 1000) -> np.ndarray:
+    """Wolfe's minimum-norm-point algorithm on the rows of ``q`` (shape ``(k, p)``): the
+    simplex weights of the point of ``conv(q)`` nearest the origin. Should the cycles not
+    settle (rounding at the optimum), the best weights seen are returned."""
     k = len(q)
-    scale = max(float(np.max(np.sum(q * q, axis=1))), 1e-300)
-    tol = 1e-12 * scale
-    # start from the QP's support (small weights are the solver's tolerance)
-    support = [j for j in np.flatnonzero(w > 1e-6 * w.max())]
-    support = list(dict.fromkeys(support))  # in order, unique
+    sq = np.einsum("ij,ij->i", q, q)
+    tol = 1e-12 * max(float(sq.max()), 1e-300)
+    first = int(np.argmin(sq))
+    support = [first]
     lam = np.zeros(k)
-    lam[support] = w[support] / w[support].sum()
+    lam[first] = 1.0
+    best, best_norm = lam.copy(), float(sq[first])
     for _ in range(max_iter):
+        x = lam @ q
+        norm = float(x @ x)
+        if norm < best_norm:
+            best, best_norm = lam.copy(), norm
+        # major cycle: stop when no point lies strictly beyond the supporting plane at x
+        scores = q @ x
+        j = int(np.argmin(scores))
+        if scores[j] >= norm - tol or j in support:
+            return best
+        support.append(j)
         # minor cycles: the affine minimiser of the support, kept inside the simplex
         for _ in range(k + 1):
             a = _affine_min_norm(q[support])
             if a is None:
-                return None
+                return best
             if np.all(a > 0):
                 lam[:] = 0.0
                 lam[support] = a
@@ -192,17 +202,8 @@ def _polish_mixture(q: np.ndarray, w: np.ndarray, max_iter: int = 200) -> np.nda
             lam[:] = 0.0
             lam[support] = new
             support = [j for j, v in zip(support, new, strict=True) if v > 1e-15]
-            if not support:
-                return None
             lam[support] /= lam[support].sum()
-        x = lam @ q
-        # major cycle: stop when no point lies strictly beyond the supporting plane at x
-        scores = q @ x
-        j = int(np.argmin(scores))
-        if scores[j] >= float(x @ x) - tol or j in support:
-            return lam / lam.sum()
-        support.append(j)
-    return None
+    return best
 
 
 def resolve_estimator(estimator: Any, expert_data: Transitions | None) -> Any:
@@ -250,6 +251,9 @@ class ApprenticeshipResult:
     picks: dict[str, int] = field(default_factory=dict)
     pick_errors: dict[str, str] = field(default_factory=dict)
     selected: str | None = None
+    _mixture: tuple[Any, np.ndarray] | None = field(
+        default=None, init=False, repr=False, compare=False
+    )
 
     @property
     def policies(self) -> list[Any]:
@@ -267,10 +271,18 @@ class ApprenticeshipResult:
             raise DataError("best_by_true_error: the loop ran without an evaluator")
         return min(self.records, key=lambda r: (r.true_error, r.iteration))
 
+    def mixture_weights(self) -> np.ndarray:
+        """Abbeel & Ng's ``lambda`` over all policies, from the estimated ``mu`` (solved on
+        first request, then reused while the records and ``mu_expert`` are the same)."""
+        mus = np.stack([r.mu for r in self.records])
+        key = (mus.tobytes(), mus.shape, np.asarray(self.mu_expert).tobytes())
+        if self._mixture is None or self._mixture[0] != key:
+            self._mixture = (key, mixture_weights(mus, self.mu_expert))
+        return self._mixture[1].copy()
+
     def mixture(self) -> MixturePolicy:
         """Abbeel & Ng's mixed policy over all policies, weights from the estimated ``mu``."""
-        lam = mixture_weights(np.stack([r.mu for r in self.records]), self.mu_expert)
-        return MixturePolicy(self.policies, lam)
+        return MixturePolicy(self.policies, self.mixture_weights())
 
 
 def _theta_t(method: str, records: list[IterationRecord], mubar, mu_e):

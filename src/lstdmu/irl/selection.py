@@ -216,7 +216,7 @@ class MixtureRule(_Rule):
     keeps_record = False
 
     def weights(self, result: Any) -> np.ndarray:
-        return result.mixture().weights
+        return result.mixture_weights()
 
     def pick(self, result: Any, context: SelectionContext) -> int:
         return result.records[int(np.argmax(self.weights(result)))].iteration
