@@ -278,9 +278,7 @@ def test_result_solves_the_mixture_once(monkeypatch):
     real = abbeel_ng.mixture_weights
     monkeypatch.setattr(abbeel_ng, "mixture_weights", lambda *a: calls.append(1) or real(*a))
     mus = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
-    records = [
-        abbeel_ng.IterationRecord(i, ConstantPolicy(0), m, 0.0) for i, m in enumerate(mus)
-    ]
+    records = [abbeel_ng.IterationRecord(i, ConstantPolicy(0), m, 0.0) for i, m in enumerate(mus)]
     result = abbeel_ng.ApprenticeshipResult(np.array([3.0, 3.0]), records, False, 1.0)
     assert calls == []  # nothing until asked
     first = result.mixture_weights()
