@@ -130,5 +130,6 @@ def main(argv: list[str] | None = None) -> None:
         f"before {w['before']:.3f} s, after {w['after']:.3f} s; load: {os.getloadavg()}"
     )
 
+
 if __name__ == "__main__":
     main()
