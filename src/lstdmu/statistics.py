@@ -25,6 +25,7 @@ from .design import Blocks, Dense, OneHot, cross, matmul
 from .errors import DataError, IllConditionedWarning, RidgeDominatesWarning, SingularSystemError
 from .features import FeatureMap, StateAction, Tabular, as_feature_map, known_n_features
 from .policies import GreedyPolicy, check_actions, greedy_actions
+from .threads import blas_threads_for
 
 __all__ = [
     "LSTDStatistics",
@@ -139,7 +140,8 @@ def solve_system(
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         raise SingularSystemError("LSTD system: expected finite statistics, got NaN or infinity")
     q = a.shape[0]
-    lu, piv, info = sla.lapack.dgetrf(a)
+    with blas_threads_for(q):
+        lu, piv, info = sla.lapack.dgetrf(a)
     rcond = 0.0
     a_norm = np.abs(a).sum(axis=0).max()
     if info == 0:
@@ -151,7 +153,8 @@ def solve_system(
             f"number {cond:.3g}; {_singular_cause(gram_diagonal)}: add ridge > 0 (or "
             f"lstdmu.RelativeRidge) or data that covers them"
         )
-    x = sla.lu_solve((lu, piv), b, check_finite=False)
+    with blas_threads_for(q):
+        x = sla.lu_solve((lu, piv), b, check_finite=False)
     b_norm = np.linalg.norm(b)
     if ridge > 0 and b_norm > 0 and ridge * np.linalg.norm(x) > RIDGE_EFFECT_WARNING * b_norm:
         warnings.warn(
@@ -554,11 +557,11 @@ def prepare(
 ) -> PreparedData:
     """Compute once what every LSTD-Q system on ``data`` with ``psi_sa`` shares."""
     psi_sa = check_state_action(psi_sa)
-    return PreparedData(
-        [prepare_q_chunk(c, psi_sa, truncation_as_terminal) for c in row_blocks(data, psi_sa)],
-        psi_sa,
-        bool(truncation_as_terminal),
-    )
+    with blas_threads_for(known_n_features(psi_sa)):
+        chunks = [
+            prepare_q_chunk(c, psi_sa, truncation_as_terminal) for c in row_blocks(data, psi_sa)
+        ]
+    return PreparedData(chunks, psi_sa, bool(truncation_as_terminal))
 
 
 def check_state_action(psi_sa: Any) -> StateAction:
@@ -620,10 +623,11 @@ def q_system(
     gamma: float,
     truncation_as_terminal: bool,
 ) -> LSTDStatistics:
-    return LSTDStatistics.total(
-        q_chunk_statistics(qc, psi_sa, policy, targets, gamma)
-        for qc in q_chunks(source, psi_sa, truncation_as_terminal)
-    )
+    with blas_threads_for(known_n_features(psi_sa)):
+        return LSTDStatistics.total(
+            q_chunk_statistics(qc, psi_sa, policy, targets, gamma)
+            for qc in q_chunks(source, psi_sa, truncation_as_terminal)
+        )
 
 
 def lstd_statistics(
@@ -657,6 +661,11 @@ def lstd_statistics(
         False: ``B`` is left out (shape ``(q, 0)``), as LSPI needs only ``A`` after its
         first iteration.
     """
+    with blas_threads_for(known_n_features(psi)):
+        return _lstd_statistics(data, phi, psi, gamma, policy, truncation_as_terminal, with_b)
+
+
+def _lstd_statistics(data, phi, psi, gamma, policy, truncation_as_terminal, with_b):
     gamma, _ = check_params(gamma, 0.0)
     targets = None if phi is None else as_feature_map(phi)
     if isinstance(psi, StateAction):
