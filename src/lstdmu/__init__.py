@@ -6,42 +6,115 @@ feature expectation estimated by LSTD-mu and every intermediate MDP solved by LS
 
 from __future__ import annotations
 
-from . import evaluation, exact, features, io, irl, policies, wrappers
-from .collection import collect
-from .data import Transitions, concatenate
-from .envs import register_envs
-from .errors import (
-    DataError,
-    IllConditionedWarning,
-    LstdmuError,
-    LstdmuWarning,
-    RidgeDominatesWarning,
-    SingularSystemError,
-)
-from .estimators import (
-    FeatureExpectation,
-    PreparedData,
-    QEstimate,
-    StateActionFeatureExpectation,
-    ValueEstimate,
-    lstd,
-    lstd_mu,
-    lstd_mu_q,
-    lstd_q,
-    lstd_statistics,
-    prepare,
-)
-from .evaluation import Evaluation, compare, evaluate
-from .irl import ApprenticeshipLearner
-from .policy_iteration import LSPIResult, lspi
-from .rewards import LinearReward
-from .rollouts import MonteCarloEstimate, montecarlo_mu, rollout, simulate
-from .solving import solve
-from .statistics import RelativeRidge
+import sys
 
-__version__ = "0.1.0"
+# name -> the module that defines it, imported on first use (PEP 562): ``import lstdmu``
+# loads no numpy, scipy, gymnasium, cvxpy or matplotlib until a name asks for them
+_LAZY = {
+    "evaluation": ".evaluation",
+    "exact": ".exact",
+    "features": ".features",
+    "io": ".io",
+    "irl": ".irl",
+    "policies": ".policies",
+    "wrappers": ".wrappers",
+    "collect": ".collection",
+    "Transitions": ".data",
+    "concatenate": ".data",
+    "register_envs": ".envs",
+    "DataError": ".errors",
+    "IllConditionedWarning": ".errors",
+    "LstdmuError": ".errors",
+    "LstdmuWarning": ".errors",
+    "RidgeDominatesWarning": ".errors",
+    "SingularSystemError": ".errors",
+    "FeatureExpectation": ".estimators",
+    "PreparedData": ".estimators",
+    "QEstimate": ".estimators",
+    "StateActionFeatureExpectation": ".estimators",
+    "ValueEstimate": ".estimators",
+    "lstd": ".estimators",
+    "lstd_mu": ".estimators",
+    "lstd_mu_q": ".estimators",
+    "lstd_q": ".estimators",
+    "lstd_statistics": ".estimators",
+    "prepare": ".estimators",
+    "Evaluation": ".evaluation",
+    "compare": ".evaluation",
+    "evaluate": ".evaluation",
+    "ApprenticeshipLearner": ".irl",
+    "LSPIResult": ".policy_iteration",
+    "lspi": ".policy_iteration",
+    "LinearReward": ".rewards",
+    "MonteCarloEstimate": ".rollouts",
+    "montecarlo_mu": ".rollouts",
+    "rollout": ".rollouts",
+    "simulate": ".rollouts",
+    "solve": ".solving",
+    "RelativeRidge": ".statistics",
+}
 
-register_envs()
+
+def __getattr__(name: str) -> object:
+    if name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            return version("lstd-mu")
+        except PackageNotFoundError:  # a source tree that was never installed
+            return "unknown"
+    target = _LAZY.get(name)
+    if target is None:
+        raise AttributeError(f"module 'lstdmu' has no attribute {name!r}")
+    import importlib
+
+    module = importlib.import_module(target, __name__)
+    value = module if target.lstrip(".") == name else getattr(module, name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY, "__version__"})
+
+
+def _register_envs_with_gymnasium() -> None:
+    """The environments' ids are registered with Gymnasium as ``import lstdmu`` always did,
+    without importing it (0.3-1 s): now if it is loaded, else right after it loads."""
+    if "gymnasium" in sys.modules:
+        from .envs import register_envs
+
+        register_envs()
+        return
+
+    class _AfterGymnasium:  # a meta path finder (PEP 451) that finds nothing itself
+        def find_spec(self, name, path, target=None):
+            if name != "gymnasium":
+                return None
+            sys.meta_path.remove(self)
+            spec = next(
+                (s for f in sys.meta_path if (s := f.find_spec(name, path, target)) is not None),
+                None,
+            )
+            if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+                return spec
+            run = spec.loader.exec_module
+
+            def exec_module(module):
+                run(module)
+                envs = sys.modules.get(f"{__name__}.envs")
+                if envs is None or hasattr(envs, "register_envs"):  # else: it registers itself
+                    from .envs import register_envs
+
+                    register_envs()
+
+            spec.loader.exec_module = exec_module
+            return spec
+
+    sys.meta_path.insert(0, _AfterGymnasium())
+
+
+_register_envs_with_gymnasium()
 
 __all__ = [
     "ApprenticeshipLearner",

@@ -12,9 +12,12 @@ over zero-padded rows.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = ["Blocks", "Dense", "OneHot", "cross", "matmul", "to_dense"]
 
@@ -183,6 +186,8 @@ def _accumulate(out: np.ndarray, x: Design, y: Design, w: np.ndarray | None) -> 
 
 
 def _onehot_matrix(x: OneHot, w: np.ndarray | None) -> sp.csr_matrix:
+    import scipy.sparse as sp  # on use: importing scipy is a third of `lstdmu --help`
+
     """The ``(size, n)`` sparse matrix ``X^T diag(w)``."""
     n = x.n_rows
     data = np.ones(n) if w is None else w

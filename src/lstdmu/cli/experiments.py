@@ -17,11 +17,12 @@ from typing import Annotated
 
 import typer
 
-from ..experiments import figures as registered_figures
 from . import app
 from ._common import check_output_dir, console, fail
 
-_FIGURES = registered_figures()
+# the built-in experiments' figures, named without importing them (seconds) for --help;
+# a test checks them against lstdmu.experiments.figures()
+_FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")
 
 
 class _Terminated(KeyboardInterrupt):

@@ -34,3 +34,6 @@ def register_envs() -> None:
     for env_id, (entry_point, max_steps) in _SPECS.items():
         if env_id not in gymnasium.registry:
             gymnasium.register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps)
+
+
+register_envs()
