@@ -14,16 +14,25 @@ from lstdmu.threads import BLAS_PARALLEL_MIN_SIZE, blas_threads_for
 
 from .helpers import grid_data, grid_reward
 
+_WATCHED: set[str] = set()  # the BLAS libraries the fixture could set to 2 threads
+
 
 def _blas_threads() -> list[int]:
-    return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    return [i["num_threads"] for i in threadpool_info() if i["filepath"] in _WATCHED]
 
 
 @pytest.fixture
 def two_threads():
-    """BLAS at 2 threads (the test suite may run with OPENBLAS_NUM_THREADS=1)."""
+    """BLAS at 2 threads (the test suite may run with OPENBLAS_NUM_THREADS=1); watched are
+    the libraries that took 2 (another package's single-threaded BLAS may be loaded too)."""
     with threadpool_limits(2, user_api="blas"):
-        if min(_blas_threads()) < 2:
+        _WATCHED.clear()
+        _WATCHED.update(
+            i["filepath"]
+            for i in threadpool_info()
+            if i["user_api"] == "blas" and i["num_threads"] == 2
+        )
+        if not _WATCHED:
             pytest.skip("this BLAS cannot run 2 threads here")
         yield
 
