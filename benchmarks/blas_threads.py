@@ -1,6 +1,6 @@
 """BLAS threads by problem size: LU + solve and GEMM with 1 and 2 threads.
 
-    python -m benchmarks.blas_threads [--sizes 50,100,...] [--budget 0.5]
+    python -m benchmarks.blas_threads [--sizes 50,100,...] [--budget 0.5] [--api N]
 
 For each size ``n``: ``scipy.linalg.lu_factor`` + ``lu_solve`` of an ``n x n`` system with
 ``n`` right-hand sides (the LSTD solve ``A Xi = B``), and the GEMM ``X^T X`` of a
@@ -8,6 +8,11 @@ For each size ``n``: ``scipy.linalg.lu_factor`` + ``lu_solve`` of an ``n x n`` s
 (``threadpoolctl``) in turn, round robin, so that the machine's load hits both alike.
 Prints medians and the ratio 2 threads / 1 thread; the sizes where 2 threads lose is what
 ``lstdmu.threads.BLAS_PARALLEL_MIN_SIZE`` is chosen from (see ``benchmarks/RESULTS.md``).
+
+``--api N``: the Python API with the process's default BLAS threads, ``lstdmu.lspi`` on
+``N`` pendulum-shaped transitions (the paper's 30 state-action features) and on the
+GridWorld (100), as the library runs it (one thread below the threshold) and with the
+threshold set to 0 (the threads left as they are, as before), interleaved.
 """
 
 from __future__ import annotations
@@ -52,13 +57,64 @@ def _medians(fn, budget: float) -> dict[int, float]:
     return {k: float(np.median(v)) for k, v in times.items()}
 
 
+def api(n: int, repeats: int) -> None:
+    from threadpoolctl import threadpool_info
+
+    import lstdmu
+    import lstdmu.threads as threads
+    from benchmarks._common import (
+        gridworld_chunk,
+        gridworld_features,
+        gridworld_reward,
+        interleaved_medians,
+        pendulum_chunk,
+        pendulum_features,
+        pendulum_reward,
+    )
+
+    print(f"BLAS threads of the process: {[i['num_threads'] for i in threadpool_info()]}")
+    problems = {
+        "pendulum": (pendulum_chunk(n, 0), pendulum_features()[1], pendulum_reward),
+        "gridworld": (gridworld_chunk(n, 0), gridworld_features()[1], gridworld_reward),
+    }
+    for name, (data, psi_sa, reward) in problems.items():
+        prepared = lstdmu.prepare(data, psi_sa)
+
+        def run(threshold: int, prepared=prepared, psi_sa=psi_sa, reward=reward) -> None:
+            threads.BLAS_PARALLEL_MIN_SIZE = threshold
+            lstdmu.lspi(prepared, reward, psi_sa, gamma=0.9, eps=0.0, max_iter=5)
+
+        saved = threads.BLAS_PARALLEL_MIN_SIZE
+        try:
+            m = interleaved_medians(
+                {
+                    "by size": lambda run=run, saved=saved: run(saved),
+                    "default": lambda run=run: run(0),
+                },
+                repeats,
+            )
+        finally:
+            threads.BLAS_PARALLEL_MIN_SIZE = saved
+        print(
+            f"lspi, {name}, {n} transitions, {psi_sa.n_features} features, 5 iterations: "
+            f"by size {m['by size'] * 1e3:.1f} ms, threads as they are {m['default'] * 1e3:.1f}"
+            f" ms, ratio {m['by size'] / m['default']:.3f}",
+            flush=True,
+        )
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default=",".join(map(str, SIZES)))
     ap.add_argument("--budget", type=float, default=0.5, help="seconds per size and kernel")
+    ap.add_argument("--api", type=int, default=None, help="transitions of the API benchmark")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(0)
     print(f"load before: {os.getloadavg()}")
+    if args.api:
+        api(args.api, 31)
+        print(f"load after: {os.getloadavg()}")
+        return
     print("| n | LU+solve 1 thr (ms) | 2 thr (ms) | 2/1 | GEMM 1 thr (ms) | 2 thr (ms) | 2/1 |")
     print("|---:|---:|---:|---:|---:|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):

@@ -50,6 +50,7 @@ from .statistics import (
     reward_targets,
     solve_system,
 )
+from .threads import blas_threads_for
 
 __all__ = ["STOP_RULES", "LSPIResult", "lspi"]
 
@@ -163,15 +164,16 @@ def lspi(
             with_b=with_b,
         )
 
-    return lspi_iterations(
-        statistics,
-        psi_sa,
-        ridge=ridge,
-        eps=eps,
-        max_iter=max_iter,
-        initial_policy=initial_policy,
-        stop=stop,
-    )
+    with blas_threads_for(known_n_features(psi_sa)):  # once for the loop, not per solve
+        return lspi_iterations(
+            statistics,
+            psi_sa,
+            ridge=ridge,
+            eps=eps,
+            max_iter=max_iter,
+            initial_policy=initial_policy,
+            stop=stop,
+        )
 
 
 def check_lspi_params(eps: float, max_iter: int, stop: str = "relative") -> None:

@@ -27,9 +27,10 @@ import numpy as np
 from .._params import LearnerMixin, progress, short_repr
 from ..data import Transitions
 from ..errors import DataError
-from ..features import FeatureMap, Tabular, as_feature_map
+from ..features import FeatureMap, Tabular, as_feature_map, known_n_features
 from ..policies import ConstantPolicy, MixturePolicy, feature_observation_shape
 from ..rewards import LinearReward
+from ..threads import blas_threads_for
 from .base import BatchProblem
 
 __all__ = [
@@ -547,6 +548,13 @@ class ApprenticeshipLearner(LearnerMixin):
 
         ``callback(record)`` is called with each new :class:`IterationRecord`.
         """
+        # BLAS threads chosen once for the whole loop (setting them costs up to a
+        # millisecond on a busy machine): by the solver's unknowns where it has them
+        psi_sa = getattr(self.solver, "psi_sa", None)
+        with blas_threads_for(known_n_features(psi_sa) if psi_sa is not None else None):
+            return self._fit(expert_data, expert_policy, callback)
+
+    def _fit(self, expert_data, expert_policy, callback) -> ApprenticeshipLearner:
         from .selection import SELECTION_RULES, SelectionContext, get_rule
 
         if self.select is not None:
