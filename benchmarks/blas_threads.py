@@ -66,7 +66,6 @@ def api(n: int, repeats: int) -> None:
         gridworld_chunk,
         gridworld_features,
         gridworld_reward,
-        interleaved_medians,
         pendulum_chunk,
         pendulum_features,
         pendulum_reward,
@@ -85,20 +84,23 @@ def api(n: int, repeats: int) -> None:
             lstdmu.lspi(prepared, reward, psi_sa, gamma=0.9, eps=0.0, max_iter=5)
 
         saved = threads.BLAS_PARALLEL_MIN_SIZE
+        times: dict[str, list[float]] = {"by size": [], "default": []}
         try:
-            m = interleaved_medians(
-                {
-                    "by size": lambda run=run, saved=saved: run(saved),
-                    "default": lambda run=run: run(0),
-                },
-                repeats,
-            )
+            for _ in range(repeats):
+                for label, threshold in (("by size", saved), ("default", 0)):
+                    t0 = time.perf_counter()
+                    run(threshold)
+                    times[label].append(time.perf_counter() - t0)
         finally:
             threads.BLAS_PARALLEL_MIN_SIZE = saved
+        med = {k: float(np.median(v)) for k, v in times.items()}
+        top = {k: float(np.max(v)) for k, v in times.items()}
         print(
             f"lspi, {name}, {n} transitions, {psi_sa.n_features} features, 5 iterations: "
-            f"by size {m['by size'] * 1e3:.1f} ms, threads as they are {m['default'] * 1e3:.1f}"
-            f" ms, ratio {m['by size'] / m['default']:.3f}",
+            f"by size median {med['by size'] * 1e3:.1f} ms (max {top['by size'] * 1e3:.1f}), "
+            f"threads as they are {med['default'] * 1e3:.1f} ms (max {top['default'] * 1e3:.1f})"
+            f", ratio of medians {med['by size'] / med['default']:.3f}, of totals "
+            f"{sum(times['by size']) / sum(times['default']):.3f}",
             flush=True,
         )
 
