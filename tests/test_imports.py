@@ -54,6 +54,12 @@ def test_every_public_name_resolves():
         lstdmu.no_such_name  # noqa: B018
 
 
+def test_submodules_resolve_as_attributes():
+    """``import lstdmu`` then ``lstdmu.errors.DataError``, as when ``__init__`` imported them."""
+    code = "import lstdmu\nprint(lstdmu.errors.DataError.__name__, lstdmu.statistics.__name__)"
+    assert _run(code).split() == ["DataError", "lstdmu.statistics"]
+
+
 def test_version_is_the_installed_metadata():
     from importlib.metadata import version
 

@@ -63,11 +63,18 @@ def __getattr__(name: str) -> object:
             return version("lstd-mu")
         except PackageNotFoundError:  # a source tree that was never installed
             return "unknown"
-    target = _LAZY.get(name)
-    if target is None:
-        raise AttributeError(f"module 'lstdmu' has no attribute {name!r}")
     import importlib
 
+    target = _LAZY.get(name)
+    if target is None:  # a submodule, as ``lstdmu.errors`` was after ``import lstdmu``
+        if name.startswith("_"):
+            raise AttributeError(f"module 'lstdmu' has no attribute {name!r}")
+        try:
+            return importlib.import_module(f".{name}", __name__)
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__name__}.{name}":
+                raise
+            raise AttributeError(f"module 'lstdmu' has no attribute {name!r}") from None
     module = importlib.import_module(target, __name__)
     value = module if target.lstrip(".") == name else getattr(module, name)
     globals()[name] = value
