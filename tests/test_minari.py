@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import warnings
 
 import gymnasium as gym
@@ -196,3 +197,78 @@ def test_failed_write_leaves_no_partial_dataset(datasets, monkeypatch):
     with pytest.raises(OSError):
         lio.to_minari(t, "partial-v0")
     assert not (datasets / "partial-v0").exists()
+
+
+# ------------------------------------------------ a data file never builds an environment
+def _booby_trap(datasets, marker, *, drop=("observation_space",)):
+    """A dataset whose metadata names ``os:system`` as its environment, spaces dropped."""
+    import json
+
+    from gymnasium.envs.registration import EnvSpec
+
+    t = lstdmu.collect("lstdmu/GridWorld-v0", "random", n_episodes=3, seed=0)
+    lio.to_minari(t, "trap-v0")
+    meta_path = datasets / "trap-v0" / "data" / "metadata.json"
+    meta = json.loads(meta_path.read_text())
+    for key in drop:
+        meta.pop(key, None)
+    spec = EnvSpec("Trap-v0", entry_point="os:system", kwargs={"command": f"touch {marker}"})
+    meta["env_spec"] = spec.to_json()
+    meta_path.write_text(json.dumps(meta))
+    return t
+
+
+@pytest.mark.parametrize(
+    "drop", [("observation_space",), ("action_space",), ()], ids=["no obs", "no act", "both"]
+)
+def test_a_dataset_naming_a_command_as_its_environment_runs_nothing(datasets, tmp_path, drop):
+    marker = tmp_path / "marker"
+    t = _booby_trap(datasets, marker, drop=drop)
+    if drop:
+        with pytest.raises(DataError, match="stored .*_space.*does not build the environment"):
+            lio.from_minari("trap-v0")
+    else:  # the spaces are stored: the data loads, the env_spec is never used
+        assert_same_transitions(lio.from_minari("trap-v0"), t)
+    assert not marker.exists()
+
+
+def test_cli_info_and_learn_on_a_booby_trapped_dataset_run_nothing(datasets, tmp_path):
+    from typer.testing import CliRunner
+
+    from lstdmu.cli import app
+
+    marker = tmp_path / "marker"
+    _booby_trap(datasets, marker)
+    runner = CliRunner()
+    for args in (
+        ["info", "minari:trap-v0"],
+        ["learn", "minari:trap-v0", "--env", "lstdmu/GridWorld-v0", "--out", str(tmp_path / "o")],
+    ):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2, r.output
+        assert "does not build the environment" in r.output
+        assert "Traceback" not in r.output and not isinstance(r.exception, AssertionError)
+    assert not marker.exists()
+
+
+def test_a_stored_box_space_is_checked_before_it_is_built(datasets):
+    import json
+
+    t = lstdmu.collect("lstdmu/InvertedPendulum-v0", "random", n_episodes=2, seed=0)
+    lio.to_minari(t, "box-v0")
+    meta_path = datasets / "box-v0" / "data" / "metadata.json"
+    meta = json.loads(meta_path.read_text())
+    space = json.loads(meta["observation_space"])
+    # A 10^12-value shape with scalar bounds: refused before anything is built.
+    meta["observation_space"] = json.dumps({**space, "shape": [10**6, 10**6], "low": 0, "high": 1})
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(DataError, match="low: expected 1000000000000 values"):
+        lio.from_minari("box-v0")
+    meta["observation_space"] = json.dumps({"type": "Dict", "subspaces": {}})
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(DataError, match="expected a Box or Discrete space, got 'Dict'"):
+        lio.from_minari("box-v0")
+    meta_path.write_text("[" * 100_000)
+    with pytest.raises(DataError, match="nested at most"):
+        lio.from_minari("box-v0")
+    shutil.rmtree(datasets / "box-v0")

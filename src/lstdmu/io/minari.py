@@ -13,6 +13,12 @@ whether rewards were recorded (if not, zeros are stored and read back as
 ``None``) and whether sample weights are stored; the weights are the per-step
 info ``lstdmu_weight`` (the weight of transition ``t`` at index ``t``, a 0 pad at
 index ``T``).
+
+Reading never builds an environment: the observation and action spaces come from
+the ``observation_space`` / ``action_space`` stored in the dataset's
+``metadata.json`` (Minari writes both). A dataset without them is refused, since
+Minari would otherwise rebuild the environment its ``env_spec`` names (an entry
+point is any importable callable: a data file must not run code).
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from .._json import loads_limited, read_json
 from ..data import Transitions
 from ..errors import DataError
 from ._common import build, check_continuous, episode_bounds
@@ -52,6 +59,73 @@ def _space_offset(space: Any, what: str, source: str, allowed: tuple[type, ...])
     return int(space.start) if isinstance(space, gym.spaces.Discrete) else 0
 
 
+_SPACE_KEYS = ("observation_space", "action_space")
+
+
+def _checked_space(raw: Any, key: str, source: str) -> Any:
+    """A Discrete or Box space from its stored JSON text, sizes checked before building it."""
+    from minari.serialization import deserialize_space
+
+    if not isinstance(raw, str):
+        raise DataError(
+            f"{source}: metadata.json: {key}: expected a serialised space (a JSON string), "
+            f"got {type(raw).__name__}"
+        )
+    doc = loads_limited(raw, f"{source}: metadata.json: {key}")
+    kind = doc.get("type") if isinstance(doc, dict) else None
+    if kind not in ("Box", "Discrete"):
+        raise DataError(f"{source}: {key}: expected a Box or Discrete space, got {kind!r}")
+    if kind == "Box":
+        shape = doc.get("shape")
+        if not (isinstance(shape, list) and all(type(d) is int and d >= 0 for d in shape)):
+            raise DataError(f"{source}: {key}: shape: expected a list of sizes, got {shape!r}")
+        size = int(np.prod(shape, dtype=object))
+        for bound in ("low", "high"):
+            n = np.asarray(doc.get(bound), dtype=object).size
+            if n != size:  # Minari stores every bound: the JSON text bounds the space's size
+                raise DataError(
+                    f"{source}: {key}: {bound}: expected {size} values for shape "
+                    f"{tuple(shape)}, got {n}"
+                )
+    try:
+        return deserialize_space(doc)
+    except (AssertionError, KeyError, TypeError, ValueError) as exc:
+        raise DataError(f"{source}: {key}: expected a valid {kind} space, got {exc!r}") from None
+
+
+def _load_local(dataset_id: str) -> Any:
+    """A local dataset, built from its stored spaces (never through ``gym.make``)."""
+    minari = _minari()
+    from minari.dataset._storages import get_minari_storage
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    source = f"minari dataset {dataset_id!r}"
+    data_path = get_dataset_path(dataset_id) / "data"
+    meta_path = data_path / "metadata.json"
+    if not meta_path.exists():
+        raise FileNotFoundError(f"{source}: not found locally at {data_path.parent}")
+    meta = read_json(meta_path, f"{source}: metadata.json")
+    if not isinstance(meta, dict):
+        raise DataError(
+            f"{source}: metadata.json: expected a JSON object, got {type(meta).__name__}"
+        )
+    missing = [k for k in _SPACE_KEYS if k not in meta]
+    if missing:
+        raise DataError(
+            f"{source}: metadata.json: expected the stored {' and '.join(missing)}, got none; "
+            "lstdmu does not build the environment a dataset names (its env_spec) to find them"
+        )
+    obs_space, act_space = (_checked_space(meta[k], k, source) for k in _SPACE_KEYS)
+    try:
+        storage = get_minari_storage(meta.get("data_format"))(
+            data_path, obs_space, act_space, jpeg_encoding=bool(meta.get("jpeg_encoding", True))
+        )
+        # MinariDataset parses env_spec (EnvSpec.from_json builds no environment).
+        return minari.MinariDataset(storage)
+    except (AssertionError, KeyError, TypeError, ValueError) as exc:
+        raise DataError(f"{source}: expected a readable Minari dataset, got {exc!r}") from None
+
+
 def from_minari(
     dataset: Any, *, episode_indices: Any = None, include_rewards: bool = True
 ) -> Transitions:
@@ -61,7 +135,8 @@ def from_minari(
     ----------
     dataset : minari.MinariDataset or str
         A dataset or the id of a local one (``MINARI_DATASETS_PATH``, default
-        ``~/.minari/datasets``); nothing is downloaded.
+        ``~/.minari/datasets``); nothing is downloaded, and a local one is opened
+        with its stored spaces, never by building its environment.
     episode_indices : sequence of int, optional
         Only these episodes (default: all, in storage order).
     include_rewards : bool
@@ -76,9 +151,8 @@ def from_minari(
     """
     import gymnasium as gym
 
-    minari = _minari()
     if isinstance(dataset, str):
-        dataset = minari.load_dataset(dataset, download=False)
+        dataset = _load_local(dataset)
     source = f"minari dataset {dataset.spec.dataset_id!r}"
     offset = _space_offset(dataset.action_space, "action space", source, (gym.spaces.Discrete,))
     obs_space = dataset.observation_space
