@@ -8,6 +8,12 @@ whole write; a temporary file that nobody holds is the leftover of a killed
 write. The next write to the same target removes those of that target;
 :func:`clean_temporary` (``lstdmu clean OUT``) removes them under a folder.
 
+Nothing is written through a symlink: the temporary file is created with
+``O_CREAT | O_EXCL | O_NOFOLLOW`` (and written through that descriptor), and the
+rename replaces a symlink at the target by the new file, leaving what it pointed
+to untouched. :func:`create_nofollow` opens other files lstdmu creates in a folder
+it may not own (the folder lock) the same way.
+
 Readers call :func:`open_regular`: FIFOs, devices, sockets and folders (also
 behind a symlink) are refused by name before anything is read, so a FIFO named
 ``x.npz`` cannot block a load and ``/dev/zero`` cannot feed one without end.
@@ -37,10 +43,13 @@ __all__ = [
     "atomic_path",
     "clean_temporary",
     "check_regular",
+    "create_nofollow",
     "open_regular",
     "stale_temporary",
 ]
 
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_CLOEXEC = getattr(os, "O_CLOEXEC", 0)
 _TMP = re.compile(r"\.(?P<target>.+)\.[0-9a-f]{16}\.tmp")
 # Without flock, a temporary file untouched this long is taken as abandoned.
 _STALE_AGE_S = 24 * 3600.0
@@ -185,12 +194,51 @@ def clean_temporary(folder: str | os.PathLike, *, dry_run: bool = False) -> list
     return sorted(removed)
 
 
+def create_nofollow(path: str | os.PathLike, what: str = "file") -> int:
+    """Open (creating it if missing) a regular file for read-write, never through a symlink.
+
+    Returns the descriptor. A symlink, FIFO, device or folder at ``path`` is refused
+    with a :class:`~lstdmu.errors.DataError` naming it; nothing is opened through it.
+    """
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        st = None
+    if st is not None and stat.S_ISLNK(st.st_mode):
+        raise DataError(
+            f"{path}: expected a regular {what} or none, got a symlink (to "
+            f"{os.readlink(path)!r}); lstdmu does not write through links: remove it"
+        )
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise DataError(f"{path}: expected a regular {what} or none, got {_kind_of(st.st_mode)}")
+    flags = os.O_RDWR | os.O_CREAT | _NOFOLLOW | _CLOEXEC | getattr(os, "O_NONBLOCK", 0)
+    try:
+        fd = os.open(path, flags, 0o666)
+    except OSError as exc:
+        if os.path.islink(path):  # swapped in since the lstat (ELOOP)
+            raise DataError(
+                f"{path}: expected a regular {what} or none, got a symlink; lstdmu does not "
+                "write through links: remove it"
+            ) from None
+        raise
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        raise DataError(f"{path}: expected a regular {what} or none, got {_kind_of(st.st_mode)}")
+    os.set_blocking(fd, True)
+    return fd
+
+
 def _create_locked(path: Path) -> tuple[Path, int]:
     """A fresh temporary file beside ``path``, flock-ed by us; returns it and its fd."""
     for _ in range(100):
         tmp = path.with_name(f".{path.name}.{secrets.token_hex(8)}.tmp")
         # os.open with 0o666 honours the umask (mkstemp would leave the file private, 0o600)
-        fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o666)
+        # O_EXCL | O_NOFOLLOW: a name planted beforehand (a symlink) is never opened
+        try:
+            fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC, 0o666)
+        except FileExistsError:
+            continue
         _lock(fd, blocking=True)
         try:  # a cleaner may have removed it between the create and the lock
             if os.path.samestat(os.fstat(fd), os.lstat(tmp)):
@@ -216,25 +264,26 @@ def _fsync_dir(folder: Path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path in the target's folder; on success rename it over ``path``.
-
-    A failure at any point leaves the old file (if any) untouched and removes the
-    temporary file; the temporary files that killed writes of the same target
-    left behind are removed first.
-    """
+def _atomic(path: str | os.PathLike) -> Iterator[tuple[Path, int]]:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     for old in stale_temporary(path.parent, path.name):
         _remove_if_stale(old)
     tmp, fd = _create_locked(path)
     try:
-        yield tmp
-        with open(tmp, "rb+") as fh:  # data on disk before the rename makes it visible
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        yield tmp, fd
+        try:  # the name still holds the file we created (not a file or link swapped in)
+            same = os.path.samestat(os.fstat(fd), os.lstat(tmp))
+        except FileNotFoundError:
+            same = False
+        if not same:
+            raise DataError(f"{tmp}: expected the temporary file lstdmu created, got another")
+        os.fsync(fd)  # data on disk before the rename makes it visible
+        os.replace(tmp, path)  # a symlink at ``path`` is replaced, its target left alone
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            if os.path.samestat(os.fstat(fd), os.lstat(tmp)):
+                tmp.unlink()
         raise
     finally:
         os.close(fd)  # releases the lock
@@ -242,8 +291,28 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
 
 @contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path in the target's folder; on success rename it over ``path``.
+
+    A failure at any point leaves the old file (if any) untouched and removes the
+    temporary file; the temporary files that killed writes of the same target
+    left behind are removed first. Prefer :func:`atomic_open`, which writes through
+    the descriptor of the file created; here the name is checked to still be that
+    file before the rename.
+    """
+    with _atomic(path) as (tmp, _fd):
+        yield tmp
+
+
+@contextlib.contextmanager
 def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator[IO[Any]]:
-    """:func:`atomic_path` as an open file (text files: UTF-8, no newline translation)."""
-    kwargs: dict[str, Any] = {"encoding": "utf-8", "newline": ""} if "b" not in mode else {}
-    with atomic_path(path) as tmp, open(tmp, mode, **kwargs) as fh:
-        yield fh
+    """:func:`atomic_path` as an open file (text files: UTF-8, no newline translation).
+
+    The file is the descriptor created with ``O_EXCL | O_NOFOLLOW``, never reopened by name.
+    """
+    if mode not in ("w", "wb"):
+        raise ValueError(f"mode: expected 'w' or 'wb', got {mode!r}")
+    kwargs: dict[str, Any] = {"encoding": "utf-8", "newline": ""} if mode == "w" else {}
+    with _atomic(path) as (_tmp, fd):
+        with os.fdopen(os.dup(fd), mode, **kwargs) as fh:
+            yield fh

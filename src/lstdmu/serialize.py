@@ -253,7 +253,7 @@ def _write(
     doc[_DIGEST] = hashlib.sha256(_canonical(doc)).hexdigest()
     text = json.dumps(doc, indent=2, allow_nan=False)
     previous = _referenced_arrays(json_path) if json_path.exists() else None
-    fresh = not npz_path.exists()
+    fresh = npz_path.is_symlink() or not npz_path.exists()  # a link is replaced
     if fresh:
         with atomic_path(npz_path) as tmp:
             tmp.write_bytes(blob)

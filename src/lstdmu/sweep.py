@@ -111,7 +111,7 @@ from typing import Any
 
 import numpy as np
 
-from ._atomic import atomic_open
+from ._atomic import atomic_open, create_nofollow
 from .errors import DataError, LstdmuError
 
 __all__ = [
@@ -528,7 +528,8 @@ def folder_lock(
     :class:`~lstdmu.errors.DataError` naming the holder. A lock left by a process that
     died (the kernel released its ``flock``) is taken over, and ``notify`` (default: a
     :class:`SweepWarning`) says so. Re-entrant in the same process. The lock file is
-    removed on exit.
+    removed on exit. A symlink (or anything but a regular file) at the lock's name is
+    refused with a :class:`~lstdmu.errors.DataError`: nothing is written through it.
     """
     out = Path(out_dir)
     key = str(out.resolve())
@@ -542,8 +543,8 @@ def folder_lock(
     out.mkdir(parents=True, exist_ok=True)
     path = out / LOCK_NAME
     while True:
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:  # never through a symlink: it could point to any file of the user's
+            fd = create_nofollow(path, "lock file")
         except OSError as exc:
             raise DataError(
                 f"{out}: expected a writable output folder, cannot create its lock file "
@@ -558,7 +559,7 @@ def folder_lock(
                 f"resumes), or use another output folder. The lock is {path}"
             )
         try:  # the file may have been removed by its last holder between open and flock
-            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            same = os.path.samestat(os.lstat(path), os.fstat(fd))
         except FileNotFoundError:
             same = False
         if same:
