@@ -9,9 +9,8 @@ import pytest
 from typer.testing import CliRunner
 
 import lstdmu
-from lstdmu import DataError
+from lstdmu import DataError, sweep
 from lstdmu import io as lio
-from lstdmu import sweep
 from lstdmu._atomic import atomic_open, atomic_path
 from lstdmu.cli import app
 from lstdmu.policies import TabularPolicy

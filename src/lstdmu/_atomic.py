@@ -214,7 +214,7 @@ def create_nofollow(path: str | os.PathLike, what: str = "file") -> int:
     flags = os.O_RDWR | os.O_CREAT | _NOFOLLOW | _CLOEXEC | getattr(os, "O_NONBLOCK", 0)
     try:
         fd = os.open(path, flags, 0o666)
-    except OSError as exc:
+    except OSError:
         if os.path.islink(path):  # swapped in since the lstat (ELOOP)
             raise DataError(
                 f"{path}: expected a regular {what} or none, got a symlink; lstdmu does not "
