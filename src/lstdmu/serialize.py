@@ -33,8 +33,10 @@ import glob
 import hashlib
 import io
 import json
+import math
 import os
 import re
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +44,8 @@ import numpy as np
 
 from . import features as _features
 from ._atomic import atomic_path, read_regular
+from ._json import read_json
+from ._limits import check_decoded_size
 from .errors import DataError
 from .features import StateAction, from_description
 from .policies import (
@@ -84,8 +88,8 @@ def _is_arrays_of(npz_path: Path, json_path: Path) -> bool:
 def _referenced_arrays(json_path: Path) -> Path | None:
     """The arrays file an existing JSON points to (None if there is no readable one)."""
     try:
-        name = json.loads(read_regular(json_path)).get("arrays")
-    except (OSError, ValueError, AttributeError):
+        name = read_json(json_path).get("arrays")
+    except (OSError, ValueError, AttributeError, DataError):
         return None
     return json_path.with_name(name) if isinstance(name, str) and Path(name).name == name else None
 
@@ -273,14 +277,37 @@ def _write(
     return json_path
 
 
+def _check_arrays_size(blob: bytes, npz_path: Path) -> None:
+    """The arrays' declared sizes (zip directory and ``.npy`` headers) against the caps.
+
+    Checked before numpy decompresses anything (see :mod:`lstdmu._limits`).
+    """
+    fmt = np.lib.format
+    with zipfile.ZipFile(io.BytesIO(blob)) as zf:
+        infos = zf.infolist()
+        check_decoded_size(sum(i.file_size for i in infos), len(blob), str(npz_path))
+        for info in infos:
+            with zf.open(info) as fp:
+                version = fmt.read_magic(fp)
+                header = fmt.read_array_header_1_0 if version == (1, 0) else None
+                header = header or fmt.read_array_header_2_0
+                shape, _fortran, dtype = header(fp)
+                nbytes = math.prod(shape) * dtype.itemsize
+                if fp.tell() + nbytes != info.file_size:
+                    raise DataError(
+                        f"{npz_path}: member {info.filename}: expected "
+                        f"{info.file_size - fp.tell()} bytes of data, as the archive records, "
+                        f"got a header declaring {nbytes} (shape {shape}, dtype {dtype})"
+                    )
+
+
 def _read(path: str | os.PathLike, kind: str) -> tuple[Path, dict[str, Any], dict[str, np.ndarray]]:
     json_path = _json_path(path)
     try:
-        doc = json.loads(read_regular(json_path, "JSON file").decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise DataError(
-            f"{json_path}: expected a JSON document, could not parse it ({exc})"
-        ) from exc
+        doc = read_json(json_path)  # bounded size and nesting
+    except DataError as exc:
+        why = str(exc).removeprefix(f"{json_path}: ")
+        raise DataError(f"{json_path}: expected a JSON document ({why})") from None
     if not isinstance(doc, dict) or doc.get("format") != kind:
         found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise DataError(f"{json_path}: expected format {kind!r}, got {found!r}")
@@ -314,8 +341,11 @@ def _read(path: str | os.PathLike, kind: str) -> tuple[Path, dict[str, Any], dic
             f"({recorded}), got a file with another content"
         )
     try:
+        _check_arrays_size(blob, npz_path)
         with np.load(io.BytesIO(blob), allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
+    except DataError:
+        raise
     except Exception as exc:
         raise DataError(f"{npz_path}: expected an .npz of numeric arrays ({exc})") from exc
     return json_path, doc, arrays

@@ -49,6 +49,13 @@ naming the file and the member or column.
   when a user drops columns).
 - Only regular files are opened: FIFOs, devices, sockets and folders, also
   behind a symlink, are refused by name before anything is read.
+
+Memory: what a file declares it decodes to (compressed ``.npz`` members: the zip
+directory's sizes; Parquet: rows x column widths and the pages' sizes) is checked
+before anything is decompressed, against a compression ratio (200x the file's size,
+at least 64 MiB) and, for whole loads, an absolute cap (8 GiB); see
+:mod:`lstdmu._limits` (``LSTDMU_MAX_COMPRESSION_RATIO``,
+``LSTDMU_MAX_DECOMPRESSED_BYTES``).
 """
 
 from __future__ import annotations
@@ -68,6 +75,7 @@ from typing import Any
 import numpy as np
 
 from .._atomic import atomic_open, open_regular
+from .._limits import check_decoded_size
 from ..data import FIELDS, Transitions, concatenate
 from ..errors import DataError
 from ._common import (
@@ -210,12 +218,19 @@ def _recorded_entries(fh: Any, size: int) -> int | None:
     return total
 
 
-def _npz_index(fh: Any, source: str) -> tuple[dict[str, _Member], int]:
-    """The members of an open ``.npz`` (headers only), checked for the transitions layout."""
+def _npz_index(fh: Any, source: str, whole: bool = True) -> tuple[dict[str, _Member], int]:
+    """The members of an open ``.npz`` (headers only), checked for the transitions layout.
+
+    The compressed members' declared sizes are checked against :mod:`lstdmu._limits`
+    before any of them is decompressed (``whole``: the absolute cap applies too).
+    """
     size = os.fstat(fh.fileno()).st_size
     members: dict[str, _Member] = {}
     with zipfile.ZipFile(fh) as zf:
         infos = zf.infolist()
+        # the directory's sizes first: nothing is decompressed for a file that lies in it
+        packed = sum(i.file_size for i in infos if i.compress_type != zipfile.ZIP_STORED)
+        check_decoded_size(packed, size, source, whole=whole)
         recorded = _recorded_entries(fh, size)
         if recorded is not None and recorded != len(infos):
             # a damaged central directory can hide members (e.g. the terminal flags)
@@ -642,12 +657,30 @@ def _check_recorded_schema(pf: Any, source: str) -> None:
         )
 
 
-def _parquet_open(path: Path) -> tuple[_ParquetLayout, int]:
+def _parquet_decoded_bytes(pf: Any, layout: _ParquetLayout) -> int:
+    """What reading ``layout``'s columns declares to decode to: rows x widths, and pages."""
+    schema = pf.schema_arrow
+    width = sum(max(1, schema.field(c).type.bit_width // 8) for c in layout.columns)
+    wanted = {pf.schema_arrow.get_field_index(c) for c in layout.columns}
+    meta = pf.metadata
+    pages = sum(
+        meta.row_group(g).column(j).total_uncompressed_size
+        for g in range(meta.num_row_groups)
+        for j in range(meta.num_columns)
+        if j in wanted
+    )
+    return max(meta.num_rows * width, pages)
+
+
+def _parquet_open(path: Path, whole: bool = True) -> tuple[_ParquetLayout, int]:
     with open_regular(path) as fh:
         pf = _parquet_file(fh)
         _check_recorded_schema(pf, str(path))
         layout = _parquet_layout(pf.schema_arrow, str(path))
         n = pf.metadata.num_rows
+        # before any page is read: rows x column widths and the pages' decoded sizes
+        size = os.fstat(fh.fileno()).st_size
+        check_decoded_size(_parquet_decoded_bytes(pf, layout), size, str(path), whole=whole)
     if n == 0:
         raise DataError(f"{path}: expected at least one transition, got an empty dataset")
     return layout, n
@@ -705,14 +738,14 @@ class ChunkReader:
         source = str(self.path)
         if self.kind == "npz":
             with _wrap_read_errors(source, _NPZ_WHAT), open_regular(self.path) as fh:
-                self._members, self.n_transitions = _npz_index(fh, source)
+                self._members, self.n_transitions = _npz_index(fh, source, self._whole)
                 if not self._whole:  # a whole load checks the CRCs as it reads
                     _verify_npz(fh, self._members, source)
                 self._verified = _fingerprint(fh)
             names = set(self._members)
         else:
             with _wrap_read_errors(source, _PARQUET_WHAT):
-                self._layout, self.n_transitions = _parquet_open(self.path)
+                self._layout, self.n_transitions = _parquet_open(self.path, self._whole)
             names = set(self._layout.scalars.values())
         if not names & set(_TERMINAL):
             warn_no_terminal_info(source, _NO_TERMINAL)
@@ -730,7 +763,7 @@ class ChunkReader:
             return
         source = str(self.path)
         with open_regular(self.path) as fh:
-            members, n = _npz_index(fh, source)
+            members, n = _npz_index(fh, source, self._whole)
             if n != self.n_transitions:
                 raise DataError(
                     f"{source}: expected {self.n_transitions} transitions (as when opened), "
