@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from ._json import read_json
 from .errors import DataError
 from .policies import Actor, MixturePolicy, check_fits, policy_name
 
@@ -677,9 +678,10 @@ def load_results(path: str | os.PathLike) -> dict[str, Evaluation]:
     """Read the JSON written by :func:`save_results`."""
     p = Path(path)
     try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataError(f"{p}: expected a JSON document, could not parse it ({exc})") from exc
+        doc = read_json(p)  # bounded nesting and size
+    except DataError as exc:
+        why = str(exc).removeprefix(f"{p}: ")
+        raise DataError(f"{p}: expected a JSON document, could not parse it ({why})") from None
     if not isinstance(doc, dict) or doc.get("format") != _FORMAT:
         got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise DataError(f"{p}: expected format {_FORMAT!r}, got {got!r}")

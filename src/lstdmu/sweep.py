@@ -112,6 +112,7 @@ from typing import Any
 import numpy as np
 
 from ._atomic import atomic_open, create_nofollow
+from ._json import loads_limited
 from .errors import DataError, LstdmuError
 
 __all__ = [
@@ -351,11 +352,11 @@ def _verify(path: Path, task: Task, columns: Sequence[str]) -> tuple[str, Any]:
         if not stat.S_ISREG(mode):
             raise _Corrupt(f"{_file_kind(mode)} where a run file should be")
         try:
-            record = json.loads(path.read_bytes().decode("utf-8"))
+            record = loads_limited(path.read_bytes(), "run file")  # bounded nesting and size
         except OSError as exc:
             raise _Corrupt(f"cannot be read ({exc.strerror or exc})") from exc
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise _Corrupt(f"not valid JSON ({exc})") from exc
+        except DataError as exc:
+            raise _Corrupt(f"not valid JSON ({str(exc).removeprefix('run file: ')})") from exc
         if not isinstance(record, dict):
             raise _Corrupt(f"expected a JSON object, got {type(record).__name__}")
         missing = [f for f in _RUN_FIELDS if f not in record]
@@ -485,8 +486,8 @@ def _read_lock(fd: int) -> dict[str, Any]:
     try:
         os.lseek(fd, 0, os.SEEK_SET)
         text = os.read(fd, 65536).decode("utf-8", "replace")
-        info = json.loads(text) if text.strip() else {}
-    except (OSError, json.JSONDecodeError):
+        info = loads_limited(text, "lock file") if text.strip() else {}
+    except (OSError, DataError):
         return {"unreadable": True}
     return info if isinstance(info, dict) else {"unreadable": True}
 

@@ -17,6 +17,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from .._json import loads_limited
+from ..errors import DataError
 from . import app
 from ._common import check_output_dir, check_output_file, fail
 from ._common import console as errors
@@ -226,9 +228,10 @@ def collect(
     options = None
     if reset_options is not None:
         try:
-            options = json.loads(reset_options)
-        except ValueError as exc:
-            fail(f"--reset-options: expected a JSON object, got {reset_options!r} ({exc})")
+            options = loads_limited(reset_options, "--reset-options")
+        except DataError as exc:
+            why = str(exc).removeprefix("--reset-options: ")
+            fail(f"--reset-options: expected a JSON object, got {reset_options!r:.80} ({why})")
         if not isinstance(options, dict):
             fail(f"--reset-options: expected a JSON object, got {reset_options!r}")
         if num_envs > 1:

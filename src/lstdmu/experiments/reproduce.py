@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from .._atomic import atomic_open
+from .._json import read_json
 from ..errors import DataError
 from ..sweep import Task, folder_lock, run_sweep, write_table
 from .base import ROW_COLUMNS, registered
@@ -221,11 +222,12 @@ def rebuild_report(out_dir: str | Path, *, notify: Callable[[str], None] | None 
     with folder_lock(out, {"command": "report"}, notify=notify):
         rows = read_table(table)
         try:
-            meta = json.loads(conf.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            meta = read_json(conf)  # bounded nesting and size
+        except DataError as exc:
+            why = str(exc).removeprefix(f"{conf}: ")
             raise DataError(
-                f"{conf}: expected the JSON written by lstdmu reproduce ({exc})"
-            ) from exc
+                f"{conf}: expected the JSON written by lstdmu reproduce ({why})"
+            ) from None
         if not isinstance(meta, dict):
             raise DataError(f"{conf}: expected a JSON object, got {type(meta).__name__}")
         missing = [

@@ -75,6 +75,7 @@ from typing import Any
 import numpy as np
 
 from .._atomic import atomic_open, open_regular
+from .._json import loads_limited
 from .._limits import check_decoded_size
 from ..data import FIELDS, Transitions, concatenate
 from ..errors import DataError
@@ -493,7 +494,7 @@ def _parquet_layout(schema: Any, source: str) -> _ParquetLayout:
         meta = schema.metadata or {}
         if _OBS_SHAPE_KEY in meta:
             try:
-                shape = tuple(int(d) for d in json.loads(meta[_OBS_SHAPE_KEY]))
+                shape = tuple(int(d) for d in loads_limited(meta[_OBS_SHAPE_KEY], "obs_shape"))
             except (ValueError, TypeError) as exc:
                 raise DataError(
                     f"{source}: schema metadata lstdmu.obs_shape: expected a JSON list of "
@@ -631,7 +632,7 @@ def _check_recorded_schema(pf: Any, source: str) -> None:
     if fmt == b"transitions/1" and _COLUMNS_KEY not in meta:
         return  # written before the columns were recorded
     try:
-        recorded = [tuple(c) for c in json.loads(meta[_COLUMNS_KEY])]
+        recorded = [tuple(c) for c in loads_limited(meta[_COLUMNS_KEY], "lstdmu.columns")]
     except (KeyError, ValueError, TypeError) as exc:
         raise DataError(
             f"{source}: schema metadata lstdmu.columns: expected a JSON list of [name, type], "
