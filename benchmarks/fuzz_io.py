@@ -1,27 +1,41 @@
-"""Fuzz the file loaders: mutated ``.npz`` and Parquet files, counted by outcome.
+"""Fuzz every file lstdmu reads: mutated files and size bombs, counted by outcome.
 
-``python -m benchmarks.fuzz_io [--cases 300] [--seed 0] [--timeout 10]``
+``python -m benchmarks.fuzz_io [--cases 3000] [--seed 0] [--timeout 30]``
 
-Valid files are written by :func:`lstdmu.io.save` (an uncompressed ``.npz`` and
-a Parquet file; also an ``np.savez_compressed`` archive, which ``io.load``
-reads too), then mutated with a seeded ``numpy.random.Generator``: 1 to 4
-flipped bits, or 1 to 8 bytes set to random values, anywhere in the file. Each
-mutated file is loaded whole (:func:`lstdmu.io.load`) and in chunks of 7
-(:func:`lstdmu.io.read_chunks`) in a child process with a timeout, and counted:
+Valid files are written by lstdmu itself: transitions (an uncompressed ``.npz``, a
+Parquet file and an ``np.savez_compressed`` archive), a saved policy and a saved
+reward (JSON and arrays, each mutated on its own), a sweep's run file, and
+``lstdmu learn``'s ``checkpoint.json``. Each case mutates one of them with a seeded
+``numpy.random.Generator`` (1 to 4 flipped bits, 1 to 8 random bytes, or, in the
+JSON files, one digit changed) and reads it in a child process with a timeout:
+transitions with :func:`lstdmu.io.load` and :func:`lstdmu.io.read_chunks`, a
+policy / reward with ``load_policy`` / ``load_reward``, a run file by rerunning the
+sweep (:func:`lstdmu.sweep.run_sweep`), a checkpoint by rerunning ``lstdmu learn``
+on its folder. Every read is counted:
 
-- ``identical``: loaded, every field equal to the original (the mutation hit
-  bytes that carry no data, e.g. a zip timestamp or Parquet statistics);
-- ``refused``: ``DataError``;
-- ``altered``: loaded, some field differs from the original (target 0);
-- ``crash``: another exception (target 0);
-- ``hang``: no answer within the timeout (target 0).
+- ``identical``: loaded to exactly the original content (a byte that carries no
+  data: a zip timestamp, Parquet statistics, JSON whitespace; or a bad run file
+  recomputed, a bad checkpoint refused by learn's own rerun);
+- ``refused``: the project's documented errors: ``DataError``, or ``error:`` and
+  exit 2 for the command line;
+- ``altered``: loaded without error to other content (target 0: every one of
+  these formats is checksummed);
+- ``crash``: any other exception (target 0);
+- ``hang``: no answer within the timeout (target 0; the child is replaced).
+
+Then the size bombs of :mod:`benchmarks.bombs` are loaded the same way. The peak
+memory is the children's largest ``ru_maxrss``, against a bound of the child's
+resident size after its imports plus :data:`MEMORY_MARGIN_MB`.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import json
 import multiprocessing as mp
+import resource
+import shutil
 import sys
 import tempfile
 import warnings
@@ -31,11 +45,20 @@ from typing import Any
 
 import numpy as np
 
-KINDS = ("npz", "parquet", "npz_compressed")
+KINDS = (
+    "npz", "parquet", "npz_compressed", "policy_json", "policy_npz", "reward_json",
+    "reward_npz", "run_file", "checkpoint",
+)  # fmt: skip
+# learn reruns are the slowest cases: at most this share of them
+CHECKPOINT_SHARE = 0.05
+# Above the child's resident size after its imports: the loaders' free allowance
+# (lstdmu._limits.FREE_BYTES, 64 MiB) and the working memory of one small case.
+MEMORY_MARGIN_MB = 128
 _FIELDS = (
     "observations", "actions", "next_observations", "terminations", "truncations",
     "episode_starts", "rewards", "weights",
 )  # fmt: skip
+_LEARN = ("--env", "lstdmu/GridWorld-v0", "--max-iter", "3", "--no-progress")
 
 
 @functools.lru_cache(maxsize=1)
@@ -49,23 +72,77 @@ def valid_transitions() -> Any:
     return t.replace(weights=np.linspace(0.5, 1.5, len(t)), truncations=trunc)
 
 
-def write_valid(folder: Path) -> dict[str, bytes]:
+def _policy_and_reward() -> tuple[Any, Any]:
+    from lstdmu.features import RBF, StateAction
+    from lstdmu.policies import GreedyPolicy
+    from lstdmu.rewards import LinearReward
+
+    rbf = RBF.from_bounds([-1.0, -2.0], [1.0, 2.0], 3)
+    w = np.linspace(-1.0, 1.0, rbf.n_features * 3)
+    return GreedyPolicy(w, StateAction(rbf, 3)), LinearReward(w[: rbf.n_features], rbf)
+
+
+def _sweep_tasks() -> list[Any]:
+    from lstdmu.sweep import Task
+
+    params = {"figure": "demo", "variant": "v", "x": 1, "n": 25}
+    return [
+        Task(key=f"demo/v/x=1/run={r:03d}", fn="lstdmu.sweep:_demo_task",
+             params={**params, "run": r}, seed=r)
+        for r in range(2)
+    ]  # fmt: skip
+
+
+def write_valid(folder: Path) -> dict[str, tuple[Path, Path]]:
+    """Per kind: (template folder, the file in it that the cases mutate)."""
+    import lstdmu
     from lstdmu import io as lio
+    from lstdmu.serialize import save_policy, save_reward
+    from lstdmu.sweep import run_path, run_sweep
+
+    out: dict[str, tuple[Path, Path]] = {}
+
+    def fresh(kind: str) -> Path:
+        (folder / kind).mkdir(parents=True)
+        return folder / kind
 
     t = valid_transitions()
-    out = {
-        "npz": lio.save(t, folder / "v.npz").read_bytes(),
-        "parquet": lio.save(t, folder / "v.parquet").read_bytes(),
-    }
-    arrays = {k: getattr(t, k) for k in _FIELDS}
-    np.savez_compressed(folder / "c.npz", **arrays)
-    out["npz_compressed"] = (folder / "c.npz").read_bytes()
+    out["npz"] = (fresh("npz"), lio.save(t, folder / "npz" / "v.npz"))
+    out["parquet"] = (fresh("parquet"), lio.save(t, folder / "parquet" / "v.parquet"))
+    path = fresh("npz_compressed") / "c.npz"
+    np.savez_compressed(path, **{k: getattr(t, k) for k in _FIELDS})
+    out["npz_compressed"] = (path.parent, path)
+    policy, reward = _policy_and_reward()
+    for kind, save, obj in (("policy", save_policy, policy), ("reward", save_reward, reward)):
+        d = fresh(kind + "_json")
+        json_path = save(obj, d / kind)
+        out[kind + "_json"] = (d, json_path)
+        d2 = folder / (kind + "_npz")
+        shutil.copytree(d, d2)
+        out[kind + "_npz"] = (d2, next(d2.glob("*.npz")))
+    d = fresh("run_file")
+    tasks = _sweep_tasks()
+    run_sweep(tasks, d, progress=False)
+    out["run_file"] = (d, run_path(d, tasks[1].key))
+    d = fresh("checkpoint")
+    data = lstdmu.collect("lstdmu/GridWorld-v0", "random", n_transitions=300, seed=0)
+    lio.save(data, d / "expert.npz")
+    res = _invoke_learn(d)
+    if res[0] != 0:
+        raise RuntimeError(f"lstdmu learn failed on the template: {res[1]}")
+    out["checkpoint"] = (d, d / "out" / "checkpoint.json")
     return out
 
 
-def mutate(blob: bytes, rng: np.random.Generator) -> tuple[bytes, str]:
+def mutate(blob: bytes, rng: np.random.Generator, text: bool = False) -> tuple[bytes, str]:
     b = bytearray(blob)
-    if rng.random() < 0.5:
+    u = rng.random()
+    digits = [i for i, c in enumerate(b) if 48 <= c <= 57] if text else []
+    if digits and u < 1 / 3:
+        i = digits[int(rng.integers(len(digits)))]
+        b[i] = 48 + (b[i] - 48 + int(rng.integers(1, 10))) % 10
+        return bytes(b), "1 digit"
+    if u < 2 / 3 if text else u < 0.5:
         k = int(rng.integers(1, 5))
         for i in rng.integers(0, len(b) * 8, size=k):
             b[i // 8] ^= 1 << (i % 8)
@@ -76,6 +153,7 @@ def mutate(blob: bytes, rng: np.random.Generator) -> tuple[bytes, str]:
     return bytes(b), f"{k} byte(s)"
 
 
+# ----------------------------------------------------------------- child side
 def _same(a: Any, b: Any) -> bool:
     for name in _FIELDS:
         x, y = getattr(a, name), getattr(b, name)
@@ -88,29 +166,124 @@ def _same(a: Any, b: Any) -> bool:
     return True
 
 
-def _load_both(path: str) -> tuple[str, str]:
-    """Child side: the outcome of a whole load and of a chunked one."""
-    from lstdmu import DataError, Transitions
+def _invoke_learn(folder: Path) -> tuple[int, str]:
+    from typer.testing import CliRunner
+
+    from lstdmu.cli import app
+
+    args = ["learn", str(folder / "expert.npz"), *_LEARN, "--out", str(folder / "out")]
+    res = CliRunner().invoke(app, args)
+    if res.exception is not None and not isinstance(res.exception, SystemExit):
+        raise res.exception
+    return res.exit_code, res.output
+
+
+def _saved_text(obj: Any, folder: Path, save: Any) -> str:
+    """The JSON lstdmu writes for ``obj``: equal texts, equal content (arrays by SHA)."""
+    folder.mkdir(exist_ok=True)
+    return save(obj, folder / "x").read_text()
+
+
+def _reads(kind: str, d: Path, reference: str) -> list[Any]:
+    """The ways of reading the case in ``d``: callables giving what was read."""
+    from lstdmu import DataError
     from lstdmu import io as lio
     from lstdmu.data import concatenate
+    from lstdmu.serialize import load_policy, load_reward, save_policy, save_reward
 
-    reference = valid_transitions()
+    if kind in ("npz", "parquet", "npz_compressed"):
+        path = next(p for p in d.iterdir() if p.suffix in (".npz", ".parquet"))
+        return [lambda: lio.load(path), lambda: concatenate(list(lio.read_chunks(path, 7)))]
+    if kind.startswith(("policy", "reward")):
+        load, save = (load_policy, save_policy) if kind[0] == "p" else (load_reward, save_reward)
+        path = next(d.glob("*.json"))
+        return [lambda: _saved_text(load(path), d / "resaved", save)]
+    if kind == "run_file":
+        from lstdmu.sweep import run_sweep
+
+        def rerun() -> str:
+            notes: list[str] = []
+            rows = run_sweep(_sweep_tasks(), d, progress=False, notify=notes.append)
+            got = json.dumps(rows, sort_keys=True)
+            if notes and got == reference:  # set aside and recomputed
+                raise DataError(notes[0])
+            return got
+
+        return [rerun]
+
+    def relearn() -> str:
+        code, output = _invoke_learn(d)
+        if code == 2 and "error:" in output:
+            raise DataError(output)
+        if code != 0:
+            raise RuntimeError(f"exit {code}: {output[-200:]}")
+        return "".join((d / "out" / f).read_text() for f in ("policy.json", "reward.json"))
+
+    return [relearn]
+
+
+def _read_case(kind: str, folder: str, reference: str) -> list[str]:
+    """Outcomes of reading the case in ``folder`` (one per way of reading it)."""
+    from lstdmu import DataError
+
     outcomes = []
-    for how in ("load", "read_chunks"):
+    for read in _reads(kind, Path(folder), reference):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                if how == "load":
-                    t = lio.load(path)
-                else:
-                    t = concatenate(list(lio.read_chunks(path, 7)))
-            assert isinstance(t, Transitions)
-            outcomes.append("identical" if _same(t, reference) else "altered")
+                got = read()
+            if kind in ("npz", "parquet", "npz_compressed"):
+                same = _same(got, valid_transitions())
+            else:
+                same = got == reference
+            outcomes.append("identical" if same else "altered")
         except DataError:
             outcomes.append("refused")
         except Exception as exc:  # counted, not raised: the fuzz goes on
             outcomes.append(f"crash:{type(exc).__name__}: {exc}"[:200])
-    return outcomes[0], outcomes[1]
+    return outcomes
+
+
+def _child_reference(kind: str, folder: str) -> str:
+    """What reading the unmutated template gives (an ``identical`` case gives the same)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return _reads(kind, Path(folder), "")[0]()
+
+
+def _child_case(kind: str, folder: str, reference: str) -> tuple[list[str], float]:
+    outcomes = _read_case(kind, folder, reference)
+    return outcomes, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _child_bomb(path: str) -> tuple[str, float, float]:
+    """Load a bomb: outcome, ru_maxrss before and after (MB)."""
+    from lstdmu import DataError
+    from lstdmu import io as lio
+    from lstdmu.serialize import load_policy
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            (load_policy if path.endswith(".json") else lio.load)(path)
+        outcome = "loaded"
+    except DataError:
+        outcome = "refused"
+    except Exception as exc:
+        outcome = f"crash:{type(exc).__name__}: {exc}"[:200]
+    return outcome, before, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _child_warm() -> float:
+    """Import everything a case uses; the resident size then (MB) is the baseline."""
+    import pyarrow.parquet  # noqa: F401
+
+    import lstdmu.cli  # noqa: F401
+    import lstdmu.sweep  # noqa: F401
+
+    valid_transitions()
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 class _Child:
@@ -119,64 +292,132 @@ class _Child:
     def __init__(self) -> None:
         self.pool = mp.get_context("spawn").Pool(1)
 
-    def run(self, path: str, timeout: float) -> tuple[str, str]:
-        job = self.pool.apply_async(_load_both, (path,))
+    def run(self, fn: Any, args: tuple, timeout: float) -> Any:
+        job = self.pool.apply_async(fn, args)
         try:
             return job.get(timeout)
         except mp.TimeoutError:
             self.pool.terminate()
             self.pool = mp.get_context("spawn").Pool(1)
-            return "hang", "hang"
+            return None
 
     def close(self) -> None:
         self.pool.terminate()
 
 
-def run(cases: int, seed: int, timeout: float) -> dict[str, Counter]:
+# ---------------------------------------------------------------- parent side
+def _plan(cases: int) -> list[str]:
+    """The kind of every case: round robin, learn reruns capped at their share."""
+    n_ckpt = max(1, int(cases * CHECKPOINT_SHARE))
+    others = [k for k in KINDS if k != "checkpoint"]
+    plan = [others[i % len(others)] for i in range(cases - n_ckpt)]
+    step = len(plan) // n_ckpt + 1
+    for j in range(n_ckpt):
+        plan.insert(j * step, "checkpoint")
+    return plan
+
+
+def run(cases: int, seed: int, timeout: float, bombs: bool = True) -> dict[str, Any]:
+    from benchmarks import bombs as bomb_builders
+
     rng = np.random.default_rng(seed)
     counts: dict[str, Counter] = {k: Counter() for k in KINDS}
     examples: list[str] = []
+    peak, bomb_rows = 0.0, []
     child = _Child()
     try:
-        with tempfile.TemporaryDirectory() as d:
-            folder = Path(d)
-            valid = write_valid(folder)
-            for i in range(cases):
-                kind = KINDS[i % len(KINDS)]
-                blob, what = mutate(valid[kind], rng)
-                ext = "parquet" if kind == "parquet" else "npz"
-                path = folder / f"m{i}.{ext}"
-                path.write_bytes(blob)
-                whole, chunked = child.run(str(path), timeout)
-                for outcome in (whole, chunked):
+        with tempfile.TemporaryDirectory() as tmp:
+            root = Path(tmp)
+            templates = write_valid(root / "valid")
+            baseline = child.run(_child_warm, (), 600)
+            references = {}
+            for kind, (d, _f) in templates.items():
+                if kind in ("npz", "parquet", "npz_compressed"):
+                    references[kind] = ""
+                    continue
+                scratch = root / f"ref-{kind}"
+                shutil.copytree(d, scratch)
+                got = child.run(_child_reference, (kind, str(scratch)), 600)
+                references[kind] = got
+                shutil.rmtree(scratch)
+            for i, kind in enumerate(_plan(cases)):
+                d, target = templates[kind]
+                case = root / f"case-{i}"
+                shutil.copytree(d, case)
+                mutated = case / target.relative_to(d)
+                blob, what = mutate(target.read_bytes(), rng, text=target.suffix == ".json")
+                mutated.write_bytes(blob)
+                got = child.run(_child_case, (kind, str(case), references[kind]), timeout)
+                outcomes, rss = (["hang"], 0.0) if got is None else got
+                peak = max(peak, rss)
+                for outcome in outcomes:
                     key = outcome.split(":", 1)[0]
                     counts[kind][key] += 1
-                    if key in ("altered", "crash", "hang") and len(examples) < 20:
+                    if key in ("altered", "crash", "hang") and len(examples) < 30:
                         examples.append(f"case {i} ({kind}, {what}): {outcome}")
-                path.unlink()
+                shutil.rmtree(case, ignore_errors=True)
+            if bombs:
+                for name, build in bomb_builders.BUILDERS.items():
+                    d = root / f"bomb-{len(bomb_rows)}"
+                    d.mkdir()
+                    got = child.run(_child_bomb, (str(build(d)),), timeout)
+                    outcome, before, after = ("hang", 0.0, 0.0) if got is None else got
+                    peak = max(peak, after)
+                    bomb_rows.append((name, outcome, after - before))
+                    shutil.rmtree(d)
     finally:
         child.close()
-    for line in examples:
-        print(line)
-    return counts
+    return {
+        "counts": counts,
+        "examples": examples,
+        "bombs": bomb_rows,
+        "peak_mb": peak,
+        "bound_mb": baseline + MEMORY_MARGIN_MB,
+        "baseline_mb": baseline,
+    }
+
+
+COLS = ("identical", "refused", "altered", "crash", "hang")
+
+
+def report(result: dict[str, Any], cases: int, seed: int) -> list[str]:
+    lines = [f"{cases} mutated files (seed {seed}); transitions read whole and in chunks:"]
+    lines.append(f"{'kind':<16}" + "".join(f"{c:>11}" for c in COLS))
+    total: Counter = Counter()
+    for kind, c in result["counts"].items():
+        total.update(c)
+        lines.append(f"{kind:<16}" + "".join(f"{c[k]:>11}" for k in COLS))
+    lines.append(f"{'all':<16}" + "".join(f"{total[k]:>11}" for k in COLS))
+    for name, outcome, growth in result["bombs"]:
+        lines.append(f"bomb {name:<32} {outcome:<10} ru_maxrss growth {growth:7.1f} MB")
+    lines.append(
+        f"peak child ru_maxrss {result['peak_mb']:.0f} MB; bound {result['bound_mb']:.0f} MB "
+        f"(after imports {result['baseline_mb']:.0f} MB + {MEMORY_MARGIN_MB} MB)"
+    )
+    return lines
+
+
+def failures(result: dict[str, Any]) -> int:
+    total: Counter = Counter()
+    for c in result["counts"].values():
+        total.update(c)
+    bad = total["altered"] + total["crash"] + total["hang"]
+    bad += sum(outcome != "refused" for _, outcome, _ in result["bombs"])
+    return bad + int(result["peak_mb"] > result["bound_mb"])
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", type=int, default=300, help="mutated files in all")
+    parser.add_argument("--cases", type=int, default=3000, help="mutated files in all")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--timeout", type=float, default=10.0, help="seconds per file")
+    parser.add_argument("--timeout", type=float, default=30.0, help="seconds per file")
     args = parser.parse_args(argv)
-    counts = run(args.cases, args.seed, args.timeout)
-    cols = ("identical", "refused", "altered", "crash", "hang")
-    print(f"{args.cases} mutated files (seed {args.seed}), each loaded whole and in chunks:")
-    print(f"{'kind':<16}" + "".join(f"{c:>11}" for c in cols))
-    total: Counter = Counter()
-    for kind, c in counts.items():
-        total.update(c)
-        print(f"{kind:<16}" + "".join(f"{c[k]:>11}" for k in cols))
-    print(f"{'all':<16}" + "".join(f"{total[k]:>11}" for k in cols))
-    return 0 if total["altered"] + total["crash"] + total["hang"] == 0 else 1
+    result = run(args.cases, args.seed, args.timeout)
+    for line in result["examples"]:
+        print(line)
+    for line in report(result, args.cases, args.seed):
+        print(line)
+    return 0 if failures(result) == 0 else 1
 
 
 if __name__ == "__main__":
