@@ -38,6 +38,20 @@ def test_a_symlinked_lock_is_refused_by_name(tmp_path, precious):
     assert os.path.islink(out / sweep.LOCK_NAME)  # left for the user to look at
 
 
+def test_a_hard_linked_or_fifo_lock_is_refused(tmp_path, precious):
+    out = tmp_path / "D"
+    out.mkdir()
+    os.link(precious, out / sweep.LOCK_NAME)
+    with pytest.raises(DataError, match="a hard link .a file with 2 names"):
+        with sweep.folder_lock(out):
+            pass
+    (out / sweep.LOCK_NAME).unlink()
+    os.mkfifo(out / sweep.LOCK_NAME)
+    with pytest.raises(DataError, match="got a FIFO"):
+        with sweep.folder_lock(out):
+            pass
+
+
 def test_a_dangling_symlinked_lock_creates_nothing(tmp_path):
     out = tmp_path / "D"
     out.mkdir()

@@ -197,8 +197,9 @@ def clean_temporary(folder: str | os.PathLike, *, dry_run: bool = False) -> list
 def create_nofollow(path: str | os.PathLike, what: str = "file") -> int:
     """Open (creating it if missing) a regular file for read-write, never through a symlink.
 
-    Returns the descriptor. A symlink, FIFO, device or folder at ``path`` is refused
-    with a :class:`~lstdmu.errors.DataError` naming it; nothing is opened through it.
+    Returns the descriptor. A symlink, FIFO, device or folder at ``path``, or a file
+    with other hard links, is refused with a :class:`~lstdmu.errors.DataError` naming
+    it; nothing is written through it.
     """
     try:
         st = os.lstat(path)
@@ -222,10 +223,17 @@ def create_nofollow(path: str | os.PathLike, what: str = "file") -> int:
             ) from None
         raise
     st = os.fstat(fd)
-    if not stat.S_ISREG(st.st_mode):
+    if not stat.S_ISREG(st.st_mode) or st.st_nlink > 1:
         os.close(fd)
-        raise DataError(f"{path}: expected a regular {what} or none, got {_kind_of(st.st_mode)}")
-    os.set_blocking(fd, True)
+        kind = _kind_of(st.st_mode) if not stat.S_ISREG(st.st_mode) else "a hard link"
+        raise DataError(
+            f"{path}: expected a regular {what} or none, got {kind} (a file with "
+            f"{st.st_nlink} names: writing it would change the others)"
+            if kind == "a hard link"
+            else f"{path}: expected a regular {what} or none, got {kind}"
+        )
+    if hasattr(os, "set_blocking"):
+        os.set_blocking(fd, True)
     return fd
 
 
