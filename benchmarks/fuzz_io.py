@@ -7,7 +7,7 @@ Parquet file and an ``np.savez_compressed`` archive), a saved policy and a saved
 reward (JSON and arrays, each mutated on its own), a sweep's run file, and
 ``lstdmu learn``'s ``checkpoint.json``. Each case mutates one of them with a seeded
 ``numpy.random.Generator`` (1 to 4 flipped bits, 1 to 8 random bytes, or, in the
-JSON files, one digit changed) and reads it in a child process with a timeout:
+JSON files, one number changed to another value) and reads it in a child process with a timeout:
 transitions with :func:`lstdmu.io.load` and :func:`lstdmu.io.read_chunks`, a
 policy / reward with ``load_policy`` / ``load_reward``, a run file by rerunning the
 sweep (:func:`lstdmu.sweep.run_sweep`), a checkpoint by rerunning ``lstdmu learn``
@@ -34,6 +34,8 @@ import argparse
 import functools
 import json
 import multiprocessing as mp
+import os
+import re
 import resource
 import shutil
 import sys
@@ -134,14 +136,18 @@ def write_valid(folder: Path) -> dict[str, tuple[Path, Path]]:
     return out
 
 
+_NUMBER = re.compile(rb"(?<![\w.\"-])-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?(?![\w.\"])")
+
+
 def mutate(blob: bytes, rng: np.random.Generator, text: bool = False) -> tuple[bytes, str]:
     b = bytearray(blob)
     u = rng.random()
-    digits = [i for i, c in enumerate(b) if 48 <= c <= 57] if text else []
-    if digits and u < 1 / 3:
-        i = digits[int(rng.integers(len(digits)))]
-        b[i] = 48 + (b[i] - 48 + int(rng.integers(1, 10))) % 10
-        return bytes(b), "1 digit"
+    numbers = list(_NUMBER.finditer(blob)) if text else []
+    if numbers and u < 1 / 3:  # a number that means another value (not a last-bit change)
+        m = numbers[int(rng.integers(len(numbers)))]
+        value = float(m.group())
+        new = str(int(value) + 1) if m.group().lstrip(b"-").isdigit() else repr(2 * value + 1)
+        return blob[: m.start()] + new.encode() + blob[m.end() :], "1 number"
     if u < 2 / 3 if text else u < 0.5:
         k = int(rng.integers(1, 5))
         for i in rng.integers(0, len(b) * 8, size=k):
@@ -171,8 +177,14 @@ def _invoke_learn(folder: Path) -> tuple[int, str]:
 
     from lstdmu.cli import app
 
-    args = ["learn", str(folder / "expert.npz"), *_LEARN, "--out", str(folder / "out")]
-    res = CliRunner().invoke(app, args)
+    # relative paths: a copied case is the same run (learn's settings digest names them)
+    args = ["learn", "expert.npz", *_LEARN, "--out", "out"]
+    here = os.getcwd()
+    os.chdir(folder)
+    try:
+        res = CliRunner().invoke(app, args)
+    finally:
+        os.chdir(here)
     if res.exception is not None and not isinstance(res.exception, SystemExit):
         raise res.exception
     return res.exit_code, res.output
@@ -217,9 +229,15 @@ def _reads(kind: str, d: Path, reference: str) -> list[Any]:
             raise DataError(output)
         if code != 0:
             raise RuntimeError(f"exit {code}: {output[-200:]}")
-        return "".join((d / "out" / f).read_text() for f in ("policy.json", "reward.json"))
+        return _learn_outputs(d)
 
     return [relearn]
+
+
+def _learn_outputs(d: Path) -> str:
+    """Everything learn wrote but the checkpoint, the case's folder name taken out."""
+    names = ("policy.json", "reward.json", "mixture.json", "summary.json")
+    return "".join((d / "out" / f).read_text().replace(str(d), "<case>") for f in names)
 
 
 def _read_case(kind: str, folder: str, reference: str) -> list[str]:
@@ -306,22 +324,26 @@ class _Child:
 
 
 # ---------------------------------------------------------------- parent side
-def _plan(cases: int) -> list[str]:
+def _plan(cases: int, kinds: tuple[str, ...] = KINDS) -> list[str]:
     """The kind of every case: round robin, learn reruns capped at their share."""
-    n_ckpt = max(1, int(cases * CHECKPOINT_SHARE))
-    others = [k for k in KINDS if k != "checkpoint"]
+    others = [k for k in kinds if k != "checkpoint"]
+    if not others:
+        return ["checkpoint"] * cases
+    n_ckpt = max(1, int(cases * CHECKPOINT_SHARE)) if "checkpoint" in kinds else 0
     plan = [others[i % len(others)] for i in range(cases - n_ckpt)]
-    step = len(plan) // n_ckpt + 1
+    step = len(plan) // max(n_ckpt, 1) + 1
     for j in range(n_ckpt):
         plan.insert(j * step, "checkpoint")
     return plan
 
 
-def run(cases: int, seed: int, timeout: float, bombs: bool = True) -> dict[str, Any]:
+def run(
+    cases: int, seed: int, timeout: float, bombs: bool = True, kinds: tuple[str, ...] = KINDS
+) -> dict[str, Any]:
     from benchmarks import bombs as bomb_builders
 
     rng = np.random.default_rng(seed)
-    counts: dict[str, Counter] = {k: Counter() for k in KINDS}
+    counts: dict[str, Counter] = {k: Counter() for k in kinds}
     examples: list[str] = []
     peak, bomb_rows = 0.0, []
     child = _Child()
@@ -332,7 +354,7 @@ def run(cases: int, seed: int, timeout: float, bombs: bool = True) -> dict[str, 
             baseline = child.run(_child_warm, (), 600)
             references = {}
             for kind, (d, _f) in templates.items():
-                if kind in ("npz", "parquet", "npz_compressed"):
+                if kind not in kinds or kind in ("npz", "parquet", "npz_compressed"):
                     references[kind] = ""
                     continue
                 scratch = root / f"ref-{kind}"
@@ -340,7 +362,7 @@ def run(cases: int, seed: int, timeout: float, bombs: bool = True) -> dict[str, 
                 got = child.run(_child_reference, (kind, str(scratch)), 600)
                 references[kind] = got
                 shutil.rmtree(scratch)
-            for i, kind in enumerate(_plan(cases)):
+            for i, kind in enumerate(_plan(cases, kinds)):
                 d, target = templates[kind]
                 case = root / f"case-{i}"
                 shutil.copytree(d, case)
@@ -411,8 +433,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cases", type=int, default=3000, help="mutated files in all")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timeout", type=float, default=30.0, help="seconds per file")
+    parser.add_argument("--only", help=f"comma-separated kinds among {', '.join(KINDS)}")
+    parser.add_argument("--no-bombs", action="store_true", help="skip the size bombs")
     args = parser.parse_args(argv)
-    result = run(args.cases, args.seed, args.timeout)
+    kinds = KINDS if args.only is None else tuple(args.only.split(","))
+    unknown = set(kinds) - set(KINDS)
+    if unknown:
+        parser.error(f"--only: expected kinds among {', '.join(KINDS)}, got {sorted(unknown)}")
+    result = run(args.cases, args.seed, args.timeout, bombs=not args.no_bombs, kinds=kinds)
     for line in result["examples"]:
         print(line)
     for line in report(result, args.cases, args.seed):
