@@ -20,7 +20,7 @@ on its folder. Every read is counted:
   exit 2 for the command line;
 - ``altered``: loaded without error to other content (target 0: every one of
   these formats is checksummed);
-- ``crash``: any other exception (target 0);
+- ``crash``: any other exception, or the child process dying (target 0);
 - ``hang``: no answer within the timeout (target 0; the child is replaced).
 
 Then the size bombs of :mod:`benchmarks.bombs` are loaded the same way. The peak
@@ -42,6 +42,9 @@ import sys
 import tempfile
 import warnings
 from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -305,22 +308,37 @@ def _child_warm() -> float:
 
 
 class _Child:
-    """One worker process, replaced when a case hangs."""
+    """One worker process, replaced when a case hangs or kills it."""
+
+    DIED = "died"
 
     def __init__(self) -> None:
-        self.pool = mp.get_context("spawn").Pool(1)
+        self._start()
+
+    def _start(self) -> None:
+        self.pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"))
+
+    def _replace(self) -> None:
+        for proc in list(getattr(self.pool, "_processes", {}).values()):
+            proc.kill()
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        self._start()
 
     def run(self, fn: Any, args: tuple, timeout: float) -> Any:
-        job = self.pool.apply_async(fn, args)
+        """``fn(*args)`` in the child; None if it hangs, :attr:`DIED` if the child dies."""
+        job = self.pool.submit(fn, *args)
         try:
-            return job.get(timeout)
-        except mp.TimeoutError:
-            self.pool.terminate()
-            self.pool = mp.get_context("spawn").Pool(1)
+            return job.result(timeout)
+        except FutureTimeout:
+            self._replace()
             return None
+        except BrokenProcessPool:  # an abort or a segfault in the loader
+            self._replace()
+            return self.DIED
 
     def close(self) -> None:
-        self.pool.terminate()
+        self._replace()
+        self.pool.shutdown(wait=False)
 
 
 # ---------------------------------------------------------------- parent side
@@ -370,7 +388,10 @@ def run(
                 blob, what = mutate(target.read_bytes(), rng, text=target.suffix == ".json")
                 mutated.write_bytes(blob)
                 got = child.run(_child_case, (kind, str(case), references[kind]), timeout)
-                outcomes, rss = (["hang"], 0.0) if got is None else got
+                if got is None or got == child.DIED:
+                    outcomes, rss = (["hang"] if got is None else ["crash:the process died"]), 0.0
+                else:
+                    outcomes, rss = got
                 peak = max(peak, rss)
                 for outcome in outcomes:
                     key = outcome.split(":", 1)[0]
@@ -383,7 +404,10 @@ def run(
                     d = root / f"bomb-{len(bomb_rows)}"
                     d.mkdir()
                     got = child.run(_child_bomb, (str(build(d)),), timeout)
-                    outcome, before, after = ("hang", 0.0, 0.0) if got is None else got
+                    if got is None or got == child.DIED:
+                        outcome, before, after = ("hang" if got is None else "died"), 0.0, 0.0
+                    else:
+                        outcome, before, after = got
                     peak = max(peak, after)
                     bomb_rows.append((name, outcome, after - before))
                     shutil.rmtree(d)

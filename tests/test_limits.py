@@ -125,3 +125,22 @@ def test_a_policy_whose_npy_header_disagrees_with_the_archive_is_refused(tmp_pat
         DataError, match=r"member table\.npy: expected 64 bytes of data.*8000000000"
     ):
         load_policy(path)
+
+
+def test_the_size_check_survives_a_damaged_column_chunk_footer(tmp_path):
+    """Found by the fuzz: pyarrow aborts the process on this file's column metadata."""
+    from benchmarks.fuzz_io import write_valid
+
+    _, path = write_valid(tmp_path / "v")["parquet"]
+    blob = bytearray(path.read_bytes())
+    for at, bit in ((772, 2), (2658, 8)):  # the fuzz's case 2098 (seed 0), pyarrow 26
+        blob[at] ^= bit
+    bad = tmp_path / "bad.parquet"
+    bad.write_bytes(bytes(blob))
+    code = "import sys, lstdmu.io as l\ntry: l.load(sys.argv[1])\nexcept lstdmu.DataError: pass"
+    res = subprocess.run(
+        [sys.executable, "-c", "import lstdmu\n" + code, str(bad)],
+        capture_output=True, text=True, timeout=120,
+        env={"PYTHONPATH": f"{ROOT / 'src'}:{ROOT}", "PATH": ""},
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-500:]

@@ -659,17 +659,16 @@ def _check_recorded_schema(pf: Any, source: str) -> None:
 
 
 def _parquet_decoded_bytes(pf: Any, layout: _ParquetLayout) -> int:
-    """What reading ``layout``'s columns declares to decode to: rows x widths, and pages."""
+    """What reading ``layout``'s columns declares to decode to: rows x widths, and pages.
+
+    The row groups' ``total_byte_size`` (all columns), not the column chunks' sizes:
+    pyarrow (26) aborts the process on building the metadata of some damaged
+    column chunks (``RowGroupMetaData.column``), where reading them raises.
+    """
     schema = pf.schema_arrow
     width = sum(max(1, schema.field(c).type.bit_width // 8) for c in layout.columns)
-    wanted = {pf.schema_arrow.get_field_index(c) for c in layout.columns}
     meta = pf.metadata
-    pages = sum(
-        meta.row_group(g).column(j).total_uncompressed_size
-        for g in range(meta.num_row_groups)
-        for j in range(meta.num_columns)
-        if j in wanted
-    )
+    pages = sum(meta.row_group(g).total_byte_size for g in range(meta.num_row_groups))
     return max(meta.num_rows * width, pages)
 
 
