@@ -92,14 +92,14 @@ def test_the_caps_are_overridable_and_checked(tmp_path, monkeypatch):
     path = lio.save(t, tmp_path / "grid.parquet")
     monkeypatch.setattr("lstdmu._limits.FREE_BYTES", 1)  # only the ratio now
     monkeypatch.setenv("LSTDMU_MAX_COMPRESSION_RATIO", "2")
-    with pytest.raises(DataError, match=r"grid\.parquet: expected at most \d+ bytes.*2 times"):
+    with pytest.raises(DataError, match=r"grid\.parquet: expected at most \d+ bytes.*= 2 x the"):
         lio.load(path)
     monkeypatch.setenv("LSTDMU_MAX_COMPRESSION_RATIO", "1000")
     assert len(lio.load(path)) == 3000
     monkeypatch.setenv("LSTDMU_MAX_DECOMPRESSED_BYTES", "1000")
-    with pytest.raises(DataError, match="1000 bytes .LSTDMU_MAX_DECOMPRESSED_BYTES"):
+    with pytest.raises(DataError, match=r"1000 bytes .*\(LSTDMU_MAX_DECOMPRESSED_BYTES = 1000\)"):
         lio.load(path)
-    assert len(lio.read_chunks(path, 100).n_transitions * [0]) == 3000  # chunks: ratio only
+    assert len(lio.read_chunks(path, 100).read_all()) == 3000  # chunks: the ratio only
     monkeypatch.setenv("LSTDMU_MAX_DECOMPRESSED_BYTES", "lots")
     with pytest.raises(DataError, match="LSTDMU_MAX_DECOMPRESSED_BYTES: expected a positive"):
         lio.load(path)

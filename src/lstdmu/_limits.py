@@ -54,27 +54,27 @@ def _env_int(name: str, default: int) -> int:
 
 
 def decoded_limit(file_size: int, *, whole: bool = True) -> tuple[int, str]:
-    """The most a file of ``file_size`` bytes may decode to, and which cap sets it."""
+    """The most a file of ``file_size`` bytes may decode to, and the variable that sets it."""
     ratio = _env_int("LSTDMU_MAX_COMPRESSION_RATIO", MAX_COMPRESSION_RATIO)
     by_ratio = max(FREE_BYTES, ratio * int(file_size))
-    how = (
-        f"{ratio} times the file's {file_size} bytes (LSTDMU_MAX_COMPRESSION_RATIO)"
-        if by_ratio > FREE_BYTES
-        else f"{FREE_BYTES} bytes for a file of {file_size} bytes"
-    )
     if whole:
         cap = _env_int("LSTDMU_MAX_DECOMPRESSED_BYTES", MAX_DECOMPRESSED_BYTES)
         if cap < by_ratio:
-            return cap, f"{cap} bytes (LSTDMU_MAX_DECOMPRESSED_BYTES)"
-    return by_ratio, how
+            return cap, "LSTDMU_MAX_DECOMPRESSED_BYTES"
+    return by_ratio, "LSTDMU_MAX_COMPRESSION_RATIO"
 
 
 def check_decoded_size(declared: int, file_size: int, source: str, *, whole: bool = True) -> None:
     """Refuse a file that declares more decoded bytes than :func:`decoded_limit` allows."""
-    limit, how = decoded_limit(file_size, whole=whole)
+    limit, var = decoded_limit(file_size, whole=whole)
     if declared > limit:
+        if var == "LSTDMU_MAX_DECOMPRESSED_BYTES":
+            how = f"{var} = {limit}"
+        else:
+            ratio = _env_int(var, MAX_COMPRESSION_RATIO)
+            how = f"the larger of {FREE_BYTES} and {var} = {ratio} x the file's {file_size} bytes"
         raise DataError(
             f"{source}: expected at most {limit} bytes once decompressed ({how}), got a file "
-            f"declaring {declared} bytes: a damaged file or a decompression bomb (raise the "
-            "limit with the environment variable if the file is genuine)"
+            f"declaring {declared} bytes: a damaged file or a decompression bomb (if the file "
+            f"is genuine, raise {var})"
         )

@@ -5,6 +5,12 @@
 - :func:`from_minari` / :func:`to_minari`: local Minari datasets (extra ``lstd-mu[minari]``).
 - :func:`from_imitation`, :func:`from_d3rlpy`, :func:`to_imitation_trajectories`:
   duck-typed conversions; neither library is imported.
+
+Untrusted files are safe to read: what a file declares it decompresses to is checked
+before anything is allocated (200x its size, at least 64 MiB; 8 GiB for a whole load;
+``LSTDMU_MAX_COMPRESSION_RATIO`` / ``LSTDMU_MAX_DECOMPRESSED_BYTES``, see
+:mod:`lstdmu._limits`), JSON is bounded in size and nesting (:mod:`lstdmu._json`), and
+a Minari dataset never builds the environment its metadata names.
 """
 
 from __future__ import annotations
