@@ -111,7 +111,8 @@ from typing import Any
 
 import numpy as np
 
-from ._atomic import atomic_open
+from ._atomic import atomic_open, create_nofollow
+from ._json import loads_limited
 from .errors import DataError, LstdmuError
 
 __all__ = [
@@ -351,11 +352,11 @@ def _verify(path: Path, task: Task, columns: Sequence[str]) -> tuple[str, Any]:
         if not stat.S_ISREG(mode):
             raise _Corrupt(f"{_file_kind(mode)} where a run file should be")
         try:
-            record = json.loads(path.read_bytes().decode("utf-8"))
+            record = loads_limited(path.read_bytes(), "run file")  # bounded nesting and size
         except OSError as exc:
             raise _Corrupt(f"cannot be read ({exc.strerror or exc})") from exc
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise _Corrupt(f"not valid JSON ({exc})") from exc
+        except DataError as exc:
+            raise _Corrupt(f"not valid JSON ({str(exc).removeprefix('run file: ')})") from exc
         if not isinstance(record, dict):
             raise _Corrupt(f"expected a JSON object, got {type(record).__name__}")
         missing = [f for f in _RUN_FIELDS if f not in record]
@@ -485,8 +486,8 @@ def _read_lock(fd: int) -> dict[str, Any]:
     try:
         os.lseek(fd, 0, os.SEEK_SET)
         text = os.read(fd, 65536).decode("utf-8", "replace")
-        info = json.loads(text) if text.strip() else {}
-    except (OSError, json.JSONDecodeError):
+        info = loads_limited(text, "lock file") if text.strip() else {}
+    except (OSError, DataError):
         return {"unreadable": True}
     return info if isinstance(info, dict) else {"unreadable": True}
 
@@ -528,7 +529,8 @@ def folder_lock(
     :class:`~lstdmu.errors.DataError` naming the holder. A lock left by a process that
     died (the kernel released its ``flock``) is taken over, and ``notify`` (default: a
     :class:`SweepWarning`) says so. Re-entrant in the same process. The lock file is
-    removed on exit.
+    removed on exit. A symlink (or anything but a regular file) at the lock's name is
+    refused with a :class:`~lstdmu.errors.DataError`: nothing is written through it.
     """
     out = Path(out_dir)
     key = str(out.resolve())
@@ -542,8 +544,8 @@ def folder_lock(
     out.mkdir(parents=True, exist_ok=True)
     path = out / LOCK_NAME
     while True:
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:  # never through a symlink: it could point to any file of the user's
+            fd = create_nofollow(path, "lock file")
         except OSError as exc:
             raise DataError(
                 f"{out}: expected a writable output folder, cannot create its lock file "
@@ -558,7 +560,7 @@ def folder_lock(
                 f"resumes), or use another output folder. The lock is {path}"
             )
         try:  # the file may have been removed by its last holder between open and flock
-            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            same = os.path.samestat(os.lstat(path), os.fstat(fd))
         except FileNotFoundError:
             same = False
         if same:
