@@ -568,8 +568,17 @@ def test_tabular_estimators_do_not_modify_inputs(grid, grid_random_data):
 # ------------------------------------------- 2. sampled expert data: convergence
 @pytest.fixture(scope="module")
 def expert_runs(grid):
-    """10 seeds x 10000 expert transitions; shorter data sets are prefixes (same seed)."""
-    return [lstdmu.collect(GRID_ID, grid.expert, n_transitions=10_000, seed=s) for s in range(10)]
+    """10 seeds x 10000 expert transitions; shorter data sets are prefixes (same seed).
+
+    Episodes of the batched simulator with the registration's 20-step time limit (the
+    same process as ``lstdmu.collect`` on the Gymnasium env, in lock-step: seconds less).
+    """
+    runs = [
+        lstdmu.simulate(grid.env, grid.expert, n_episodes=1500, horizon=20, seed=s)
+        for s in range(10)
+    ]
+    assert all(len(d) > 10_000 for d in runs)
+    return [d[:10_000] for d in runs]
 
 
 def test_lstd_mu_from_expert_episodes_converges_to_exact(grid, expert_runs):
@@ -652,12 +661,23 @@ def _dense_reference(data, x, xn, phi_s, phi_next, gamma, ridge, tat=False):
 
 
 @pytest.mark.parametrize("weighted", [False, True])
-def test_large_batch_equals_dense_algebra(weighted):
-    """Past the size at which in-memory batches are cut into row blocks (2 x 2**14 rows)."""
-    n = 40_000
+def test_large_batch_equals_dense_algebra(weighted, monkeypatch):
+    """Past the size at which in-memory batches are cut into row blocks (twice the block).
+
+    The block is ``max(_BLOCK_ROWS, 8 q^2)`` rows; a smaller ``_BLOCK_ROWS`` crosses the
+    same boundary with fewer rows (the ``8 q^2 = 7200`` of the 30 state-action features
+    then sets the LSTD-mu-Q block).
+    """
+    from lstdmu import statistics
+
+    monkeypatch.setattr(statistics, "_BLOCK_ROWS", 1024)
+    n = 16_000
     data = random_pendulum_data(9, n, weighted)
     rbf = RBF(PENDULUM_CENTERS, 1.0)
     psi_sa = StateAction(rbf, 3)
+    for psi, n_blocks in ((rbf, 16), (psi_sa, 3)):  # more than one block, the last one shorter
+        blocks = [len(b) for b in statistics.row_blocks(data, psi)]
+        assert len(blocks) == n_blocks and sum(blocks) == n and blocks[-1] < blocks[0]
     f, fn = rbf(data.observations), rbf(data.next_observations)
     for tat in (False, True):
         kw = dict(gamma=0.9, ridge=1e-3, truncation_as_terminal=tat)

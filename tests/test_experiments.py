@@ -126,34 +126,45 @@ def test_reproduce_all_small_writes_everything(tmp_path):
     assert (tmp_path / "results.parquet").exists()
 
 
-def test_same_table_serial_joblib_dask(tmp_path):
+GRID_FIGS = ["fig1", "fig4", "fig5"]  # every GridWorld figure: tasks of both kinds
+
+
+@pytest.fixture(scope="module")
+def grid_folder(tmp_path_factory):
+    """The GridWorld figures in small, serial: the reference the other backends, a resumed
+    sweep and a rebuilt report are compared with (read only: copy it to change it)."""
+    out = tmp_path_factory.mktemp("grid")
+    _small(out, GRID_FIGS)
+    return out
+
+
+def test_same_table_serial_joblib_dask(tmp_path, grid_folder):
+    # byte identity is a matter of task order and seeds, not of the model: the GridWorld
+    # figures (point and fig4 tasks, several per worker) show it without the pendulum's cost
     distributed = pytest.importorskip("distributed")
-    figs = ["fig1", "fig2"]
-    _small(tmp_path / "serial", figs)
-    _small(tmp_path / "joblib", figs, jobs=2)
+    _small(tmp_path / "joblib", GRID_FIGS, jobs=2)
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
     ) as cluster:
-        _small(tmp_path / "dask", figs, scheduler=cluster.scheduler_address)
+        _small(tmp_path / "dask", GRID_FIGS, scheduler=cluster.scheduler_address)
+    assert len(list((grid_folder / "runs").rglob("*.json"))) > 2  # more than one per worker
     names = ["results.csv", "results.parquet", "report.md"]
-    names += [f"{f}.{ext}" for f in figs for ext in ("png", "pdf")]
+    names += [f"{f}.{ext}" for f in GRID_FIGS for ext in ("png", "pdf")]
     for name in names:  # the table, the figures and the report: the same bytes
-        ref = (tmp_path / "serial" / name).read_bytes()
+        ref = (grid_folder / name).read_bytes()
         assert (tmp_path / "joblib" / name).read_bytes() == ref, name
         assert (tmp_path / "dask" / name).read_bytes() == ref, name
     # the backend and the wall time are in config.json, not in the report
     meta = json.loads((tmp_path / "joblib" / "config.json").read_text())
     assert meta["jobs"] == 2 and meta["wall_time_s"] > 0
-    assert "wall time " not in (tmp_path / "serial" / "report.md").read_text()
-    pdf = (tmp_path / "serial" / "fig1.pdf").read_bytes()
+    assert "wall time " not in (grid_folder / "report.md").read_text()
+    pdf = (grid_folder / "fig1.pdf").read_bytes()
     assert b"CreationDate" not in pdf
 
 
-def test_killed_sweep_resumes_to_the_same_table(tmp_path):
+def test_killed_sweep_resumes_to_the_same_table(tmp_path, grid_folder):
     out = tmp_path / "killed"
-    script = (
-        f"from tests.test_experiments import _small; import sys; _small({str(out)!r}, ['fig1'])"
-    )
+    script = f"from tests.test_experiments import GRID_FIGS, _small; _small({str(out)!r}, GRID_FIGS)"
     proc = subprocess.Popen([sys.executable, "-c", script], env=ENV)
     deadline = time.time() + 120
     while time.time() < deadline:
@@ -167,9 +178,8 @@ def test_killed_sweep_resumes_to_the_same_table(tmp_path):
     for f in (out / "runs").rglob("*.json"):
         json.loads(f.read_text())  # every file present is complete
     with pytest.warns(sweep.SweepWarning, match="took over the stale lock"):
-        _small(out, ["fig1"])
-    _small(tmp_path / "whole", ["fig1"])
-    assert (out / "results.csv").read_bytes() == (tmp_path / "whole" / "results.csv").read_bytes()
+        _small(out, GRID_FIGS)
+    assert (out / "results.csv").read_bytes() == (grid_folder / "results.csv").read_bytes()
 
 
 def test_claims_verdicts_on_synthetic_rows():
@@ -207,14 +217,18 @@ def test_claims_verdicts_on_synthetic_rows():
 runner = CliRunner()
 
 
-def test_report_command_rebuilds_from_the_table(tmp_path):
-    _small(tmp_path, ["fig1", "fig4", "fig5"])
+def test_report_command_rebuilds_from_the_table(tmp_path, grid_folder):
+    import shutil
+
+    shutil.copytree(grid_folder, tmp_path, dirs_exist_ok=True)
     for f in tmp_path.glob("fig*.png"):
         f.unlink()
     (tmp_path / "report.md").unlink()
     res = runner.invoke(app, ["report", str(tmp_path)])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "report.md").exists() and (tmp_path / "fig4.png").exists()
+    for name in ["report.md", *(f"{f}.png" for f in GRID_FIGS)]:  # what reproduce wrote
+        assert (tmp_path / name).read_bytes() == (grid_folder / name).read_bytes(), name
     res = runner.invoke(app, ["report", str(tmp_path / "nothing")])
     assert res.exit_code == 2 and "results.csv" in res.output
 
@@ -369,22 +383,35 @@ def test_pendulum_basis_is_defined_once():
 
 # ---------------------------------------------------------------- atomic files
 KILL_MID_WRITE = """
-import os, signal, sys
+import json, os, signal, sys
 from pathlib import Path
 import lstdmu._atomic as atomic
-target = sys.argv[2]
+import matplotlib.pyplot, pyarrow.parquet  # imported once, before the forks
+from tests.test_experiments import _small
 real_fsync = os.fsync
 
-def fsync(fd):
-    name = os.readlink(f"/proc/self/fd/{fd}") if os.path.exists(f"/proc/self/fd/{fd}") else ""
-    if Path(name).name.startswith("." + target + "."):
-        os.ftruncate(fd, os.fstat(fd).st_size // 2)  # half written
-        os.kill(os.getpid(), signal.SIGKILL)
-    real_fsync(fd)
+def write_killed(out, target):  # SIGKILL halfway through writing target
+    def fsync(fd):
+        name = os.readlink(f"/proc/self/fd/{fd}") if os.path.exists(f"/proc/self/fd/{fd}") else ""
+        if Path(name).name.startswith("." + target + "."):
+            os.ftruncate(fd, os.fstat(fd).st_size // 2)  # half written
+            os.kill(os.getpid(), signal.SIGKILL)
+        real_fsync(fd)
 
-atomic.os.fsync = fsync
-from tests.test_experiments import _small
-_small(sys.argv[1], ["fig4"])
+    atomic.os.fsync = fsync
+    _small(out, ["fig4"])
+
+status = {}
+for out, target in json.loads(sys.argv[1]):  # one forked writer per target
+    pid = os.fork()
+    if pid == 0:
+        try:
+            write_killed(out, target)
+        finally:
+            os._exit(70)  # not killed: the test sees this code
+    code = os.waitpid(pid, 0)[1]
+    status[target] = -os.WTERMSIG(code) if os.WIFSIGNALED(code) else os.WEXITSTATUS(code)
+print(json.dumps(status))
 """
 
 WRITTEN = ["results.csv", "results.parquet", "config.json", "fig4.png", "fig4.pdf", "report.md"]
@@ -397,18 +424,33 @@ def fig4_folder(tmp_path_factory):
     return out
 
 
-@pytest.mark.skipif(not Path("/proc/self/fd").exists(), reason="needs /proc")
-@pytest.mark.parametrize("target", WRITTEN)
-def test_a_writer_killed_mid_write_leaves_the_old_file_intact(fig4_folder, tmp_path, target):
+@pytest.fixture(scope="module")
+def killed_writers(fig4_folder, tmp_path_factory):
+    """A copy of ``fig4_folder`` per file, its writer killed mid-write: one subprocess forks
+    one writer per file (a process's start-up is most of a writer's time)."""
     import shutil
 
-    out = tmp_path / "out"
-    shutil.copytree(fig4_folder, out)
-    before = (out / target).read_bytes()
+    outs, before = {}, {}
+    for target in WRITTEN:
+        outs[target] = tmp_path_factory.mktemp("killed") / "out"
+        shutil.copytree(fig4_folder, outs[target])
+        before[target] = (outs[target] / target).read_bytes()
+    jobs = json.dumps([[str(outs[t]), t] for t in WRITTEN])
     proc = subprocess.run(
-        [sys.executable, "-c", KILL_MID_WRITE, str(out), target], env=ENV, capture_output=True
+        [sys.executable, "-c", KILL_MID_WRITE, jobs], env=ENV, capture_output=True, text=True
     )
-    assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()[-2000:]
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    status = json.loads(proc.stdout.splitlines()[-1])
+    return {t: (outs[t], before[t], status[t], proc.stderr) for t in WRITTEN}
+
+
+@pytest.mark.skipif(
+    not (Path("/proc/self/fd").exists() and hasattr(os, "fork")), reason="needs /proc, fork"
+)
+@pytest.mark.parametrize("target", WRITTEN)
+def test_a_writer_killed_mid_write_leaves_the_old_file_intact(killed_writers, target):
+    out, before, status, stderr = killed_writers[target]
+    assert status == -signal.SIGKILL, stderr[-2000:]
     assert (out / target).read_bytes() == before  # the old file, whole
     assert list(out.glob(f".{target}.*.tmp"))  # the killed write's partial temporary file
     with pytest.warns(sweep.SweepWarning, match="took over the stale lock"):

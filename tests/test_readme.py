@@ -4,7 +4,8 @@ Shell commands run one by one with ``bash`` in one temporary folder, in README o
 with the venv's ``lstdmu`` first on the ``PATH``. Skipped, with the reason: ``make``
 targets (minutes, and ``make test`` would run this test again), the full reproduction
 (``--runs 100``), and a Dask cluster on another host (network). The 20-run reproduction
-runs as written but is marked slow. The folder first holds the files the README says
+runs with 2 runs per point (the same figures, tasks and files; 20 only repeats the runs
+with other seeds: seconds instead of minutes). The folder first holds the files the README says
 the user brings: ``expert.npz`` and ``random.npz`` ("your own expert data", GridWorld)
 and ``expert_policy.json`` (a policy saved with ``lstdmu.serialize.save_policy``).
 """
@@ -30,7 +31,7 @@ SKIP = [  # (pattern, reason)
     (r"--runs 100\b", "the full reproduction takes minutes"),
     (r"--scheduler tcp://host", "needs a Dask cluster on the network"),
 ]
-SLOW = [r"^lstdmu reproduce "]
+SHORTER = [(r"--runs 20\b", "--runs 2")]  # (pattern, replacement): fewer repetitions
 
 
 def _commands() -> list[str]:
@@ -50,9 +51,10 @@ def _param(cmd: str):
     for pattern, reason in SKIP:
         if re.search(pattern, cmd):
             return pytest.param(cmd, marks=pytest.mark.skip(reason=reason), id=cmd[:60])
-    if any(re.search(p, cmd) for p in SLOW):
-        return pytest.param(cmd, marks=pytest.mark.slow, id=cmd[:60])
-    return pytest.param(cmd, id=cmd[:60])
+    run = cmd
+    for pattern, replacement in SHORTER:
+        run = re.sub(pattern, replacement, run)
+    return pytest.param(run, id=cmd[:60])
 
 
 def test_readme_has_examples():

@@ -467,7 +467,9 @@ def test_failing_task_raises_with_its_key_and_finished_runs_stay(tmp_path, backe
         kwargs = {"scheduler": request.getfixturevalue("dask_address")}
     calls = tmp_path / "calls"
     tasks = make_tasks(n_runs=6, xs=(1,), variants=("v",), calls_dir=str(calls))
-    bad = dataclasses.replace(tasks[3], params=tasks[3].params | {"fail": True, "sleep": 0.4})
+    # the failing task fails once the three before it are written (whichever worker ran them)
+    after = [str(tmp_path / "out" / "runs"), 3]
+    bad = dataclasses.replace(tasks[3], params=tasks[3].params | {"fail": True, "after": after})
     tasks[3] = bad
     with pytest.raises(TaskError, match=f"task '{bad.key}'.*demo task asked to fail") as info:
         run_sweep(tasks, tmp_path / "out", progress=False, **kwargs)

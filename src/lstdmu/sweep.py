@@ -999,11 +999,21 @@ def _demo_task(params: dict[str, Any], seed: int) -> list[dict[str, Any]]:
     params (all optional): ``n`` (size of the linear system, 30), ``figure``, ``variant``,
     ``x``, ``run`` (copied into the rows), ``sleep`` (seconds), ``fail`` (raise),
     ``calls_dir`` (a folder where each call leaves a file, to count calls across
-    processes), ``env`` (names of environment variables reported as extra rows).
+    processes), ``env`` (names of environment variables reported as extra rows),
+    ``after`` (``[folder, n]``: first wait, at most a minute, until ``folder`` holds ``n``
+    run files: an order across worker processes that no sleep guarantees under load).
     """
     if params.get("calls_dir"):
         Path(params["calls_dir"]).mkdir(parents=True, exist_ok=True)
         Path(params["calls_dir"], f"{seed}-{os.getpid()}-{uuid.uuid4().hex}").touch()
+    if params.get("after"):
+        folder, n = Path(params["after"][0]), int(params["after"][1])
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            done = [p for p in folder.rglob("*.json") if not p.name.startswith(".")]
+            if len(done) >= n:
+                break
+            time.sleep(0.01)
     if params.get("sleep"):
         time.sleep(float(params["sleep"]))
     if params.get("fail"):
