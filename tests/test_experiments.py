@@ -164,7 +164,9 @@ def test_same_table_serial_joblib_dask(tmp_path, grid_folder):
 
 def test_killed_sweep_resumes_to_the_same_table(tmp_path, grid_folder):
     out = tmp_path / "killed"
-    script = f"from tests.test_experiments import GRID_FIGS, _small; _small({str(out)!r}, GRID_FIGS)"
+    script = (
+        f"from tests.test_experiments import GRID_FIGS, _small; _small({str(out)!r}, GRID_FIGS)"
+    )
     proc = subprocess.Popen([sys.executable, "-c", script], env=ENV)
     deadline = time.time() + 120
     while time.time() < deadline:
