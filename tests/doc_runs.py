@@ -22,7 +22,8 @@ once per session, in order, when a test asks for one (so a test of a later step 
 runs the earlier ones: the commands depend on each other as they do for a user).
 
 **Skipped** steps (``SKIP``, each with its reason) are not run, and neither do later
-steps wait for them; ``SLOW`` steps run but their tests are marked slow.
+steps wait for them; ``SLOW`` steps run but their tests are marked slow; ``SHORTER``
+rewrites a step to do the same with fewer repetitions.
 """
 
 from __future__ import annotations
@@ -50,7 +51,10 @@ SKIP = [  # (pattern on the command, reason)
     (r"--runs 100\b", "the full reproduction takes minutes"),
     (r"--scheduler tcp://host", "needs a Dask cluster on the network"),
 ]
-SLOW = [r"^lstdmu reproduce "]
+SLOW: list[str] = []  # patterns of steps whose tests are marked slow
+# (pattern, replacement): a reproduction with 2 runs per point instead of 20 makes the same
+# figures, tasks and files (20 only repeats the runs with other seeds): seconds, not minutes
+SHORTER = [(r"--runs 20\b", "--runs 2")]
 
 
 def pages() -> list[str]:
@@ -69,6 +73,14 @@ class Step:
     def id(self) -> str:
         first = self.text.strip().splitlines()[0] if self.kind == "python" else self.text
         return f"{self.page}:{self.index}:{first[:50]}"
+
+    @property
+    def command(self) -> str:
+        """What runs: the text, with ``SHORTER``'s replacements."""
+        out = self.text
+        for pattern, replacement in SHORTER:
+            out = re.sub(pattern, replacement, out)
+        return out
 
     def skip_reason(self) -> str | None:
         if self.kind == "bash":
@@ -188,7 +200,7 @@ class Page:
             if step.kind == "python":
                 res = run_in_shell("python -", self.folder, self.home, stdin=step.text)
             else:
-                res = run_in_shell(step.text, self.folder, self.home)
+                res = run_in_shell(step.command, self.folder, self.home)
             self.results[step.index] = res
         return self.results.get(index)
 
