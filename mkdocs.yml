@@ -27,7 +27,11 @@ nav:
   - Reproduction report: reproduction/report.md
   - Mountain-car report: reproduction/mountaincar/report.md
   - Architecture: architecture.md
-  - API reference: api/index.md
+  - API reference:
+      - Core: api/index.md
+      - IRL: api/irl.md
+      - Data and features: api/data.md
+      - Experiments and the rest: api/more.md
   - Changelog: changelog.md
 plugins:
   - search

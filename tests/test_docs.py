@@ -88,8 +88,8 @@ def test_make_docs_builds_the_site(tmp_path):
         timeout=600,
     )
     assert res.returncode == 0, res.stderr[-3000:]
-    api = (tmp_path / "api" / "index.html").read_text()
-    assert "ApprenticeshipLearner" in api and "lstd_mu" in api
+    assert "lstd_mu" in (tmp_path / "api" / "index.html").read_text()
+    assert "ApprenticeshipLearner" in (tmp_path / "api" / "irl" / "index.html").read_text()
     assert (tmp_path / "index.html").exists() and (tmp_path / "tutorial" / "index.html").exists()
 
 
