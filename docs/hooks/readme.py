@@ -13,9 +13,7 @@ from mkdocs.structure.files import File
 
 def on_files(files, config):
     readme = Path(config["docs_dir"]).parent / "README.md"
-    files.append(
-        File.generated(config, "index.md", content=readme.read_text(encoding="utf-8"))
-    )
+    files.append(File.generated(config, "index.md", content=readme.read_text(encoding="utf-8")))
     return files
 
 
