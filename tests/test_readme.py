@@ -53,3 +53,13 @@ def test_a_new_shell_after_the_setup_has_the_environment(doc_pages, tmp_path):
 @pytest.mark.parametrize("step", [_param(s) for s in STEPS])
 def test_readme_step_runs(step, doc_pages):
     check(doc_pages["README.md"].result(step.index), step)
+
+
+def test_the_readme_table_is_the_tutorials():
+    """The README shows the tutorial's measured table; the tutorial's test checks it."""
+
+    def rows(text: str) -> list[str]:
+        return [line for line in text.splitlines() if line.startswith("| ") and "%" in line]
+
+    tutorial = (README.parent / "docs" / "tutorial.md").read_text()
+    assert rows(README.read_text()) and rows(README.read_text()) == rows(tutorial)
