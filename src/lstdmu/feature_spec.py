@@ -21,7 +21,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -99,15 +101,33 @@ def _entry_point(spec: str, observations: np.ndarray) -> FeatureMap:
         obj = getattr(obj, part)
     factory = callable(obj) and not isinstance(obj, FeatureMap) and takes_no_argument(obj)
     if isinstance(obj, type) or factory:
-        obj = obj()
+        with _user_code(spec, "called with no argument"):
+            obj = obj()
     if not (isinstance(obj, FeatureMap) or callable(obj)):
         raise DataError(
             f"--features {spec!r}: expected a feature map or a callable obs -> (n, k), got "
             f"{type(obj).__name__}"
         )
     fmap = as_feature_map(obj)
-    fmap.probe(observations)
+    obs = np.asarray(observations)
+    with _user_code(spec, f"on observations of shape {obs.shape[1:]}, dtype {obs.dtype}"):
+        fmap.probe(obs)
     return fmap
+
+
+@contextlib.contextmanager
+def _user_code(spec: str, how: str) -> Iterator[None]:
+    """The user's own code, named by ``spec``, failing on what it is given: a DataError
+    saying so (``os:system`` or ``numpy:zeros`` are callables, not feature maps)."""
+    try:
+        yield
+    except DataError:
+        raise
+    except (TypeError, ValueError, IndexError, KeyError, AttributeError, ArithmeticError) as exc:
+        raise DataError(
+            f"--features {spec!r}: expected a feature map or a callable obs -> (n, k); it fails "
+            f"{how} ({type(exc).__name__}: {exc})"
+        ) from exc
 
 
 def takes_no_argument(fn: Any) -> bool:

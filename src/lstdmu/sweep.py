@@ -982,8 +982,14 @@ def read_table(path_csv: str | os.PathLike[str]) -> list[dict[str, Any]]:
     others stay ``str``. Empty cells are ``None`` (so an empty string reads back as
     ``None``, and a text column of digits only reads back as numbers).
     """
-    with open(path_csv, encoding="utf-8", newline="") as fh:
-        lines = list(csv.reader(fh))
+    try:
+        with open(path_csv, encoding="utf-8", newline="") as fh:
+            lines = list(csv.reader(fh))
+    except (UnicodeDecodeError, csv.Error) as exc:  # not a table lstdmu wrote
+        raise DataError(
+            f"{path_csv}: expected a UTF-8 CSV table written by lstdmu, got one that does not "
+            f"parse ({type(exc).__name__}: {exc})"
+        ) from None
     if not lines:
         return []
     header, body = lines[0], lines[1:]

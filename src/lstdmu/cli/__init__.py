@@ -16,8 +16,24 @@ app = typer.Typer(
 
 
 def main() -> None:
-    """Console entry point."""
-    app()
+    """Console entry point.
+
+    The last line of defence of the error convention: an lstdmu error (raised on purpose,
+    it names what was expected) or an OSError (the system refused a file) that a command
+    did not report is one ``error:`` line and exit code 2. Anything else is a bug and
+    keeps its traceback.
+    """
+    from ..errors import LstdmuError
+
+    try:
+        app()
+    except (LstdmuError, OSError) as exc:
+        from ._common import fail
+
+        try:
+            fail(exc)
+        except typer.Exit as done:
+            raise SystemExit(done.exit_code) from None
 
 
 def _print_version(value: bool) -> None:

@@ -1,27 +1,80 @@
 """What every command shares: the error convention and output-path checks.
 
 A user's mistake is one ``error: ...`` line on stderr and exit code 2, never a
-traceback; output paths are checked before any work starts.
+traceback; output paths are checked before any work starts. Messages print
+literally: a ``[...]`` in a message (a list, a path) is text, never Rich markup.
 """
 
 from __future__ import annotations
 
+import errno
 import os
+import tempfile
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import typer
 from rich.console import Console
+from rich.text import Text
 
-__all__ = ["check_output_dir", "check_output_file", "console", "fail", "print_warnings"]
+__all__ = [
+    "check_output_dir",
+    "check_output_file",
+    "console",
+    "describe_os_error",
+    "fail",
+    "make_env",
+    "print_warnings",
+    "say",
+    "warn",
+]
 
 console = Console(stderr=True, soft_wrap=True)  # paths and messages never cut
 
+# what the system's words for these errors leave unsaid
+_OS_HINTS = {
+    errno.EFBIG: "the file size limit, ulimit -f, is reached",
+    errno.ENOSPC: "the disk is full",
+    errno.EDQUOT: "the disk quota is reached",
+}
+
+
+def describe_os_error(exc: OSError, where: object = None) -> str:
+    """``FILE: reason`` for an OSError; ``where`` names the file when the error does not
+    (a failed write carries no file name)."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    hint = _OS_HINTS.get(exc.errno) if exc.errno is not None else None
+    if hint and hint not in reason:
+        reason = f"{reason} ({hint})"
+    subject = exc.filename if exc.filename not in (None, "") else where
+    if exc.filename2 not in (None, ""):
+        subject = f"{subject} -> {exc.filename2}"
+    return reason if subject in (None, "") else f"{subject}: {reason}"
+
+
+def _text(message: object) -> str:
+    if isinstance(message, OSError):
+        return describe_os_error(message)
+    text = str(message)
+    return text[2:] if text.startswith(": ") else text  # an OSError's empty file name
+
+
+def say(label: str, style: str, message: object) -> None:
+    """``label: message`` on stderr, the label in ``style``, the message literally."""
+    console.print(Text.assemble((f"{label}:", style), " ", _text(message)), highlight=False)
+
 
 def fail(message: object, code: int = 2) -> NoReturn:
-    """Print ``error: message`` and exit with ``code`` (2: a user's mistake)."""
-    console.print(f"[red]error:[/red] {message}", markup=True, highlight=False)
+    """Print ``error: message`` and exit with ``code`` (2: a user's mistake).
+
+    ``message`` may be an OSError (then ``FILE: reason``)."""
+    say("error", "red", message)
     raise typer.Exit(code)
+
+
+def warn(message: object) -> None:
+    """Print ``warning: message`` on stderr (literally)."""
+    say("warning", "yellow", message)
 
 
 def _writable_dir(folder: Path, what: str) -> None:
@@ -32,6 +85,13 @@ def _writable_dir(folder: Path, what: str) -> None:
         fail(f"{what}: expected a folder, got the file {probe}")
     if not os.access(probe, os.W_OK | os.X_OK):
         fail(f"{what}: expected a writable folder, got {probe} (not writable)")
+    # a file really created (and removed at once): permission bits say nothing for root,
+    # and some file systems (/proc, read-only mounts) refuse files anyway
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as exc:
+        fail(f"{what}: expected a writable folder, got {probe} ({exc.strerror or exc})")
 
 
 def check_output_dir(path: Path, what: str = "--out") -> Path:
@@ -52,6 +112,26 @@ def check_output_file(path: Path, what: str = "--out") -> Path:
     return path
 
 
+def make_env(env_id: str, what: str, num_envs: int = 1, vectorization: str = "sync", **kwargs: Any):
+    """``gym.make`` (``gym.make_vec`` when ``num_envs > 1``); an id that names no registered
+    environment, or a ``module:Env`` whose module does not import, fails with one line."""
+    import gymnasium as gym
+
+    try:
+        if num_envs > 1:
+            return gym.make_vec(
+                env_id, num_envs=num_envs, vectorization_mode=vectorization, **kwargs
+            )
+        return gym.make(env_id, **kwargs)
+    except gym.error.Error as exc:
+        fail(f"{what}: expected a registered Gymnasium id, got {env_id!r} ({exc})")
+    except ImportError as exc:  # "module:Env-v0" imports the module first
+        fail(
+            f"{what}: expected a registered Gymnasium id, got {env_id!r}, whose "
+            f"module does not import ({type(exc).__name__}: {exc})"
+        )
+
+
 def print_warnings() -> None:
     """Show lstdmu's own warnings as one ``warning: ...`` line each (no source line)."""
     import warnings
@@ -62,7 +142,7 @@ def print_warnings() -> None:
 
     def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001
         if issubclass(category, LstdmuWarning):
-            console.print(f"[yellow]warning:[/yellow] {message}", highlight=False)
+            warn(message)
         else:
             previous(message, category, filename, lineno, file, line)
 

@@ -20,10 +20,10 @@ from rich.table import Table
 from .._json import loads_limited
 from ..errors import DataError
 from . import app
-from ._common import check_output_dir, check_output_file, fail
+from ._common import check_output_dir, check_output_file, describe_os_error, fail, make_env
 from ._common import console as errors
 
-console = Console(soft_wrap=True)  # paths never cut
+console = Console(soft_wrap=True, markup=False)  # paths never cut; "[...]" is text
 
 _MINARI = "minari:"
 
@@ -42,8 +42,29 @@ def _check_dataset_out(out: str, what: str) -> None:
         kind = file_format(out)
     except DataError as exc:
         fail(f"{what}: {exc}")
-    if kind != "minari":
+    if kind == "minari":
+        _check_minari_out(out[len(_MINARI) :], what)
+    else:
         check_output_file(Path(out), what)
+
+
+def _check_minari_out(dataset_id: str, what: str) -> None:
+    """A well-formed id of a dataset that does not exist yet (Minari would refuse later)."""
+    try:
+        from minari.dataset.minari_dataset import parse_dataset_id
+        from minari.storage.datasets_root_dir import get_dataset_path
+    except ImportError:
+        fail(f"{what}: minari:ID needs the optional dependencies: pip install 'lstd-mu[minari]'")
+    try:
+        parse_dataset_id(dataset_id)
+    except ValueError as exc:
+        fail(f"{what}: expected minari:(NAMESPACE/)NAME-vN, got {_MINARI}{dataset_id} ({exc})")
+    try:
+        path = get_dataset_path(dataset_id)
+    except (OSError, ValueError) as exc:
+        fail(f"{what}: expected a new Minari dataset id, got {dataset_id!r} ({exc})")
+    if path.exists():
+        fail(f"{what}: expected a new Minari dataset id, got {dataset_id!r} (it exists: {path})")
 
 
 def _check_dataset_in(path: str, what: str) -> None:
@@ -81,24 +102,17 @@ def _policy(spec: str) -> Any:
             f"--policy: expected 'random' or a policy saved by save_policy, got {spec} "
             f"({exc.strerror}: {exc.filename})"
         )
-    except (LstdmuError, OSError) as exc:
+    except LstdmuError as exc:
         fail(f"--policy: {exc}")
+    except OSError as exc:
+        fail(f"--policy: {describe_os_error(exc, spec)}")
 
 
 def _make_env(
     env_id: str, num_envs: int, vectorization: Vectorization, max_episode_steps: int | None = None
 ) -> Any:
-    import gymnasium as gym
-
     limit = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
-    try:
-        if num_envs > 1:
-            return gym.make_vec(
-                env_id, num_envs=num_envs, vectorization_mode=vectorization.value, **limit
-            )
-        return gym.make(env_id, **limit)
-    except gym.error.Error as exc:
-        fail(f"ENV_ID: expected a registered Gymnasium environment, got {env_id!r} ({exc})")
+    return make_env(env_id, "ENV_ID", num_envs, vectorization.value, **limit)
 
 
 def _spaces(env: Any) -> tuple[Any, Any]:
@@ -249,7 +263,7 @@ def collect(
             (episodes, "episodes") if episodes is not None else (transitions, "transitions")
         )
         progress = Progress(
-            TextColumn(f"collecting {env_id}"),
+            TextColumn(f"collecting {env_id}", markup=False),
             BarColumn(),
             MofNCompleteColumn(),
             TextColumn(unit),
@@ -276,6 +290,8 @@ def collect(
         lio.save(data, out)
     except LstdmuError as exc:
         fail(exc)
+    except OSError as exc:  # the disk full, the file size limit, ...
+        fail(describe_os_error(exc, out))
     finally:
         env.close()
     console.print(f"{data} -> {out}")
@@ -338,8 +354,10 @@ def info(
         else:
             source = lio.read_chunks(path, chunk_size)
         summary = lio.summarize(source, n_states=n_states)
-    except (LstdmuError, OSError) as exc:
+    except LstdmuError as exc:
         fail(exc)
+    except OSError as exc:
+        fail(describe_os_error(exc, path))
     states = summary.get("states")
     if n_states is not None and states and not 0 <= states["min"] <= states["max"] < n_states:
         seen = (
@@ -375,8 +393,10 @@ def convert(
         else:
             data = lio.load(source)
         lio.save(data, target)
-    except (LstdmuError, OSError) as exc:
+    except LstdmuError as exc:
         fail(exc)
+    except OSError as exc:
+        fail(describe_os_error(exc, target))
     console.print(f"{source} -> {target}")
 
 
@@ -406,8 +426,10 @@ def clean(
         check_output_dir(out, "FOLDER")
     try:
         found = clean_temporary(out, dry_run=dry_run)
-    except (LstdmuError, OSError) as exc:
+    except LstdmuError as exc:
         fail(exc)
+    except OSError as exc:
+        fail(describe_os_error(exc, out))
     verb = "would remove" if dry_run else "removed"
     for path in found:
         console.print(f"{verb} {path}", highlight=False)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import tempfile
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -13,7 +12,7 @@ from rich.console import Console
 from rich.table import Table
 
 from . import app
-from ._common import check_output_file, console, fail
+from ._common import check_output_file, console, describe_os_error, fail, make_env
 
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 # how an episode succeeds, where the task says it: reaching the goal ends it (terminated),
@@ -44,6 +43,10 @@ def success_share(ev: Any, rule: str | None) -> float | None:
         return None
     ok = ev.terminated if rule == "terminated" else ~ev.terminated
     return float(np.mean(ok))
+
+# the 95% bootstrap CI resamples every episode's return 9999 times, in memory: 10,000
+# episodes take about 2 GB and half a minute per policy, memory and time grow linearly
+MAX_EPISODES = 10_000
 
 
 class Vectorization(StrEnum):
@@ -142,19 +145,6 @@ def _figure(results: dict[str, Any], path: Path, title: str, rule: str | None = 
         fig.savefig(fh, format=path.suffix[1:], dpi=120)
 
 
-def _check_writable(path: Path, what: str) -> None:
-    """check_output_file, then a file really created (and removed) in an existing folder:
-    permission bits say nothing for root, and some file systems refuse files anyway."""
-    check_output_file(path, what)
-    folder = path.parent if str(path.parent) else Path(".")
-    if folder.is_dir():
-        try:
-            with tempfile.TemporaryFile(dir=folder):
-                pass
-        except OSError as exc:
-            fail(f"{what}: expected a writable folder, got {folder} ({exc.strerror or exc})")
-
-
 @app.command("evaluate")
 def evaluate_command(
     policy: Annotated[
@@ -168,7 +158,13 @@ def evaluate_command(
     env_id: Annotated[
         str, typer.Argument(metavar="ENV", help="A Gymnasium id with a Discrete action space.")
     ],
-    episodes: Annotated[int, typer.Option(help="Episodes per policy.")] = 100,
+    episodes: Annotated[
+        int,
+        typer.Option(
+            help=f"Episodes per policy (at most {MAX_EPISODES}: the bootstrap CI holds 9999 "
+            "resamples of them in memory, about 2 GB at the maximum)."
+        ),
+    ] = 100,
     seed: Annotated[
         int, typer.Option(help="Episode i is reset with a seed of (SEED, i): same for all.")
     ] = 0,
@@ -222,15 +218,20 @@ def evaluate_command(
 
     # every check before any work: output paths, numbers, environment, policies
     if out is not None:
-        _check_writable(out, "--out")
+        check_output_file(out, "--out")
         if out.suffix != ".json":
             fail(f"--out: expected a FILE.json path (the CSV goes beside it), got {out}")
     if figure is not None:
-        _check_writable(figure, "--figure")
+        check_output_file(figure, "--figure")
         if figure.suffix not in FIGURE_SUFFIXES:
             fail(f"--figure: expected a {', '.join(FIGURE_SUFFIXES)} path, got {figure}")
     if episodes < 1:
         fail(f"--episodes: expected a positive number of episodes, got {episodes}")
+    if episodes > MAX_EPISODES:
+        fail(
+            f"--episodes: expected at most {MAX_EPISODES} episodes per policy (the bootstrap "
+            f"CI keeps 9999 resamples of them in memory), got {episodes}"
+        )
     if seed < 0:
         fail(f"--seed: expected a non-negative integer, got {seed}")
     if num_envs < 1:
@@ -244,15 +245,7 @@ def evaluate_command(
         specs.append(("random", "random"))
     specs = _unique(specs)
 
-    try:
-        if num_envs > 1:
-            env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=vectorization.value)
-        else:
-            env = gym.make(env_id)
-    except gym.error.Error as exc:
-        fail(f"ENV: expected a registered Gymnasium id, got {env_id!r} ({exc})")
-    except ImportError as exc:
-        fail(f"ENV: {env_id!r} needs a package that is not installed ({exc})")
+    env = make_env(env_id, "ENV", num_envs, vectorization.value)
     space = getattr(env, "single_action_space", env.action_space)
     if not isinstance(space, gym.spaces.Discrete):
         env.close()
@@ -272,7 +265,7 @@ def evaluate_command(
         env.close()
 
     title = f"{env_id}: {episodes} episodes, seed {seed}"
-    stdout = Console(width=None if sys.stdout.isatty() else 160)
+    stdout = Console(width=None if sys.stdout.isatty() else 160, markup=False)
     rule = success_rule(env_id, success.value)
     stdout.print(_table(title, results, rule))
     try:
@@ -283,7 +276,7 @@ def evaluate_command(
             _figure(results, figure, title, rule)
             stdout.print(f"figure -> {figure}")
     except OSError as exc:  # the table above keeps the numbers
-        fail(f"could not write {exc.filename or out} ({exc.strerror or exc})")
+        fail(f"could not write {describe_os_error(exc, out)}")
 
 
 def _run(run_compare, policies, env, episodes, seed, gamma, max_steps) -> dict[str, Any]:

@@ -16,9 +16,10 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.text import Text
 
 from . import app
-from ._common import check_output_dir, console, fail
+from ._common import check_output_dir, console, describe_os_error, fail, warn
 
 # the built-in experiments' figures, named without importing them (seconds) for --help;
 # a test checks them against lstdmu.experiments.figures()
@@ -46,7 +47,7 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 
 
 def _warn(message: str) -> None:
-    console.print(f"[yellow]warning:[/yellow] {message}", markup=True, highlight=False)
+    warn(message)
 
 
 def _interrupted(exc: KeyboardInterrupt, out: Path) -> None:
@@ -118,8 +119,8 @@ def reproduce(
     except LstdmuError as exc:
         fail(exc)
     except OSError as exc:  # a disk full or a folder made read-only while running
-        fail(f"{exc.filename or out}: {exc.strerror or exc}")
-    console.print(f"report: [bold]{report}[/bold]")
+        fail(describe_os_error(exc, out))
+    console.print(Text.assemble("report: ", (str(report), "bold")))
 
 
 @app.command()
@@ -138,5 +139,5 @@ def report(
     except LstdmuError as exc:
         fail(exc)
     except OSError as exc:
-        fail(f"{exc.filename or out}: {exc.strerror or exc}")
-    console.print(f"report: [bold]{path}[/bold]")
+        fail(describe_os_error(exc, out))
+    console.print(Text.assemble("report: ", (str(path), "bold")))
