@@ -39,8 +39,9 @@ Start the cluster under :func:`worker_config` to restore heap reuse::
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -200,7 +201,8 @@ def _futures(client: Any, partitions: Sequence[Partition]) -> list[Any]:
                 f"path or Transitions, got {type(part).__name__}"
             )
     if to_scatter:
-        scattered = client.scatter([partitions[i] for i in to_scatter])
+        with _worker_loss("while in-memory Transitions were scattered to it"):
+            scattered = client.scatter([partitions[i] for i in to_scatter])
         for i, fut in zip(to_scatter, scattered, strict=True):
             out[i] = fut
     return out
@@ -210,18 +212,40 @@ class WorkerLostError(LstdmuError):
     """A worker holding scattered data died: that data is gone from the cluster."""
 
 
-def _sum(client: Any, futures: list[Any]) -> LSTDStatistics:
-    """Gather the partitions' statistics (small matrices) and add them in partition order."""
+_ADVICE = "Pass file paths or dask.delayed loads as partitions: the cluster can recompute those"
+
+
+def _is_worker_loss(exc: BaseException) -> bool:
+    """distributed's errors for a worker gone: a closed connection, a task whose workers
+    kept dying, a future cancelled or forgotten with its data."""
+    from distributed import KilledWorker
+    from distributed.comm.core import CommClosedError
+
+    return (
+        isinstance(exc, CommClosedError | KilledWorker)
+        or "Cancelled" in type(exc).__name__
+        or "forgotten" in str(exc)
+    )
+
+
+@contextlib.contextmanager
+def _worker_loss(when: str) -> Iterator[None]:
+    """A lost worker as :class:`WorkerLostError` with advice; other errors unchanged."""
     try:
-        parts = client.gather(futures)
-    except Exception as exc:  # distributed's cancelled/lost-data errors
-        if "Cancelled" not in type(exc).__name__ and "forgotten" not in str(exc):
+        yield
+    except Exception as exc:
+        if not _is_worker_loss(exc):
             raise
         raise WorkerLostError(
-            f"Dask: a partition's data were lost ({type(exc).__name__}: {exc}); a worker "
-            "holding scattered data (in-memory Transitions or futures) probably died. Pass "
-            "file paths or dask.delayed loads as partitions: the cluster can recompute those"
+            f"Dask: a worker died or its connection closed {when} ({type(exc).__name__}: "
+            f"{exc}); data it held (in-memory Transitions or futures) are gone. {_ADVICE}"
         ) from exc
+
+
+def _sum(client: Any, futures: list[Any]) -> LSTDStatistics:
+    """Gather the partitions' statistics (small matrices) and add them in partition order."""
+    with _worker_loss("while the partitions' statistics were computed"):
+        parts = client.gather(futures)
     return LSTDStatistics.total(parts)
 
 
@@ -412,7 +436,9 @@ def lspi_distributed(
     tat = bool(truncation_as_terminal)
     parts = _futures(client, partitions)
     if known_n_features(psi_sa) is None:  # a plain callable basis: its width from the data
-        psi_sa.base.probe(client.submit(_first_observation, parts[0], int(chunk_size)).result())
+        with _worker_loss("while the first observation was read"):
+            first = client.submit(_first_observation, parts[0], int(chunk_size)).result()
+        psi_sa.base.probe(first)
     prepared = None
     if persist:
         prepared = client.map(

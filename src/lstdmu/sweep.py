@@ -80,7 +80,15 @@ Failures
     exception is its ``__cause__`` and the worker's traceback is added as a note.
     Finished runs stay on disk, so the next call resumes. An interrupt (Ctrl-C, or
     SIGTERM turned into :class:`KeyboardInterrupt` by the caller) stops the pending tasks
-    and shuts joblib's worker processes down before it propagates.
+    and shuts joblib's worker processes down before it propagates. A killed calling
+    process (SIGKILL) cannot do that: joblib's workers notice that their parent is gone
+    and exit within a second. A Dask worker lost while running tasks (killed, out of
+    memory) stops the sweep with :class:`~lstdmu.distributed.WorkerLostError`.
+
+Warnings
+    A warning raised by a task in a worker process (joblib or Dask) is sent back with
+    the result and raised again in this process, so it shows as the caller shows its
+    own (once per distinct message), not in the worker's raw format.
 """
 
 from __future__ import annotations
@@ -626,10 +634,26 @@ def _normalise_rows(result: Any) -> list[dict[str, Any]]:
     return rows
 
 
+def _portable_warnings(caught: list[warnings.WarningMessage]) -> list[tuple[type, str]]:
+    """Distinct ``(category, message)`` of warnings caught in a worker, picklable."""
+    out: list[tuple[type, str]] = []
+    for w in caught:
+        category = w.category
+        try:
+            pickle.loads(pickle.dumps(category))
+        except Exception:  # a class the caller could not import
+            category = UserWarning
+        item = (category, str(w.message))
+        if item not in out:
+            out.append(item)
+    return out
+
+
 def _execute(
     fn: str, params_json: str, seed: int, blas_threads: int | None, portable: bool = True
 ) -> tuple:
-    """Run one task (in a worker); never raises: returns ``("ok", rows, s)`` or an error."""
+    """Run one task (in a worker); never raises: returns ``("ok", rows, s, warnings)`` or an
+    error. ``portable`` (another process): the task's warnings are returned, not shown."""
     start = time.perf_counter()
     try:
         func = _resolve(fn)
@@ -638,9 +662,11 @@ def _execute(
             if _threadpool_limits is not None and blas_threads is not None
             else contextlib.nullcontext()
         )
-        with limits:
+        record = warnings.catch_warnings(record=True) if portable else contextlib.nullcontext()
+        with limits, record as caught:
             rows = _normalise_rows(func(json.loads(params_json), seed))
-        return ("ok", rows, time.perf_counter() - start)
+        shown = _portable_warnings(caught) if portable else []
+        return ("ok", rows, time.perf_counter() - start, shown)
     except Exception as exc:  # reported with the task key by the caller
         tb = "".join(traceback.format_exception(exc))
         if portable:  # the outcome goes back to another process
@@ -671,12 +697,34 @@ def _indexed(index: int, *args: Any) -> tuple[int, tuple]:
     return index, _execute(*args)
 
 
+def _exit_with_parent(parent: int, interval: float = 0.5) -> None:
+    """loky worker initializer: exit when ``parent`` (the sweep's process) is gone.
+
+    A SIGKILLed parent cannot shut its workers down; loky would keep them (and its
+    resource tracker) idle for 300 s. A daemon thread polls the parent pid instead
+    (``PR_SET_PDEATHSIG`` would follow the thread that started the worker, not the
+    process)."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(interval)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="lstdmu-parent-watch", daemon=True).start()
+
+
 def _joblib(
     jobs_: list[tuple[int, Task, str]], n_jobs: int, blas_threads: int | None
 ) -> Iterator[tuple]:
     from joblib import Parallel, delayed, parallel_config
 
-    with parallel_config(backend="loky", inner_max_num_threads=blas_threads):
+    with parallel_config(
+        backend="loky",
+        inner_max_num_threads=blas_threads,
+        initializer=_exit_with_parent,
+        initargs=(os.getpid(),),
+    ):
         results = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
             delayed(_indexed)(i, t.fn, p, t.seed, blas_threads) for i, t, p in jobs_
         )
@@ -722,8 +770,11 @@ def _dask(
     """Tasks on a ``distributed.Client`` (closed at the end when ``own``)."""
     from distributed import as_completed
 
+    from .distributed import WorkerLostError, _is_worker_loss
+
     token = uuid.uuid4().hex[:8]
     futures = {}
+    lost = "while tasks were submitted"
     try:
         for i, task, params_json in jobs_:
             future = client.submit(
@@ -736,14 +787,28 @@ def _dask(
                 pure=False,
             )
             futures[future] = i
+        keys = {i: task.key for i, task, _ in jobs_}
+        lost = "while tasks ran"
         for future in as_completed(list(futures)):
             index = futures.pop(future)
             try:
                 outcome = future.result()
             except Exception as exc:  # the worker died, could not unpickle, ...
+                if _is_worker_loss(exc):
+                    lost = f"while it ran task {keys[index]!r}"
+                    raise
                 outcome = ("error", exc, None)
             future.release()
             yield index, outcome
+    except Exception as exc:
+        if not _is_worker_loss(exc):
+            raise
+        raise WorkerLostError(
+            f"Dask: a worker died or its connection closed {lost} ({type(exc).__name__}: "
+            f"{exc}); the runs finished so far are saved: run the same sweep again to "
+            "resume (a task that keeps killing its worker, e.g. out of memory, needs more "
+            "memory per worker)"
+        ) from exc
     finally:
         if futures:
             client.cancel(list(futures))
@@ -864,7 +929,9 @@ def run_sweep(
                         task = tasks[index]
                         if outcome[0] != "ok":
                             _raise_task_error(task, outcome[1], outcome[2])
-                        _, rows, elapsed = outcome
+                        rows, elapsed = outcome[1], outcome[2]
+                        for category, message in outcome[3]:  # a worker's: shown here
+                            warnings.warn(message, category, stacklevel=1)
                         for r, row in enumerate(rows):
                             missing = [c for c in columns if c not in row]
                             if missing:
@@ -1007,8 +1074,13 @@ def _demo_task(params: dict[str, Any], seed: int) -> list[dict[str, Any]]:
     params (all optional): ``n`` (size of the linear system, 30), ``figure``, ``variant``,
     ``x``, ``run`` (copied into the rows), ``sleep`` (seconds), ``fail`` (raise),
     ``calls_dir`` (a folder where each call leaves a file, to count calls across
-    processes), ``env`` (names of environment variables reported as extra rows).
+    processes), ``env`` (names of environment variables reported as extra rows),
+    ``warn`` (a message raised as an :class:`~lstdmu.errors.LstdmuWarning`).
     """
+    if params.get("warn"):
+        from .errors import LstdmuWarning
+
+        warnings.warn(str(params["warn"]), LstdmuWarning, stacklevel=2)
     if params.get("calls_dir"):
         Path(params["calls_dir"]).mkdir(parents=True, exist_ok=True)
         Path(params["calls_dir"], f"{seed}-{os.getpid()}-{uuid.uuid4().hex}").touch()
