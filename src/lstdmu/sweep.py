@@ -1075,8 +1075,11 @@ def _demo_task(params: dict[str, Any], seed: int) -> list[dict[str, Any]]:
     ``x``, ``run`` (copied into the rows), ``sleep`` (seconds), ``fail`` (raise),
     ``calls_dir`` (a folder where each call leaves a file, to count calls across
     processes), ``env`` (names of environment variables reported as extra rows),
-    ``warn`` (a message raised as an :class:`~lstdmu.errors.LstdmuWarning`).
+    ``warn`` (a message raised as an :class:`~lstdmu.errors.LstdmuWarning`), ``exit``
+    (end the process at once, as a worker killed by the system).
     """
+    if params.get("exit"):
+        os._exit(70)
     if params.get("warn"):
         from .errors import LstdmuWarning
 
