@@ -35,6 +35,7 @@ GRID = "lstdmu/GridWorld-v0"
 PEND = "lstdmu/InvertedPendulum-v0"
 CODE = "import sys; from lstdmu.cli import main; sys.argv[0] = 'lstdmu'; main()"
 NESTED = "[" * 100_000 + "]" * 100_000
+NESTED_ARG = "[" * 60_000 + "]" * 60_000  # one argument holds at most 128 KiB
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,8 @@ class Case:
 
     def __str__(self) -> str:
         limit = f"ulimit -f {self.fsize}B; " if self.fsize else ""
-        return limit + "lstdmu " + " ".join(self.args)
+        args = (a if len(a) < 60 else f"{a[:20]}...({len(a)} characters)" for a in self.args)
+        return limit + "lstdmu " + " ".join(args)
 
 
 def _c(*args: object, **kw: object) -> Case:
@@ -81,7 +83,7 @@ def cases() -> list[Case]:
         _c(d, GRID, *ok, "--max-episode-steps", 0, "--out", "a.npz"),
         _c(d, GRID, *ok, "--reset-options", "{bad", "--out", "a.npz"),
         _c(d, GRID, *ok, "--reset-options", "[1, 2]", "--out", "a.npz"),
-        _c(d, GRID, *ok, "--reset-options", NESTED, "--out", "a.npz"),
+        _c(d, GRID, *ok, "--reset-options", NESTED_ARG, "--out", "a.npz"),
         _c(d, GRID, *ok, "--reset-options", "{}", "--num-envs", 2, "--out", "a.npz"),
         _c(d, GRID, *ok, "--seed", -1, "--out", "a.npz"),
         _c(d, GRID, *ok, "--policy", "nosuch.json", "--out", "a.npz"),

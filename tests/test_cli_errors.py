@@ -324,3 +324,26 @@ def test_a_killed_reproduce_leaves_no_workers(tmp_path):
     for k in left:  # do not leave them behind when the test fails
         os.kill(k, signal.SIGKILL)
     assert not left
+
+
+# ------------------------------------------------------- the benchmark's cases
+SUBSET = (
+    "collect nosuchmod:Env-v0",
+    "learn pendulum.npz --features numpy:zeros",
+    "evaluate random lstdmu/GridWorld-v0 --episodes 1000000000000",
+    "report rep_random_csv",
+    "info garbage.npz",
+    "reproduce fig1 --out /proc/r",
+)
+
+
+def test_a_subset_of_the_bad_invocations_benchmark_is_clean(tmp_path):
+    from benchmarks.bad_invocations import cases, run_case, write_files
+
+    chosen = [c for c in cases() if any(str(c).startswith(f"lstdmu {s}") for s in SUBSET)]
+    assert len(chosen) == len(SUBSET)
+    write_files(tmp_path)
+    outcomes = [run_case(c, tmp_path) for c in chosen]
+    assert [o.kind for o in outcomes] == ["clean"] * len(chosen), [
+        (str(o.case), o.last) for o in outcomes if o.kind != "clean"
+    ]
