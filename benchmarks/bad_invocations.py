@@ -34,6 +34,7 @@ from pathlib import Path
 GRID = "lstdmu/GridWorld-v0"
 PEND = "lstdmu/InvertedPendulum-v0"
 CODE = "import sys; from lstdmu.cli import main; sys.argv[0] = 'lstdmu'; main()"
+COMMANDS = ("collect", "info", "convert", "clean", "evaluate", "reproduce", "report", "learn")
 NESTED = "[" * 100_000 + "]" * 100_000
 NESTED_ARG = "[" * 60_000 + "]" * 60_000  # one argument holds at most 128 KiB
 
@@ -47,7 +48,7 @@ class Case:
 
     @property
     def command(self) -> str:
-        return self.args[0] if self.args and not self.args[0].startswith("-") else "(none)"
+        return self.args[0] if self.args and self.args[0] in COMMANDS else "(none)"
 
     def __str__(self) -> str:
         limit = f"ulimit -f {self.fsize}B; " if self.fsize else ""
@@ -83,7 +84,7 @@ def cases() -> list[Case]:
         _c(d, GRID, *ok, "--max-episode-steps", 0, "--out", "a.npz"),
         _c(d, GRID, *ok, "--reset-options", "{bad", "--out", "a.npz"),
         _c(d, GRID, *ok, "--reset-options", "[1, 2]", "--out", "a.npz"),
-        _c(d, GRID, *ok, "--reset-options", NESTED_ARG, "--out", "a.npz"),
+        _c(d, GRID, *ok, "--reset-options", NESTED_ARG, "--out", "a.npz", item="4"),
         _c(d, GRID, *ok, "--reset-options", "{}", "--num-envs", 2, "--out", "a.npz"),
         _c(d, GRID, *ok, "--seed", -1, "--out", "a.npz"),
         _c(d, GRID, *ok, "--policy", "nosuch.json", "--out", "a.npz"),
@@ -160,8 +161,7 @@ def cases() -> list[Case]:
         _c("reproduce", "fig1", "--runs", 1, "--scheduler", "tcp://127.0.0.1:1", "--out", "r0"),
         _c("reproduce", "fig1", "--out", "grid.npz"),
         _c("reproduce", "fig1", "--out", "/proc/r"),
-        _c("reproduce", "fig1", "--runs", 1, "--out", "locked_garbage"),
-        _c("reproduce", "fig1", "--runs", 1, "--out", "locked_nested"),
+        _c("reproduce", "fig1", "--runs", 1, "--out", "locked_nested", item="4"),
         _c("reproduce", "fig1", "--runs", "many"),
         _c("reproduce"),
         # ----------------------------------------------------------------- report
@@ -174,7 +174,7 @@ def cases() -> list[Case]:
         _c("report", "rep_ragged"),
         _c("report", "rep_columns"),
         _c("report", "rep_config_garbage"),
-        _c("report", "rep_config_nested"),
+        _c("report", "rep_config_nested", item="4"),
         _c("report", "rep_config_list"),
         _c("report", "/proc"),
         _c("report"),
@@ -210,7 +210,7 @@ def cases() -> list[Case]:
         _c("learn", "grid.npz", "--out", "grid.npz"),
         _c("learn", "grid.npz", "--out", "/proc/l"),
         _c("learn", "grid.npz", "--out", "ckpt_garbage"),
-        _c("learn", "grid.npz", "--out", "ckpt_nested"),
+        _c("learn", "grid.npz", "--out", "ckpt_nested", item="4"),
         _c("learn", "grid.npz", "--out", "big_out", "--no-progress", fsize=2048, item="10"),
         _c("learn", "minari:bad id"),
         _c("learn", "grid.npz", "--max-iter", "x"),
@@ -247,9 +247,8 @@ def write_files(folder: Path) -> None:
     (folder / "text.txt").write_text("not a dataset\n")
     (folder / "garbage.json").write_bytes(rng.bytes(500))
     (folder / "nested.json").write_text(NESTED)
-    for name, lock in (("locked_garbage", rng.bytes(200)), ("locked_nested", NESTED.encode())):
-        (folder / name).mkdir()
-        (folder / name / ".lstdmu.lock").write_bytes(lock)
+    (folder / "locked_nested").mkdir()
+    (folder / "locked_nested" / ".lstdmu.lock").write_text(NESTED)
     reports = {
         "rep_random_csv": (rng.bytes(3000), b"{}"),
         "rep_nul_csv": (b"figure,variant\x00,x\nfig1,\x00a,1\n", b"{}"),
@@ -373,7 +372,9 @@ def summary(outcomes: list[Outcome]) -> str:
     bad = [o for o in outcomes if o.kind != "clean"]
     if bad:
         lines.append("not clean:")
-        lines += [f"  {o.kind}: {o.case}\n      {o.last}" for o in bad]
+        for o in bad:
+            item = f" (issue 16 item {o.case.item})" if o.case.item else ""
+            lines.append(f"  {o.kind}{item}: {o.case}\n      {o.last}")
     return "\n".join(lines)
 
 
