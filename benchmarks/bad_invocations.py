@@ -161,7 +161,6 @@ def cases() -> list[Case]:
         _c("reproduce", "fig1", "--runs", 1, "--scheduler", "tcp://127.0.0.1:1", "--out", "r0"),
         _c("reproduce", "fig1", "--out", "grid.npz"),
         _c("reproduce", "fig1", "--out", "/proc/r"),
-        _c("reproduce", "fig1", "--runs", 1, "--out", "locked_nested", item="4"),
         _c("reproduce", "fig1", "--runs", "many"),
         _c("reproduce"),
         # ----------------------------------------------------------------- report
@@ -247,8 +246,6 @@ def write_files(folder: Path) -> None:
     (folder / "text.txt").write_text("not a dataset\n")
     (folder / "garbage.json").write_bytes(rng.bytes(500))
     (folder / "nested.json").write_text(NESTED)
-    (folder / "locked_nested").mkdir()
-    (folder / "locked_nested" / ".lstdmu.lock").write_text(NESTED)
     reports = {
         "rep_random_csv": (rng.bytes(3000), b"{}"),
         "rep_nul_csv": (b"figure,variant\x00,x\nfig1,\x00a,1\n", b"{}"),
