@@ -193,7 +193,7 @@ def _bad_cases(paths, tmp_path):
         (["learn", e, "--features", "rbf:0"], "positive integer count per dimension"),
         (["learn", e, "--out", a_file], "expected a folder, got the file"),
         (["learn", e, "--out", a_file / "sub"], "expected a folder, got the file"),
-        (["learn", e, "--env", "NoSuchEnv-v9"], "registered Gymnasium environment id"),
+        (["learn", e, "--env", "NoSuchEnv-v9"], "registered Gymnasium id"),
         (["learn", e, "--env", "CartPole-v1"], "expected"),  # grid data, CartPole spaces
         (["learn", e, "--env", "lstdmu/GridWorld-v0", "--n-actions", 3], "--n-actions"),
         (["learn", e, "--gamma", 1.5], "--gamma: expected a discount in [0, 1)"),

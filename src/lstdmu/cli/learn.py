@@ -27,7 +27,7 @@ import typer
 
 from ..feature_spec import SPEC_HELP
 from . import app
-from ._common import check_output_dir, console, fail
+from ._common import check_output_dir, console, describe_os_error, fail, make_env, warn
 
 CHECKPOINT = "checkpoint.json"
 _DIGEST_FIELDS = (
@@ -64,12 +64,7 @@ class Batch:
 
 
 def _make_env(env_id: str) -> Any:
-    import gymnasium as gym
-
-    try:
-        return gym.make(env_id)
-    except gym.error.Error as exc:
-        fail(f"--env: expected a registered Gymnasium environment id, got {env_id!r} ({exc})")
+    return make_env(env_id, "--env")
 
 
 def load_batch(
@@ -532,7 +527,7 @@ def learn(
         except LstdmuError as exc:
             fail(exc)
         except OSError as exc:
-            fail(f"{exc.filename or ''}: {exc.strerror or exc}")
+            fail(describe_os_error(exc, out))
     except BaseException:
         for folder in made:  # a run refused before it wrote anything leaves nothing behind
             with contextlib.suppress(OSError):
@@ -561,8 +556,7 @@ def _check_numbers(**values: Any) -> None:
             fail(f"--{name.replace('_', '-')}: expected {allowed}, got {value!r}")
 
 
-def _warn(message: str) -> None:
-    console.print(f"[yellow]warning:[/yellow] {message}", markup=True, highlight=False)
+_warn = warn
 
 
 def _learn(
@@ -586,7 +580,7 @@ def _learn(
     for line in lines:
         console.print(line, highlight=False)
     for w in warnings:
-        console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
+        warn(w)
     problem = BatchProblem(
         expert=batch.expert,
         data=batch.pool,
