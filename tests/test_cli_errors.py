@@ -347,3 +347,30 @@ def test_a_subset_of_the_bad_invocations_benchmark_is_clean(tmp_path):
     assert [o.kind for o in outcomes] == ["clean"] * len(chosen), [
         (str(o.case), o.last) for o in outcomes if o.kind != "clean"
     ]
+
+
+def test_warnings_are_shown_once_per_kind_and_counted(tmp_path):
+    """The CLI's warning display: the first of each kind in full, the rest counted in one
+    line at exit (``make run`` once printed 177 lines of one warning)."""
+    script = """
+import warnings
+from lstdmu.cli._common import print_warnings
+from lstdmu.errors import LstdmuWarning
+
+class OtherWarning(LstdmuWarning):
+    pass
+
+print_warnings()
+for i in range(5):
+    warnings.warn(f"component {i} [0, 1] out of range", LstdmuWarning)
+warnings.warn("another kind", OtherWarning)
+"""
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
+    )
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert lines == [
+        "warning: component 0 [0, 1] out of range",
+        "warning: another kind",
+        "warning: 4 more LstdmuWarning like the one above (shown once per kind)",
+    ]

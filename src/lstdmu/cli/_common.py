@@ -133,17 +133,33 @@ def make_env(env_id: str, what: str, num_envs: int = 1, vectorization: str = "sy
 
 
 def print_warnings() -> None:
-    """Show lstdmu's own warnings as one ``warning: ...`` line each (no source line)."""
+    """Show lstdmu's own warnings as ``warning: ...`` lines (no source line), once per kind.
+
+    The first warning of each kind (its class) is printed in full; later ones of that
+    kind are counted, and one line at exit says how many more there were, so that a
+    long run (``reproduce``: hundreds of estimates) keeps its output on one screen.
+    """
+    import atexit
     import warnings
 
     from ..errors import LstdmuWarning
 
     previous = warnings.showwarning
+    seen: dict[type, int] = {}
 
     def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001
-        if issubclass(category, LstdmuWarning):
-            warn(message)
-        else:
+        if not issubclass(category, LstdmuWarning):
             previous(message, category, filename, lineno, file, line)
+        elif category in seen:
+            seen[category] += 1
+        else:
+            seen[category] = 0
+            warn(message)
+
+    def summary() -> None:
+        for category, more in seen.items():
+            if more:
+                warn(f"{more} more {category.__name__} like the one above (shown once per kind)")
 
     warnings.showwarning = show
+    atexit.register(summary)
