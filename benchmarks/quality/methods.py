@@ -94,10 +94,10 @@ class FastClone:
     """
 
     def __init__(self, clone: ClonedPolicy) -> None:
-        scaler, logreg = clone.model[0], clone.model[-1]
+        model = clone.model  # a lstdmu.baselines.LogisticModel: arrays
         self.clone, self.features, self.n_actions = clone, clone.features, clone.n_actions
-        self.mean, self.scale = scaler.mean_, scaler.scale_
-        coef, icpt = np.asarray(logreg.coef_), np.asarray(logreg.intercept_)
+        self.mean, self.scale = model.mean, model.scale
+        coef, icpt = model.coef, model.intercept
         if coef.shape[0] == 1:  # binary: scores (0, s) for the two classes
             coef = np.vstack([np.zeros_like(coef), coef])
             icpt = np.concatenate([[0.0], icpt])
