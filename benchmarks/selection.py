@@ -61,7 +61,13 @@ def _learn(name: str, cfg: PendulumExperiment, data, d_e, starts, phi, sa) -> An
         data, sa, gamma=cfg.gamma, ridge=cfg.ridge, eps=cfg.lspi_eps, max_iter=cfg.lspi_max_iter
     )
     learner = ApprenticeshipLearner(
-        est, solver, phi, eps=cfg.irl_eps, max_iter=cfg.irl_max_iter, select="estimate"
+        est,
+        solver,
+        phi,
+        eps=cfg.irl_eps,
+        max_iter=cfg.irl_max_iter,
+        stop="absolute",
+        select="estimate",
     )
     return learner.fit(d_e).result_
 
@@ -180,7 +186,7 @@ def cartpole(seeds: int, episodes: int) -> dict[str, Any]:
                 warnings.simplefilter("ignore", UnboundedEstimateWarning)
                 res = ApprenticeshipLearner(
                     est, LSPISolver(data, sa, gamma=0.9, eps=0.01, max_iter=30), phi,
-                    eps=0.01, max_iter=12, select="estimate",
+                    eps=0.01, max_iter=12, stop="absolute", select="estimate",
                 ).fit(expert_data).result_  # fmt: skip
             ret = np.array([_returns(p, episodes, 1000 + seed).mean() for p in res.policies])
             oracle[name].append(float(ret.max()))

@@ -175,7 +175,7 @@ def run_loop(
         )  # fmt: skip
     learner = ApprenticeshipLearner(
         estimator, solver, problem.phi, method="projection", eps=irl_eps, max_iter=irl_max_iter,
-        select="first", record_picks=False,
+        stop="absolute", select="first", record_picks=False,
     )  # fmt: skip
     result = _quiet(lambda: learner.fit(problem.expert)).result_
     est = resolve_estimator(estimator, problem.expert)

@@ -433,7 +433,7 @@ def learn(
     gamma: Annotated[float, typer.Option(help="Discount.")] = 0.9,
     ridge: Annotated[float, typer.Option(help="Ridge of every LSTD system.")] = 0.1,
     method: Annotated[str, typer.Option(help="projection or max_margin.")] = "projection",
-    eps: Annotated[float, typer.Option(help="Stop when t <= eps.")] = 0.1,
+    eps: Annotated[float, typer.Option(help="Stop when t <= eps * ||mu_E|| (relative).")] = 0.1,
     max_iter: Annotated[int, typer.Option(help="At most this many policies.")] = 40,
     solver: Annotated[
         str,
@@ -786,11 +786,15 @@ def _write_outputs(
         highlight=False,
     )
     if result.converged:
-        console.print(f"converged: t = {result.final_t:.4g} <= eps {settings['eps']:g}")
+        console.print(
+            f"converged: t = {result.final_t:.4g} <= eps {settings['eps']:g} x ||mu_E|| "
+            f"= {result.threshold:.4g}"
+        )
     else:
         console.print(
             f"[yellow]not converged:[/yellow] t = {result.final_t:.4g} > eps {settings['eps']:g} "
-            f"after {n_iter} iterations (raise --max-iter or --eps)",
+            f"x ||mu_E|| = {result.threshold:.4g} after {n_iter} iterations "
+            "(raise --max-iter or --eps)",
             highlight=False,
         )
     console.print(

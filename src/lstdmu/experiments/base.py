@@ -36,6 +36,7 @@ if TYPE_CHECKING:
     from .report import Summary
 
 __all__ = [
+    "IRL_STOP",
     "LSPI_STOP",
     "Claim",
     "Experiment",
@@ -48,6 +49,11 @@ __all__ = [
 #: LSPI's stopping rule in every experiment: SPEC 2's ``||w_{k+1} - w_k|| < eps`` (the
 #: reproduction's numbers), not the library's scale-free default (:func:`lstdmu.lspi`).
 LSPI_STOP = "absolute"
+
+#: Abbeel & Ng's stopping rule in every experiment: SPEC 2's ``t <= eps`` in the units of
+#: ``mu`` (the reproduction's numbers), not the library's relative default
+#: (:func:`lstdmu.irl.run_apprenticeship_batch`).
+IRL_STOP = "absolute"
 
 #: Leading columns of every row an experiment's tasks return.
 ROW_COLUMNS = ("figure", "variant", "x", "run", "seed", "metric", "value")

@@ -28,7 +28,7 @@ from ..irl import (
 from ..policies import TabularPolicy, UniformPolicy
 from ..rollouts import simulate
 from ..sweep import Task
-from .base import LSPI_STOP, Claim, Experiment, register
+from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import GridWorldExperiment, derive_seed
 from .report import COLORS, LABELS, Summary, band, metric_table, parts_text, save_figure, verdict
 
@@ -136,6 +136,7 @@ def run_grid_variant(
         method=cfg.method,
         eps=cfg.irl_eps,
         max_iter=cfg.irl_max_iter,
+        stop=IRL_STOP,
         evaluator=truth,
         true_theta=g["reward"],
     ).fit(d_e, expert_policy=g["expert"])

@@ -41,7 +41,7 @@ from ..irl import CSI, SCIRL, ApprenticeshipLearner, BatchProblem
 from ..policies import ConstantPolicy, GreedyBank, GreedyPolicy, UniformPolicy
 from ..rollouts import simulate
 from ..sweep import Task
-from .base import LSPI_STOP, Claim, Experiment, register
+from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import ExperimentConfig, _report, derive_seed
 from .report import Summary, bootstrap_ci, save_figure
 
@@ -358,7 +358,11 @@ def fit_methods(
     for v in ("csi", "classification"):
         extra[v]["single_action"] = float(seen.size < 2)
     learner = ApprenticeshipLearner.from_problem(  # the LSTD variant, the default rule
-        problem, eps=cfg.irl_eps, max_iter=cfg.irl_max_iter, estimator="lstd",
+        problem,
+        eps=cfg.irl_eps,
+        max_iter=cfg.irl_max_iter,
+        stop=IRL_STOP,
+        estimator="lstd",
         record_picks=False,
     ).fit(d_e)
     policies["abbeel_ng"] = learner.policy_

@@ -33,7 +33,7 @@ from ..policies import ConstantPolicy, GreedyBank, UniformPolicy
 from ..policy_iteration import lspi
 from ..rollouts import montecarlo_mu, rollout, simulate
 from ..sweep import Task
-from .base import LSPI_STOP, Claim, Experiment, register
+from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import PendulumExperiment, derive_seed
 from .report import (
     COLORS,
@@ -175,7 +175,13 @@ def run_pendulum_variant(
         stop=LSPI_STOP,
     )
     learner = ApprenticeshipLearner(
-        estimator, solver, phi, method="projection", eps=cfg.irl_eps, max_iter=cfg.irl_max_iter
+        estimator,
+        solver,
+        phi,
+        method="projection",
+        eps=cfg.irl_eps,
+        max_iter=cfg.irl_max_iter,
+        stop=IRL_STOP,
     ).fit(d_e, expert_policy=expert)
     return learner.result_
 
@@ -219,6 +225,7 @@ def run_pendulum_mc_batch(
         method="projection",
         eps=cfg.irl_eps,
         max_iter=cfg.irl_max_iter,
+        stop=IRL_STOP,
     )
 
 

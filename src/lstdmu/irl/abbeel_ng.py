@@ -2,7 +2,7 @@
 
 The loop (Klein et al. 2011, section 2): start from ``pi^(0)``; at step ``j`` find
 reward weights ``theta^(j)`` and a margin ``t^(j)`` from the expert's feature
-expectation ``mu_E`` and those of the policies so far; stop when ``t^(j) <= eps``;
+expectation ``mu_E`` and those of the policies so far; stop when ``t^(j)`` is small;
 otherwise solve the MDP for ``R = theta^(j) . phi`` and estimate the new policy's
 ``mu^(j)``. Two steps for ``theta``:
 
@@ -11,6 +11,14 @@ otherwise solve the MDP for ``R = theta^(j) . phi`` and estimate the new policy'
   ``theta = (mu_E - mubar) / ||mu_E - mubar||``, ``t = ||mu_E - mubar||``.
 - max-margin: ``max t`` s.t. ``theta . mu_E >= theta . mu^(k) + t`` for all k,
   ``||theta||_2 <= 1`` (a second-order cone program, solved by Clarabel through cvxpy).
+
+Stopping rules (``stop``):
+
+- ``"relative"`` (the default): ``t^(j) <= eps * ||mu_E||_2``. Scale-free: ``mu`` (and so
+  ``t``) grows with the features' scale and as ``1 / (1 - gamma)`` with the discount, and
+  the same ``eps`` stops after the same iterations at every scale.
+- ``"absolute"``: ``t^(j) <= eps``, in the units of ``mu`` (SPEC 2, the paper's rule; the
+  reproduction's experiments pass it, :data:`lstdmu.experiments.base.IRL_STOP`).
 
 Feature expectations come from a pluggable estimator (:mod:`lstdmu.irl.estimators`)
 and the MDP from a pluggable solver (:mod:`lstdmu.irl.solvers`).
@@ -44,7 +52,21 @@ __all__ = [
     "resolve_estimator",
     "run_apprenticeship",
     "run_apprenticeship_batch",
+    "stop_threshold",
 ]
+
+#: The stopping rules of the loop (see the module docstring).
+STOP_RULES = ("relative", "absolute")
+
+
+def stop_threshold(stop: str, eps: float, mu_expert: np.ndarray) -> float:
+    """The loop stops when ``t <= stop_threshold(stop, eps, mu_E)``: ``eps * ||mu_E||_2``
+    (``"relative"``) or ``eps`` (``"absolute"``)."""
+    if stop not in STOP_RULES:
+        raise DataError(f"stop: expected one of {STOP_RULES}, got {stop!r}")
+    if stop == "absolute":
+        return float(eps)
+    return float(eps) * float(np.linalg.norm(mu_expert))
 
 
 def _zero_policy(solver: Any) -> ConstantPolicy:
@@ -247,6 +269,7 @@ class ApprenticeshipResult:
     records: list[IterationRecord]
     converged: bool
     final_t: float
+    threshold: float = float("nan")  # the loop stopped when t <= threshold (its rule's eps)
     true_mu_expert: np.ndarray | None = None
     true_value_expert: float = float("nan")
     picks: dict[str, int] = field(default_factory=dict)
@@ -302,6 +325,7 @@ def run_apprenticeship_batch(
     method: str = "projection",
     eps: float = 0.1,
     max_iter: int = 40,
+    stop: str = "relative",
     initial_policies: Sequence[Any] | None = None,
     callback: Callable[[int, IterationRecord], None] | None = None,
 ) -> list[ApprenticeshipResult]:
@@ -312,6 +336,7 @@ def run_apprenticeship_batch(
     ``estimate_many(policies) -> one mu_hat(s0) per policy``, so that a Monte-Carlo
     estimator can simulate them together. ``callback(i, record)`` is called as each
     loop's record is made (``pi^(0)`` included), e.g. to show progress or save it.
+    Loop ``i`` stops when ``t <= stop_threshold(stop, eps, mu_experts[i])``.
     """
     if method not in ("projection", "max_margin"):
         raise DataError(f"method: expected 'projection' or 'max_margin', got {method!r}")
@@ -320,6 +345,9 @@ def run_apprenticeship_batch(
     if len(solvers) != len(mu_experts):
         raise DataError(f"expected one solver per loop ({len(mu_experts)}), got {len(solvers)}")
     mu_es = [np.asarray(m, dtype=np.float64) for m in mu_experts]
+    if eps < 0:
+        raise DataError(f"eps: expected >= 0, got {eps}")
+    limits = [stop_threshold(stop, eps, m) for m in mu_es]
     n = len(mu_es)
     pi0s = (
         [_zero_policy(solver) for solver in solvers]
@@ -349,7 +377,7 @@ def run_apprenticeship_batch(
             if converged[i]:
                 continue
             mubar[i], theta, t[i] = _theta_t(method, records[i], mubar[i], mu_es[i])
-            if t[i] <= eps:
+            if t[i] <= limits[i]:
                 converged[i] = True
             else:
                 new.append((i, solvers[i](LinearReward(theta, phi)), theta))
@@ -363,8 +391,11 @@ def run_apprenticeship_batch(
     for i in range(n):
         if not converged[i]:  # the criterion after the last policy
             _, _, t[i] = _theta_t(method, records[i], mubar[i], mu_es[i])
-            converged[i] = t[i] <= eps
-    return [ApprenticeshipResult(mu_es[i], records[i], converged[i], float(t[i])) for i in range(n)]
+            converged[i] = t[i] <= limits[i]
+    return [
+        ApprenticeshipResult(mu_es[i], records[i], converged[i], float(t[i]), limits[i])
+        for i in range(n)
+    ]
 
 
 def run_apprenticeship(
@@ -376,6 +407,7 @@ def run_apprenticeship(
     method: str = "projection",
     eps: float = 0.1,
     max_iter: int = 40,
+    stop: str = "relative",
     initial_policy: Any = None,
     evaluate: Callable[[Any], np.ndarray] | None = None,
     true_mu_expert: np.ndarray | None = None,
@@ -396,6 +428,7 @@ def run_apprenticeship(
         method=method,
         eps=eps,
         max_iter=max_iter,
+        stop=stop,
         initial_policies=None if initial_policy is None else [initial_policy],
         callback=None if callback is None else (lambda _, record: callback(record)),
     )
@@ -437,7 +470,11 @@ class ApprenticeshipLearner(LearnerMixin):
         Reward features (``R = theta . phi``).
     method : "projection" or "max_margin"
     eps : float
-        Stop when ``t^(j) <= eps``.
+        Stop when ``t^(j) <= eps * ||mu_E||`` (``stop="relative"``) or ``t^(j) <= eps``
+        (``stop="absolute"``, SPEC 2's rule in the units of ``mu``).
+    stop : {"relative", "absolute"}
+        The stopping rule (module docstring); relative is scale-free: ``mu`` grows with the
+        features and as ``1 / (1 - gamma)``.
     max_iter : int
         At most this many policies after ``pi^(0)``.
     initial_policy : policy, optional
@@ -475,6 +512,7 @@ class ApprenticeshipLearner(LearnerMixin):
         method: str = "projection",
         eps: float = 0.1,
         max_iter: int = 40,
+        stop: str = "relative",
         initial_policy: Any = None,
         select: Any = None,
         record_picks: bool = True,
@@ -484,7 +522,7 @@ class ApprenticeshipLearner(LearnerMixin):
     ) -> None:
         self.estimator, self.solver, self.phi = estimator, solver, phi
         self.verbose = verbose
-        self.method, self.eps, self.max_iter = method, eps, max_iter
+        self.method, self.eps, self.max_iter, self.stop = method, eps, max_iter, stop
         self.initial_policy, self.evaluator, self.true_theta = initial_policy, evaluator, true_theta
         self.select, self.record_picks = select, record_picks
 
@@ -496,6 +534,7 @@ class ApprenticeshipLearner(LearnerMixin):
         method: str = "projection",
         eps: float = 0.1,
         max_iter: int = 40,
+        stop: str = "relative",
         estimator: str | None = None,
         select: Any = None,
         record_picks: bool = True,
@@ -532,6 +571,7 @@ class ApprenticeshipLearner(LearnerMixin):
             method=method,
             eps=eps,
             max_iter=max_iter,
+            stop=stop,
             select=select,
             record_picks=record_picks,
             verbose=verbose,
@@ -583,6 +623,7 @@ class ApprenticeshipLearner(LearnerMixin):
                 method=self.method,
                 eps=self.eps,
                 max_iter=self.max_iter,
+                stop=self.stop,
                 initial_policy=self.initial_policy,
                 evaluate=None if self.evaluator is None else self.evaluator.policy,
                 true_mu_expert=true_mu_e,
