@@ -212,3 +212,27 @@ def test_singular_system_raises_with_the_condition_number():
         lstd_mu(_transitions(obs, obs), never, never, gamma=0.9, ridge=0.0)
     with pytest.raises(SingularSystemError, match="finite"):
         solve_system(np.array([[np.nan]]), np.ones((1, 1)))
+
+
+@pytest.mark.parametrize("with_rows", [False, True])
+def test_buffered_gathers_equal_fresh_gathers_bit_for_bit(monkeypatch, with_rows):
+    """The grouped product gathers each piece's rows into one reused buffer: the same
+    values, so the same products as gathering into a new array per piece, over several
+    pieces of rows (the buffer reused, later pieces shorter or longer than earlier ones)."""
+    import lstdmu.design as design
+
+    rng = np.random.default_rng(7)
+    n, k = 5000, 40
+    monkeypatch.setattr(design, "_block_rows", lambda x, y: 1100)  # 5 pieces, the last short
+    x = Blocks(Dense(rng.normal(size=(n, k))), 3, actions=rng.integers(3, size=n))
+    rows = np.sort(rng.choice(n, size=3000, replace=False)) if with_rows else None
+    m = n if rows is None else len(rows)
+    y = Blocks(Dense(rng.normal(size=(m, k))), 3, actions=rng.integers(3, size=m))
+    w = rng.uniform(0.5, 2.0, size=n)
+    buffered = cross(x, y, w, rows=rows)
+    monkeypatch.setattr(design._GatherBuffer, "take", lambda self, d, idx: design._gather(d, idx))
+    fresh = cross(x, y, w, rows=rows)
+    np.testing.assert_array_equal(buffered, fresh)
+    xd = to_dense(x) if rows is None else to_dense(x)[rows]
+    wd = w if rows is None else w[rows]
+    np.testing.assert_allclose(buffered, xd.T @ (wd[:, None] * to_dense(y)), rtol=1e-12, atol=1e-12)

@@ -336,3 +336,44 @@ def test_solvers_default_to_the_scale_free_rule_and_experiments_to_spec():
     assert LSPI_STOP == "absolute"  # SPEC 2: the reproduction's numbers
     with pytest.raises(lstdmu.errors.DataError, match="stop in"):
         lspi(d, None, StateAction(Tabular(25), 4), gamma=0.9, stop="policy")
+
+
+class _CountingRBF(RBF):
+    """An RBF that counts the observations it evaluates."""
+
+    rows = 0
+
+    def _dense(self, observations):
+        type(self).rows += len(observations)
+        return super()._dense(observations)
+
+
+def test_linear_reward_targets_reuse_the_prepared_base_features():
+    """LSPI's reward ``theta . phi`` on the state-action basis's own ``phi``: the targets come
+    from the prepared data's base features (phi is evaluated only at the terminal next
+    states), with the same weights, bit for bit, as a reward the loop cannot look into."""
+    rng = np.random.default_rng(3)
+    n = 4000
+    obs = rng.uniform(-1, 1, size=(n, 2))
+    term = rng.random(n) < 0.05
+    data = Transitions(
+        observations=obs,
+        actions=rng.integers(0, 3, size=n),
+        next_observations=np.clip(obs + rng.normal(0, 0.1, size=(n, 2)), -1, 1),
+        terminations=term,
+        truncations=np.zeros(n, dtype=bool),
+    )
+    phi = _CountingRBF(lstdmu.features.grid(*[np.linspace(-1, 1, 4)] * 2), sigma=0.5)
+    sa = StateAction(phi, 3)
+    prepared = lstdmu.statistics.prepare(data, sa)
+    reward = lstdmu.rewards.LinearReward(rng.normal(size=phi.n_features), phi)
+    _CountingRBF.rows = 0
+    fast = lspi(prepared, reward, sa, gamma=0.9, eps=1e-8, max_iter=3)
+    # the alive next states (greedy actions, once) and the terminal ones (targets)
+    assert _CountingRBF.rows == (n - term.sum()) + term.sum()
+    _CountingRBF.rows = 0
+    plain = lspi(prepared, lambda o: reward(o), sa, gamma=0.9, eps=1e-8, max_iter=3)
+    # the next states' features are kept in the prepared data; every observation again
+    assert _CountingRBF.rows == n + term.sum()
+    np.testing.assert_array_equal(fast.weights, plain.weights)
+    assert fast.history == plain.history

@@ -130,6 +130,26 @@ def _gather(x: Design, idx: np.ndarray) -> Design:
     )
 
 
+class _GatherBuffer:
+    """Rows gathered into one reused array (per ``cross`` call): a fresh block of many
+    rows costs its page faults at every piece, and ``np.take`` into ``out`` with
+    ``mode="raise"`` buffers the copy (numpy's documented behaviour); the indices here
+    come from an ``argsort`` of the block, so they are valid and ``mode="clip"`` is exact."""
+
+    def __init__(self) -> None:
+        self.flat: np.ndarray | None = None
+
+    def take(self, x: Design, idx: np.ndarray) -> Design:
+        if not isinstance(x, Dense) or x.values.ndim != 2 or x.values.dtype != np.float64:
+            return _gather(x, idx)
+        n, k = len(idx), x.values.shape[1]
+        if self.flat is None or self.flat.size < n * k:
+            self.flat = np.empty(n * k)
+        out = self.flat[: n * k].reshape(n, k)
+        np.take(x.values, idx, axis=0, out=out, mode="clip")
+        return Dense(out)
+
+
 def _scaled(w: np.ndarray | None, extra: np.ndarray) -> np.ndarray:
     return extra if w is None else w * extra
 
@@ -275,6 +295,7 @@ def _blocked_grouped(
     )
     n = y.n_rows
     step = _block_rows(x, y)
+    buf_x, buf_y = _GatherBuffer(), _GatherBuffer()
     for lo in range(0, n, step):
         hi = min(lo + step, n)
         r = slice(lo, hi) if rows is None else rows[lo:hi]
@@ -289,8 +310,8 @@ def _blocked_grouped(
         present = np.flatnonzero(counts)
         iy = order + lo
         ix = iy if rows is None else np.take(rows[lo:hi], order)
-        xs = _gather(xb, ix)
-        ys = xs if same else _gather(yb, iy)
+        xs = buf_x.take(xb, ix)
+        ys = xs if same else buf_y.take(yb, iy)
         ws = None if w is None else np.take(w, ix)
         for g, stop, size in zip(
             present.tolist(), ends[present].tolist(), counts[present].tolist(), strict=True

@@ -25,6 +25,7 @@ from .design import Blocks, Dense, OneHot, cross, matmul
 from .errors import DataError, IllConditionedWarning, RidgeDominatesWarning, SingularSystemError
 from .features import FeatureMap, StateAction, Tabular, as_feature_map, known_n_features
 from .policies import GreedyPolicy, check_actions, greedy_actions
+from .rewards import LinearReward
 from .threads import blas_threads_for
 
 __all__ = [
@@ -274,7 +275,8 @@ def _target_parts(
     ``own = (feature map, its design on chunk.observations, a function of no argument
     giving X^T diag(w) that design)``: when ``targets`` is that map (``phi`` is ``psi``, or
     the base of the state-action basis), the first term comes from the Gram matrix already
-    computed instead of evaluating the features and multiplying again.
+    computed instead of evaluating the features and multiplying again; when ``targets`` is
+    a linear reward on that map (LSPI's ``theta . phi``), the rewards come from its design.
     """
     if targets is None:
         if chunk.rewards is None:
@@ -282,6 +284,8 @@ def _target_parts(
         return cross(x, Dense(chunk.rewards[:, None]), w)
     if own is not None and own[0] is targets and own[1] is not None:
         out = own[2]()
+    elif own is not None and own[1] is not None and isinstance(targets, _RewardFeature):
+        out = cross(x, targets.on_design(own[0], own[1], chunk.observations), w)
     else:
         out = cross(x, targets.design(chunk.observations), w)
     term = np.flatnonzero(chunk.terminations)
@@ -297,7 +301,23 @@ class _RewardFeature(FeatureMap):
         self.reward, self.n_features = reward, 1
 
     def _dense(self, observations: np.ndarray) -> np.ndarray:
-        r = np.asarray(self.reward(observations), dtype=np.float64)
+        return self._checked(self.reward(observations), observations)
+
+    def on_design(self, fmap: FeatureMap, design: Any, observations: np.ndarray) -> Dense:
+        """The rewards of ``observations`` as a design, from ``design = fmap(observations)``
+        when the reward is a plain :class:`LinearReward` on ``fmap`` (the same products as
+        its call, without evaluating the features again)."""
+        reward = self.reward
+        if (
+            type(reward) is LinearReward
+            and reward.phi is fmap
+            and design.size == reward.theta.shape[0]
+        ):
+            return Dense(self._checked(matmul(design, reward.theta), observations))
+        return self.design(observations)
+
+    def _checked(self, r: Any, observations: np.ndarray) -> np.ndarray:
+        r = np.asarray(r, dtype=np.float64)
         if r.shape not in {(len(observations),), (len(observations), 1)}:
             raise DataError(f"reward: expected shape ({len(observations)},), got {r.shape}")
         if not np.all(np.isfinite(r)):
