@@ -121,7 +121,102 @@ def run(n: int = 50_000, repeats: int = 3, seed: int = 0) -> Row:
     return Row(n, q, rbf, first, med["it"], med["gram"], med["solve"], med["pairs"])
 
 
+@dataclass
+class BeforeAfter:
+    """Issue 19's two changes, each against the code path it replaced, interleaved in one run
+    (medians): a later iteration with the rows gathered into a fresh array per piece
+    (``before``) or into one reused buffer (``after``), and LSPI's first iteration with
+    the reward ``theta . phi`` evaluated again (a reward the loop cannot look into) or
+    from the prepared base features."""
+
+    n: int
+    q: int
+    iteration_before: float
+    iteration_after: float
+    first_before: float
+    first_after: float
+    bound: float  # the products an iteration cannot avoid: the bootstrap's GEMMs + solve
+
+    def line(self) -> str:
+        return (
+            f"n={self.n} q={self.q}: iteration {self.iteration_before:.2f} -> "
+            f"{self.iteration_after:.2f} s ({self.iteration_before / self.bound:.2f}x -> "
+            f"{self.iteration_after / self.bound:.2f}x its GEMMs + solve {self.bound:.2f} s); "
+            f"first iteration {self.first_before:.2f} -> {self.first_after:.2f} s"
+        )
+
+
+def before_after(n: int = 50_000, repeats: int = 3, seed: int = 0) -> BeforeAfter:
+    import gymnasium as gym
+
+    import lstdmu.design as design
+    from lstdmu.rewards import LinearReward
+
+    env = gym.make("Acrobot-v1")
+    data = lstdmu.collect(env, "random", n_transitions=n, seed=seed)
+    obs = np.concatenate([data.observations, data.next_observations])
+    phi = parse_features("rbf:3", obs, observation_space=env.observation_space)
+    sa = StateAction(phi, 3)
+    q = sa.n_features
+    prepared = prepare(data, sa)
+    rng = np.random.default_rng(seed)
+    w = rng.normal(size=q)
+    reward = LinearReward(rng.normal(size=phi.n_features), phi)
+    b = np.ones((q, 1))
+    fast_take = design._GatherBuffer.take
+
+    def iteration(k: int, buffered: bool) -> float:
+        design._GatherBuffer.take = (
+            fast_take if buffered else (lambda s, x, i: design._gather(x, i))
+        )
+        try:
+            t0 = time.perf_counter()
+            stats = lstd_statistics(
+                prepared, None, sa, gamma=GAMMA, policy=GreedyPolicy(w + k * 1e-3, sa),
+                with_b=False,
+            )  # fmt: skip
+            solve_system(stats.system(RIDGE)[0], b)
+            return time.perf_counter() - t0
+        finally:
+            design._GatherBuffer.take = fast_take
+
+    def first(own: bool) -> float:
+        r = reward if own else (lambda o: reward(o))
+        t0 = time.perf_counter()
+        lstdmu.lspi(prepared, r, sa, gamma=GAMMA, ridge=RIDGE, max_iter=1)
+        return time.perf_counter() - t0
+
+    iteration(0, True)  # caches the next states' features
+    f = phi(data.observations)
+    fn = phi(data.next_observations)
+    b_next = GreedyPolicy(w, sa)(data.next_observations)
+    pair_rows = [(data.actions == a) & (b_next == c) for a in range(3) for c in range(3)]
+    pairs = [(np.ascontiguousarray(f[r]), np.ascontiguousarray(fn[r])) for r in pair_rows]
+    stats = lstd_statistics(
+        prepared, None, sa, gamma=GAMMA, policy=GreedyPolicy(w, sa), with_b=False
+    )
+    a_mat = stats.system(RIDGE)[0]
+    t = {"ib": [], "ia": [], "fb": [], "fa": [], "bound": []}
+    for k in range(repeats):  # interleaved: the machine's load falls on all alike
+        t["ib"].append(iteration(k, False))
+        t["ia"].append(iteration(k, True))
+        t["fb"].append(first(False))
+        t["fa"].append(first(True))
+        t0 = time.perf_counter()
+        for x, y in pairs:
+            x.T @ y
+        sla.lu_solve(sla.lu_factor(a_mat), b)
+        t["bound"].append(time.perf_counter() - t0)
+    m = {k: float(np.median(v)) for k, v in t.items()}
+    return BeforeAfter(n, q, m["ib"], m["ia"], m["fb"], m["fa"], m["bound"])
+
+
 if __name__ == "__main__":
+    import sys
+
+    if "--before-after" in sys.argv:
+        print(before_after().line())
+        raise SystemExit(0)
     r = run()
     print(
         f"n={r.n} q={r.q}: RBF {r.rbf:.2f} s, first iteration {r.first:.2f} s, iteration "

@@ -222,3 +222,25 @@ def test_learner_unknown_rule_and_missing_data(grid):
     res = ApprenticeshipLearner(ex, vi, t, max_iter=1).fit(data, expert_policy=grid.expert)
     assert res.result_.selected == "agreement"
     assert res.policy_ is res.result_.records[res.result_.picks["agreement"]].policy
+
+
+def test_ope_uses_a_wrapped_loop_averager_itself(case):
+    """A wrapper around the loop's averager (as learn's checkpoint replay, which holds it as
+    ``estimator``): the rule evaluates on that averager itself, so its neighbour cells are
+    built once per fit, not again for a copy."""
+    result, ctx, _ = case
+
+    class Wrapper:
+        def __init__(self, estimator):
+            self.estimator = estimator
+
+        def __getattr__(self, name):
+            return getattr(self.estimator, name)
+
+    avg = ctx.estimator
+    assert isinstance(avg, AveragerEstimator)
+    assert OPERule().averager(SelectionContext(ctx.expert_data, Wrapper(avg))) is avg
+    np.testing.assert_array_equal(
+        OPERule().scores(result, SelectionContext(None, Wrapper(avg))),
+        OPERule().scores(result, ctx),
+    )

@@ -179,7 +179,10 @@ class OPERule(_Rule):
         from .estimators import AveragerEstimator
 
         est = context.estimator
-        if isinstance(est, AveragerEstimator):
+        inner = getattr(est, "estimator", None)  # a wrapper (learn's checkpoint replay)
+        if isinstance(inner, AveragerEstimator):
+            est = inner
+        if isinstance(est, AveragerEstimator):  # its cells are built once, for both uses
             return est if est.k == self.k else replace(est, k=self.k)
         data = getattr(est, "data", None)
         if not isinstance(data, Transitions):
