@@ -29,7 +29,7 @@ from lstdmu.irl import (
     UnboundedEstimateWarning,
     make_estimator,
 )
-from lstdmu.policies import ConstantPolicy, TabularPolicy, UniformPolicy
+from lstdmu.policies import ConstantPolicy, GreedyPolicy, TabularPolicy, UniformPolicy
 
 from .helpers import assert_close, pendulum_data
 
@@ -389,3 +389,32 @@ def test_bound_check_fires_off_policy_not_on_policy(pendulum_case):
     # the averager on the same data stays inside
     avg = AveragerEstimator(phi, gamma=0.9, data=data, start_observations=starts).policy(expert)
     assert avg[0] <= 10.0 + 1e-9
+
+
+class _CountingRBF(RBF):
+    rows = 0
+
+    def _dense(self, observations):
+        type(self).rows += len(observations)
+        return super()._dense(observations)
+
+
+def test_greedy_policies_reuse_the_query_states_features():
+    """Many greedy policies on one basis (the loop's): the basis is evaluated at the next
+    and start states once, and each estimate equals, bit for bit, that of the same policy
+    called as a plain callable (features evaluated at every call)."""
+    data = pendulum_data(300, seed=5)
+    centres = grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1])
+    phi = RBF(centres, sigma=1.0)
+    base = _CountingRBF(centres, sigma=1.0)
+    sa = StateAction(base, 3)
+    starts = np.random.default_rng(1).uniform(-0.1, 0.1, size=(7, 2))
+    est = AveragerEstimator(phi, gamma=0.9, data=data, k=4, start_observations=starts)
+    rng = np.random.default_rng(4)
+    policies = [GreedyPolicy(rng.normal(size=30), sa) for _ in range(4)]
+    _CountingRBF.rows = 0
+    fast = [est.policy(p) for p in policies]
+    assert _CountingRBF.rows == len(data) + len(starts)  # once, for all four
+    plain = [est.policy(lambda o, p=p: p(o)) for p in policies]
+    for a, b in zip(fast, plain, strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -23,10 +23,11 @@ import numpy as np
 from .. import averagers, exact
 from .._params import short_repr
 from ..data import Transitions
+from ..design import matmul
 from ..errors import DataError, LstdmuWarning
 from ..estimators import PreparedData, lstd_mu, lstd_mu_q, prepare
 from ..features import FeatureMap, StateAction, Tabular, as_feature_map
-from ..policies import MixturePolicy, check_actions
+from ..policies import GreedyPolicy, MixturePolicy, check_actions, greedy_actions
 from ..rollouts import montecarlo_mu, montecarlo_mu_many
 
 __all__ = [
@@ -227,6 +228,10 @@ class _AveragerBatch:
     next_observations: np.ndarray
     start_observations: np.ndarray
 
+    @property
+    def query_observations(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.next_observations, self.start_observations
+
 
 @dataclass(eq=False)
 class AveragerEstimator:
@@ -397,11 +402,38 @@ class AveragerEstimator:
             return policy.weights @ mus
         batch = self.prepared
         n_a = self.action_count
-        return self._solve(
-            batch,
-            _probabilities(policy, batch.next_observations, n_a),
-            _probabilities(policy, batch.start_observations, n_a),
-        )
+        if type(policy) is GreedyPolicy and policy.n_actions == n_a:
+            probs = [self._greedy(policy, obs) for obs in (0, 1)]
+        else:
+            probs = [_probabilities(policy, o, n_a) for o in batch.query_observations]
+        return self._solve(batch, *probs)
+
+    #: base features of the query states kept per basis up to this many bytes
+    base_cache_bytes = 1 << 29
+
+    def _greedy(self, policy: GreedyPolicy, which: int) -> np.ndarray:
+        """One-hot ``pi(s)`` of a greedy policy on the next (0) or start (1) states: its
+        actions from the base features of those states, evaluated once per basis (the loop
+        evaluates many greedy policies on one basis), the same products as its call."""
+        base = policy.psi_sa.base
+        obs = self.prepared.query_observations[which]
+        cache = self.__dict__.setdefault("_base_designs", {})
+        key = (id(base), which)
+        hit = cache.get(key)
+        if hit is not None and hit[0] is base:
+            design = hit[1]
+        else:
+            x, single = policy._split(obs)  # the batch exactly as the policy's call sees it
+            if single:
+                return _probabilities(policy, obs, policy.n_actions)
+            design = base.design(x)
+            values = getattr(design, "values", None)
+            if values is None or values.nbytes <= self.base_cache_bytes:
+                cache[key] = (base, design)
+        a = greedy_actions(matmul(design, policy.weights.reshape(policy.n_actions, -1).T))
+        out = np.zeros((len(obs), policy.n_actions))
+        out[np.arange(len(obs)), a] = 1.0
+        return out
 
     def policies(self, policies: list[Any]) -> np.ndarray:
         """Many policies, shape ``(k, p)`` (the cells are shared)."""
