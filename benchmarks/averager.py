@@ -92,12 +92,45 @@ class _Greedy4:
         return self.p(np.asarray(obs)[:, :2])
 
 
+def greedy_reuse(n: int, per_dim: int, repeats: int) -> dict:
+    """Issue 19: a greedy policy's evaluation with its basis at the next and start states
+    kept (``after``) against the same policy as a plain callable (``before``: the basis
+    evaluated at every call), interleaved; pendulum data, a ``per_dim^2`` RBF grid plus a
+    bias as the policy's basis (the loop's LSPI basis), medians."""
+    data = pendulum_chunk(n, 0)
+    basis = RBF(grid(np.linspace(-1.5, 1.5, per_dim), np.linspace(-3, 3, per_dim)), sigma=0.5)
+    sa = StateAction(basis, 3)
+    phi = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), sigma=1.0)
+    est = AveragerEstimator(phi, gamma=0.9, data=data, start_observations=data.observations[:100])
+    t0 = time.perf_counter()
+    _ = est.prepared
+    cells = time.perf_counter() - t0
+    rng = np.random.default_rng(1)
+    before, after = [], []
+    for _ in range(repeats):
+        pol = GreedyPolicy(rng.normal(size=sa.n_features), sa)
+        t0 = time.perf_counter()
+        a = est.policy(lambda o, pol=pol: pol(o))
+        before.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        b = est.policy(pol)
+        after.append(time.perf_counter() - t0)
+        assert np.array_equal(a, b)
+    return {"n": n, "basis": basis.n_features, "cells s": cells,
+            "before s": float(np.median(before)), "after s": float(np.median(after))}  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.averager", description=__doc__)
     p.add_argument("--sizes", default="1000,10000,100000")
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--greedy-reuse", action="store_true", help="issue 19's before/after")
     args = p.parse_args(argv)
     start = time.time()
+    if args.greedy_reuse:
+        for n in (int(s) for s in args.sizes.split(",")):
+            print(greedy_reuse(n, 8, args.repeats), flush=True)
+        return 0
     rows = run([int(s) for s in args.sizes.split(",")], args.repeats)
     cols = ["data", "n", "prepare s", "evaluate s", "lu s", "|auto - lu|"]
     print("\n| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))
