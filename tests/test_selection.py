@@ -244,3 +244,46 @@ def test_ope_uses_a_wrapped_loop_averager_itself(case):
         OPERule().scores(result, SelectionContext(None, Wrapper(avg))),
         OPERule().scores(result, ctx),
     )
+
+
+def test_ope_takes_the_loops_own_estimates(case, grid):
+    """When the records' mu were made by the context's averager (the learner's loop) the
+    rule takes them as they are: the same scores, bit for bit, as evaluating every record
+    again, and no evaluation; without that flag it evaluates (the hand-set mu of ``case``
+    are not the averager's)."""
+    from lstdmu.irl import ValueIterationSolver
+
+    result, ctx, _ = case
+    calls = []
+
+    class Counting(AveragerEstimator):
+        def policy(self, policy):
+            calls.append(policy)
+            return super().policy(policy)
+
+    avg = Counting(Tabular(25), gamma=0.9, data=ctx.estimator.data,
+                   start_observations=np.array([0]))  # fmt: skip
+    recomputed = OPERule().scores(result, SelectionContext(ctx.expert_data, avg))
+    assert len(calls) == 3
+    calls.clear()
+    given = OPERule().scores(
+        result, SelectionContext(ctx.expert_data, avg, records_from_estimator=True)
+    )
+    assert calls == []
+    np.testing.assert_array_equal(given, [np.linalg.norm(r.mu - result.mu_expert)
+                                          for r in result.records])  # fmt: skip
+    assert not np.array_equal(given, recomputed)
+    # through the learner: its ope pick from the loop's estimates equals a fresh evaluation
+    vi = ValueIterationSolver(grid.p, grid.terminal, np.eye(25), gamma=0.9)
+    calls.clear()
+    learner = ApprenticeshipLearner(avg, vi, Tabular(25), eps=0.0, max_iter=4, select="ope",
+                                    record_picks=False).fit(ctx.expert_data)  # fmt: skip
+    res = learner.result_
+    assert len(calls) == len(res.records)  # the loop's evaluations only
+    calls.clear()
+    fresh = OPERule().scores(res, SelectionContext(ctx.expert_data, avg))
+    assert len(calls) == len(res.records)
+    assert res.picks["ope"] == res.records[int(np.argmin(fresh))].iteration
+    np.testing.assert_array_equal(
+        fresh, [np.linalg.norm(r.mu - res.mu_expert) for r in res.records]
+    )

@@ -631,7 +631,7 @@ class ApprenticeshipLearner(LearnerMixin):
                 callback=on_record,
             )
         result = self.result_
-        context = SelectionContext(expert_data, estimator)
+        context = SelectionContext(expert_data, estimator, records_from_estimator=True)
         result.picks[rule.name] = int(rule.pick(result, context))  # its errors propagate
         result.selected = rule.name
         if self.record_picks:

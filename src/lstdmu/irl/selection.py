@@ -58,6 +58,9 @@ class SelectionContext:
 
     expert_data: Transitions | None
     estimator: Any = None
+    #: every record's ``mu`` was estimated by ``estimator`` (the learner's own loop), so a
+    #: rule evaluating with that estimator may take them as they are
+    records_from_estimator: bool = False
 
 
 @runtime_checkable
@@ -204,8 +207,13 @@ class OPERule(_Rule):
     def scores(self, result: Any, context: SelectionContext) -> np.ndarray:
         """``||mu_avg^(j) - mu_hat_E||`` per record, shape ``(n_records,)``."""
         avg = self.averager(context)
-        return np.array([np.linalg.norm(avg.policy(r.policy) - result.mu_expert) for r in
-                         result.records])  # fmt: skip
+        est = context.estimator
+        # the records' mu made by this very averager (the loop's): not computed again
+        own = context.records_from_estimator and (
+            avg is est or avg is getattr(est, "estimator", None)
+        )
+        mus = [r.mu if own else avg.policy(r.policy) for r in result.records]
+        return np.array([np.linalg.norm(mu - result.mu_expert) for mu in mus])
 
     def pick(self, result: Any, context: SelectionContext) -> int:
         return result.records[int(np.argmin(self.scores(result, context)))].iteration
