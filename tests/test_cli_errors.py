@@ -354,7 +354,7 @@ def test_warnings_are_shown_once_per_kind_and_counted(tmp_path):
     line at exit (``make run`` once printed 177 lines of one warning)."""
     script = """
 import warnings
-from lstdmu.cli._common import print_warnings
+from lstdmu.cli._common import print_warnings, summarise_warnings
 from lstdmu.errors import LstdmuWarning
 
 class OtherWarning(LstdmuWarning):
@@ -364,6 +364,9 @@ print_warnings()
 for i in range(5):
     warnings.warn(f"component {i} [0, 1] out of range", LstdmuWarning)
 warnings.warn("another kind", OtherWarning)
+summarise_warnings()
+print_warnings()  # the next command (CliRunner: the same process) starts afresh
+warnings.warn("component 9 [0, 1] out of range", LstdmuWarning)
 """
     proc = subprocess.run(
         [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
@@ -373,4 +376,5 @@ warnings.warn("another kind", OtherWarning)
         "warning: component 0 [0, 1] out of range",
         "warning: another kind",
         "warning: 4 more LstdmuWarning like the one above (shown once per kind)",
+        "warning: component 9 [0, 1] out of range",
     ]

@@ -54,6 +54,7 @@ __all__ = [
     "GreedyPolicy",
     "MixturePolicy",
     "Policy",
+    "QPolicy",
     "TabularPolicy",
     "TabularStochasticPolicy",
     "UniformPolicy",
@@ -204,7 +205,26 @@ class Policy:
         return split_batch(observations, self.observation_shape, type(self).__name__)
 
 
-class GreedyPolicy(Policy):
+class QPolicy(Policy):
+    """Base of the greedy policies of a ``Q``: a subclass gives ``_q(batch) -> (n, n_actions)``;
+    ``pi(s) = argmax_a Q(s, a)``, ties broken by the lowest action index."""
+
+    def _q(self, batch: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def q_values(self, observations: np.ndarray) -> np.ndarray:
+        """``Q(s, a)`` for every action: ``(n, n_actions)``, or ``(n_actions,)`` for one ``s``."""
+        x, single = self._split(observations)
+        q = self._q(x)
+        return q[0] if single else q
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray | int:
+        x, single = self._split(observations)
+        a = greedy_actions(self._q(x))
+        return int(a[0]) if single else a
+
+
+class GreedyPolicy(QPolicy):
     """``pi(s) = argmax_a w . psi(s, a)``, ties broken by the lowest action index.
 
     Parameters
@@ -231,17 +251,6 @@ class GreedyPolicy(Policy):
     def _q(self, batch: np.ndarray) -> np.ndarray:
         base = self.psi_sa.base.design(batch)
         return matmul(base, self.weights.reshape(self.n_actions, -1).T)
-
-    def q_values(self, observations: np.ndarray) -> np.ndarray:
-        """``Q(s, a)`` for every action: ``(n, n_actions)``, or ``(n_actions,)`` for one ``s``."""
-        x, single = self._split(observations)
-        q = self._q(x)
-        return q[0] if single else q
-
-    def __call__(self, observations: np.ndarray) -> np.ndarray | int:
-        x, single = self._split(observations)
-        a = greedy_actions(self._q(x))
-        return int(a[0]) if single else a
 
     def __repr__(self) -> str:
         return f"GreedyPolicy({self.psi_sa!r})"

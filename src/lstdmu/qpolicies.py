@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .errors import DataError
-from .policies import Policy, greedy_actions
+from .policies import QPolicy
 
 __all__ = ["KernelQPolicy", "TreeQPolicy", "kernel_cells"]
 
@@ -32,7 +32,7 @@ def _int_array(x: Any, name: str) -> np.ndarray:
     return a.astype(np.int64)
 
 
-class TreeQPolicy(Policy):
+class TreeQPolicy(QPolicy):
     """``pi(s) = argmax_a Q(s, a)``, ``Q`` the mean of regression trees.
 
     Parameters
@@ -152,17 +152,6 @@ class TreeQPolicy(Policy):
                 q[:, a] = self._predict(x, np.flatnonzero(self.tree_action == a))
         return q
 
-    def q_values(self, observations: np.ndarray) -> np.ndarray:
-        """``Q(s, a)`` for every action: ``(n, n_actions)``, or ``(n_actions,)`` for one ``s``."""
-        x, single = self._split(observations)
-        q = self._q(x)
-        return q[0] if single else q
-
-    def __call__(self, observations: np.ndarray) -> np.ndarray | int:
-        x, single = self._split(observations)
-        a = greedy_actions(self._q(x))
-        return int(a[0]) if single else a
-
     def __repr__(self) -> str:
         return f"TreeQPolicy({len(self.roots)} trees, {self.mode}, {self.n_actions} actions)"
 
@@ -203,7 +192,7 @@ def kernel_cells(
     return idx_out, w_out
 
 
-class KernelQPolicy(Policy):
+class KernelQPolicy(QPolicy):
     """``Q(s, a) = sum_j K_a(s, j) q_j`` over the ``k`` nearest transitions ``j`` with
     ``a_j = a`` (states standardised by ``mean``, ``scale``), greedy.
 
@@ -280,16 +269,6 @@ class KernelQPolicy(Policy):
         return np.column_stack(
             [(wa * self.q[na]).sum(axis=1) for na, wa in zip(nb, w, strict=True)]
         )
-
-    def q_values(self, observations: np.ndarray) -> np.ndarray:
-        x, single = self._split(observations)
-        q = self._q(x)
-        return q[0] if single else q
-
-    def __call__(self, observations: np.ndarray) -> np.ndarray | int:
-        x, single = self._split(observations)
-        a = greedy_actions(self._q(x))
-        return int(a[0]) if single else a
 
     def __repr__(self) -> str:
         return f"KernelQPolicy({len(self.q)} transitions, k={self.k}, bandwidth={self.bandwidth:g})"

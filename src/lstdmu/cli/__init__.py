@@ -24,6 +24,7 @@ def main() -> None:
     keeps its traceback.
     """
     from ..errors import LstdmuError
+    from ._common import summarise_warnings
 
     try:
         app()
@@ -34,6 +35,8 @@ def main() -> None:
             fail(exc)
         except typer.Exit as done:
             raise SystemExit(done.exit_code) from None
+    finally:
+        summarise_warnings()
 
 
 def _print_version(value: bool) -> None:

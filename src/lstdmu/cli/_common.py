@@ -132,34 +132,42 @@ def make_env(env_id: str, what: str, num_envs: int = 1, vectorization: str = "sy
         )
 
 
+_SEEN: dict[type, int] = {}  # warning kind -> how many more than the one shown
+
+
 def print_warnings() -> None:
     """Show lstdmu's own warnings as ``warning: ...`` lines (no source line), once per kind.
 
-    The first warning of each kind (its class) is printed in full; later ones of that
-    kind are counted, and one line at exit says how many more there were, so that a
-    long run (``reproduce``: hundreds of estimates) keeps its output on one screen.
+    The first warning of each kind (its class) in a command is printed in full; later ones
+    of that kind are counted, and :func:`summarise_warnings` (called as the command ends)
+    says in one line how many more there were, so that a long run (``reproduce``: hundreds
+    of estimates) keeps its output on one screen.
     """
-    import atexit
     import warnings
 
     from ..errors import LstdmuWarning
 
+    _SEEN.clear()
     previous = warnings.showwarning
-    seen: dict[type, int] = {}
+    if getattr(previous, "_lstdmu", False):
+        return
 
     def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001
         if not issubclass(category, LstdmuWarning):
             previous(message, category, filename, lineno, file, line)
-        elif category in seen:
-            seen[category] += 1
+        elif category in _SEEN:
+            _SEEN[category] += 1
         else:
-            seen[category] = 0
+            _SEEN[category] = 0
             warn(message)
 
-    def summary() -> None:
-        for category, more in seen.items():
-            if more:
-                warn(f"{more} more {category.__name__} like the one above (shown once per kind)")
-
+    show._lstdmu = True  # type: ignore[attr-defined]
     warnings.showwarning = show
-    atexit.register(summary)
+
+
+def summarise_warnings() -> None:
+    """One line per kind of warning shown more than once: how many more there were."""
+    for category, more in _SEEN.items():
+        if more:
+            warn(f"{more} more {category.__name__} like the one above (shown once per kind)")
+    _SEEN.clear()

@@ -67,16 +67,16 @@ def _make_env(env_id: str) -> Any:
     return make_env(env_id, "--env")
 
 
-def load_batch(
-    expert: str, others: list[str], features: str, env_id: str | None, n_actions: int | None
-) -> Batch:
-    """Load the files, check them against ``--env`` and build the feature maps."""
+def load_files(
+    paths: list[str], env_id: str | None, n_actions: int | None
+) -> tuple[list[Any], Any, int, Any]:
+    """The transitions of each path, checked against ``--env``'s spaces, and all of them as
+    one batch: ``(loaded, pool, n_actions, observation_space)`` (``n_actions`` from ``--env``,
+    else ``--n-actions``, else the data's largest action + 1)."""
     from .. import io as lio
     from ..data import concatenate
-    from ..feature_spec import parse_features
-    from ..features import StateAction
 
-    space = obs_space = None
+    obs_space = None
     if env_id is not None:
         import gymnasium as gym
 
@@ -89,12 +89,21 @@ def load_batch(
             fail(f"--n-actions: expected {int(space.n)} (as {env_id}), got {n_actions}")
         n_actions = int(space.n)
     obs_shape = None if obs_space is None else tuple(obs_space.shape)
-    loaded = [
-        lio.load(path, n_actions=n_actions, obs_shape=obs_shape) for path in [expert, *others]
-    ]
+    loaded = [lio.load(path, n_actions=n_actions, obs_shape=obs_shape) for path in paths]
     pool = loaded[0] if len(loaded) == 1 else concatenate(loaded)
     if n_actions is None:
         n_actions = int(pool.actions.max()) + 1
+    return loaded, pool, n_actions, obs_space
+
+
+def load_batch(
+    expert: str, others: list[str], features: str, env_id: str | None, n_actions: int | None
+) -> Batch:
+    """Load the files, check them against ``--env`` and build the feature maps."""
+    from ..feature_spec import parse_features
+    from ..features import StateAction
+
+    loaded, pool, n_actions, obs_space = load_files([expert, *others], env_id, n_actions)
     obs = np.concatenate([pool.observations, pool.next_observations])
     phi = parse_features(features, obs, observation_space=obs_space)
     return Batch(

@@ -22,27 +22,9 @@ from ._common import check_output_dir, console, fail
 
 def load_data(paths: list[str], env_id: str | None, n_actions: int | None) -> tuple[Any, int, Any]:
     """The transitions of ``paths`` (one batch), the number of actions, ``--env``'s obs space."""
-    from .. import io as lio
-    from ..data import concatenate
-    from .learn import _make_env
+    from .learn import load_files
 
-    obs_space = None
-    if env_id is not None:
-        import gymnasium as gym
-
-        env = _make_env(env_id)
-        space, obs_space = env.action_space, env.observation_space
-        env.close()
-        if not isinstance(space, gym.spaces.Discrete):
-            fail(f"--env {env_id}: expected a Discrete action space, got {space}")
-        if n_actions is not None and n_actions != int(space.n):
-            fail(f"--n-actions: expected {int(space.n)} (as {env_id}), got {n_actions}")
-        n_actions = int(space.n)
-    obs_shape = None if obs_space is None else tuple(obs_space.shape)
-    loaded = [lio.load(p, n_actions=n_actions, obs_shape=obs_shape) for p in paths]
-    data = loaded[0] if len(loaded) == 1 else concatenate(loaded)
-    if n_actions is None:
-        n_actions = int(data.actions.max()) + 1
+    _, data, n_actions, obs_space = load_files(paths, env_id, n_actions)
     return data, n_actions, obs_space
 
 
