@@ -131,15 +131,39 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(grid_files, tmp_
     ).read_text()
 
 
-def test_learn_warns_of_a_short_horizon_and_of_many_features(tmp_path):
+def test_learn_warns_of_many_features_and_not_of_the_horizon_of_cut_episodes(tmp_path):
+    """CartPole's expert episodes are cut at 500 steps by the time limit, not ended at a
+    goal: no advice to raise gamma (taking it once dropped the return from 495 to 224)."""
     env = gym.make("CartPole-v1")
     data = lstdmu.collect(env, lambda o: (o[:, 2] + o[:, 3] > 0).astype(int), n_episodes=2, seed=0)
+    assert not data.terminations.any()
     path = lio.save(data, tmp_path / "cp.npz")
     res = invoke("learn", path, "--env", "CartPole-v1", "--features", "rbf:5", "--max-iter", 1,
                  "--lspi-max-iter", 1, "--no-progress", "--out", tmp_path / "o")
     assert res.exit_code == 0, res.output
-    assert "much shorter than the expert's episodes" in res.output
+    assert "much shorter than the expert's episodes" not in res.output
     assert "1252 state-action features" in res.output  # (5^4 + 1) x 2
+
+
+def test_learn_warns_of_a_short_horizon_before_a_goal(tmp_path):
+    """Episodes of 150 steps that end at a goal and gamma 0.9 (horizon 10): the advice, with
+    the measurement it rests on."""
+    rng = np.random.default_rng(0)
+    n, length = 300, 150
+    s = rng.uniform(-1, 1, size=(n, 2))
+    ends = np.zeros(n, dtype=bool)
+    ends[length - 1 :: length] = True
+    data = lstdmu.Transitions(
+        observations=s, actions=rng.integers(0, 2, size=n),
+        next_observations=np.roll(s, -1, axis=0), terminations=ends,
+        truncations=np.zeros(n, dtype=bool),
+    )  # fmt: skip
+    path = lio.save(data, tmp_path / "goal.npz")
+    res = invoke("learn", path, "--features", "rbf:2", "--max-iter", 1, "--lspi-max-iter", 1,
+                 "--no-progress", "--out", tmp_path / "o")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "much shorter than the expert's episodes (median 150 steps)" in res.output
+    assert "2 of 2 terminated" in res.output and "try --gamma 0.99 (measured" in res.output
 
 
 def test_feature_specs(tmp_path):

@@ -41,6 +41,16 @@ _DIGEST_FIELDS = (
 )
 SLOW_FEATURES = 1000  # state-action features above which an LSPI iteration takes seconds
 HORIZON_SHARE = 0.25  # warn when 1/(1-gamma) is below this share of the median episode
+# Only episodes that end at a goal need the horizon: where they are cut by a time limit
+# (CartPole) every step pays alike, and a long horizon only makes LSPI worse (measured
+# below). The advice says what it rests on.
+GAMMA_ADVICE_CAP = 0.99
+HORIZON_MEASURED = (
+    "measured, docs/tutorial.md: MountainCar-v0, rbf:7, 10 expert episodes of about 120 "
+    "steps, all at the goal: gamma 0.9 never reaches it (-200), gamma 0.99 always (-121.7); "
+    "no such advice for episodes cut by a time limit: CartPole-v1, rbf:4, 495 at gamma 0.9 "
+    "against 224 at 0.998"
+)
 _RULE_WHY = {
     "agreement": "the policy that acts as the expert on most of the expert's transitions",
     "estimate": "the lowest estimated error ||mu_hat_j - mu_hat_E||",
@@ -146,12 +156,16 @@ def plan(batch: Batch, gamma: float) -> tuple[list[str], list[str]]:
             f"(about {gflop:.3g} GFlop) and solves a {q} x {q} system; fewer features "
             "(a coarser rbf:K, fourier:ORDER) make it much faster"
         )
-    if horizon < HORIZON_SHARE * median:
+    ends = batch.expert.terminations.sum()
+    goal_ended = ends >= 0.5 * max(batch.expert.n_episodes, 1)
+    if horizon < HORIZON_SHARE * median and goal_ended:
+        suggest = min(GAMMA_ADVICE_CAP, 1 - 1 / max(median, 2))
         warnings.append(
             f"the effective horizon ({horizon:.3g} steps) is much shorter than the expert's "
-            f"episodes (median {median:g} steps): what happens late in an episode barely "
-            "counts in mu, so a goal reached only at the end (MountainCar, CartPole) is "
-            f"invisible; try --gamma {1 - 1 / max(median, 2):.3g}"
+            f"episodes (median {median:g} steps), most of which end at a goal ({ends} of "
+            f"{batch.expert.n_episodes} terminated): what happens late in an episode barely "
+            f"counts in mu, so the goal may be invisible; try --gamma {suggest:.3g} "
+            f"({HORIZON_MEASURED})"
         )
     return lines, warnings
 
