@@ -519,3 +519,30 @@ def test_load_rejects_a_non_npz_file(tmp_path):
     path.write_bytes(b"not a zip file at all")
     with pytest.raises(DataError, match=re.escape(str(path))):
         lio.load(path)
+
+
+def test_npz_fields_of_other_libraries_are_read_by_their_common_names(tmp_path):
+    """d3rlpy's / Gymnasium's names (obs, acts, next_obs, terminals, timeouts) load as
+    lstdmu's fields; 'dones' (ended or cut?) and a field given twice are refused by name."""
+    rng = np.random.default_rng(0)
+    s = rng.uniform(-1, 1, size=(20, 2))
+    a = rng.integers(0, 2, size=20)
+    timeouts = np.zeros(20, dtype=bool)
+    timeouts[-1] = True
+    np.savez(tmp_path / "d3.npz", obs=s, acts=a, next_obs=s[::-1], terminals=np.zeros(20, dtype=bool),
+             timeouts=timeouts)  # fmt: skip
+    t = lio.load(tmp_path / "d3.npz")
+    np.testing.assert_array_equal(t.observations, s)
+    np.testing.assert_array_equal(t.next_observations, s[::-1])
+    np.testing.assert_array_equal(t.actions, a)
+    np.testing.assert_array_equal(t.truncations, timeouts)
+    assert not t.terminations.any()
+    np.savez(tmp_path / "dones.npz", obs=s, actions=a, next_obs=s, dones=timeouts)
+    with pytest.raises(DataError, match="'dones' mixes .* rename it 'terminations'"):
+        lio.load(tmp_path / "dones.npz")
+    np.savez(tmp_path / "twice.npz", obs=s, observations=s, actions=a, next_obs=s)
+    with pytest.raises(DataError, match="field 'observations': expected one member, got two"):
+        lio.load(tmp_path / "twice.npz")
+    np.savez(tmp_path / "odd.npz", observations=s, actions=a, next_observations=s, foo=a)
+    with pytest.raises(DataError, match="common aliases .* got also 'foo': rename it"):
+        lio.load(tmp_path / "odd.npz")

@@ -165,7 +165,9 @@ def parse_features(
         if obs.dtype.kind not in "iu" or obs.ndim != 1:
             raise DataError(
                 f"--features {spec!r}: expected integer states (a Discrete observation space), "
-                f"got observations of dtype {obs.dtype} and shape {obs.shape[1:]}"
+                f"got observations of dtype {obs.dtype} and shape {obs.shape[1:]}; for such "
+                "observations use --features rbf:K (a K-per-dimension Gaussian grid; with --env "
+                "its bounds come from the observation space) or fourier:ORDER"
             )
         if n is None:
             n = getattr(observation_space, "n", None)

@@ -98,6 +98,46 @@ _REQUIRED = ("observations", "actions", "next_observations")
 _TERMINAL = ("terminations", "truncations")
 _OPTIONAL = ("episode_starts", "rewards", "weights")
 _NPZ_FIELDS = _REQUIRED + _TERMINAL + _OPTIONAL
+# The names other libraries give the same arrays (Gymnasium's step, d3rlpy, Minari,
+# imitation, Stable-Baselines3 buffers): read as lstdmu's own.
+FIELD_ALIASES = {
+    "obs": "observations",
+    "observation": "observations",
+    "states": "observations",
+    "next_obs": "next_observations",
+    "next_observation": "next_observations",
+    "next_states": "next_observations",
+    "acts": "actions",
+    "action": "actions",
+    "terminals": "terminations",
+    "terminated": "terminations",
+    "timeouts": "truncations",
+    "truncated": "truncations",
+    "rews": "rewards",
+    "reward": "rewards",
+}
+# A name whose meaning lstdmu cannot guess: refused with what to do instead.
+_AMBIGUOUS = {
+    "dones": "'dones' mixes episodes ended in the MDP with episodes cut by a time limit: "
+    "rename it 'terminations' if the episodes ended in the MDP (a goal, a fall), "
+    "'truncations' if a time limit cut them, or give both",
+}
+
+
+def canonical_field(key: str, source: str) -> str:
+    """lstdmu's name for an array called ``key`` (itself, or the field it is an alias of)."""
+    if key in _NPZ_FIELDS:
+        return key
+    if key in FIELD_ALIASES:
+        return FIELD_ALIASES[key]
+    if key in _AMBIGUOUS:
+        raise DataError(f"{source}: {_AMBIGUOUS[key]}")
+    raise DataError(
+        f"{source}: expected only the fields {list(_NPZ_FIELDS)} (or their common aliases "
+        f"{sorted(FIELD_ALIASES)}), got also {key!r}: rename it, e.g. "
+        "np.savez(path, observations=..., actions=..., next_observations=..., "
+        "terminations=..., truncations=...)"
+    )
 
 _NO_TERMINAL = "read as: no transition terminates or is truncated (every one bootstraps)"
 
@@ -244,13 +284,12 @@ def _npz_index(fh: Any, source: str, whole: bool = True) -> tuple[dict[str, _Mem
                 raise DataError(
                     f"{source}: expected only .npy members in the archive, got {info.filename!r}"
                 )
-            key = info.filename[:-4]
-            if key not in _NPZ_FIELDS:
-                raise DataError(
-                    f"{source}: expected only the fields {list(_NPZ_FIELDS)}, got also {key!r}"
-                )
+            key = canonical_field(info.filename[:-4], source)
             if key in members:
-                raise DataError(f"{source}: field {key!r}: expected one member, got two")
+                raise DataError(
+                    f"{source}: field {key!r}: expected one member, got two "
+                    f"({members[key].name!r} and {info.filename!r})"
+                )
             start: int | None = None
             if info.compress_type == zipfile.ZIP_STORED:
                 fh.seek(info.header_offset)
