@@ -529,7 +529,8 @@ def test_npz_fields_of_other_libraries_are_read_by_their_common_names(tmp_path):
     a = rng.integers(0, 2, size=20)
     timeouts = np.zeros(20, dtype=bool)
     timeouts[-1] = True
-    np.savez(tmp_path / "d3.npz", obs=s, acts=a, next_obs=s[::-1], terminals=np.zeros(20, dtype=bool),
+    ends = np.zeros(20, dtype=bool)
+    np.savez(tmp_path / "d3.npz", obs=s, acts=a, next_obs=s[::-1], terminals=ends,
              timeouts=timeouts)  # fmt: skip
     t = lio.load(tmp_path / "d3.npz")
     np.testing.assert_array_equal(t.observations, s)
