@@ -61,6 +61,7 @@ class Batch:
     n_actions: int
     phi: Any
     psi_sa: Any
+    obs_space: Any = None
 
 
 def _make_env(env_id: str) -> Any:
@@ -68,9 +69,14 @@ def _make_env(env_id: str) -> Any:
 
 
 def load_batch(
-    expert: str, others: list[str], features: str, env_id: str | None, n_actions: int | None
+    expert: str,
+    others: list[str],
+    features: str | None,
+    env_id: str | None,
+    n_actions: int | None,
 ) -> Batch:
-    """Load the files, check them against ``--env`` and build the feature maps."""
+    """Load the files, check them against ``--env`` and build the feature maps (none for
+    ``features=None``: ``--auto`` chooses them, with :attr:`Batch.obs_space`)."""
     from .. import io as lio
     from ..data import concatenate
     from ..feature_spec import parse_features
@@ -96,14 +102,19 @@ def load_batch(
     if n_actions is None:
         n_actions = int(pool.actions.max()) + 1
     obs = np.concatenate([pool.observations, pool.next_observations])
-    phi = parse_features(features, obs, observation_space=obs_space)
+    if features is None:
+        phi = psi_sa = None
+    else:
+        phi = parse_features(features, obs, observation_space=obs_space)
+        psi_sa = StateAction(phi, n_actions)
     return Batch(
         expert=loaded[0],
         pool=pool,
         n_other=len(pool) - len(loaded[0]),
         n_actions=n_actions,
         phi=phi,
-        psi_sa=StateAction(phi, n_actions),
+        psi_sa=psi_sa,
+        obs_space=obs_space,
     )
 
 
@@ -427,7 +438,7 @@ def learn(
         str | None,
         typer.Option(
             help="Rule choosing the policy: first, estimate, agreement, ope, "
-            "mixture (default: agreement)."
+            "mixture (default: agreement; estimate for tabular features)."
         ),
     ] = None,
     gamma: Annotated[float, typer.Option(help="Discount.")] = 0.9,
@@ -453,6 +464,16 @@ def learn(
         typer.Option(help="Discard the checkpoint in OUT (and policies/iter-*) and start over."),
     ] = False,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    auto: Annotated[
+        bool,
+        typer.Option(
+            help="Choose the features (tabular, or rbf grids and widths for vector states; a "
+            "user's other map is kept), --gamma, --ridge, the estimator and the rule by "
+            "cross-validation on held-out expert episodes (no simulator); the candidates "
+            "tried are printed and saved in summary.json (auto_search). abbeel-ng only."
+        ),
+    ] = False,
+    auto_seed: Annotated[int, typer.Option(help="Seed of --auto's folds.")] = 0,
 ) -> None:
     """Apprenticeship learning from a batch: reward, policy and every iteration, in OUT.
 
@@ -493,6 +514,7 @@ def learn(
         fail(f"--solver: expected one of {sorted(SOLVERS)}, got {solver!r}")
     if algorithm != "abbeel-ng" and (estimator or select):
         fail(f"--estimator and --select: expected --algorithm abbeel-ng, got {algorithm!r}")
+    _check_auto(auto, algorithm, estimator, select)
     check_output_dir(out)
     if (out / "policies").exists() and not (out / "policies").is_dir():
         fail(f"--out: expected {out / 'policies'} to be a folder, got a file")
@@ -510,6 +532,8 @@ def learn(
         "estimator": estimator,
         "select": select,
     }
+    if auto:
+        settings["auto_seed"] = auto_seed
     try:
         try:
             with folder_lock(out, {"command": "learn", **settings}, notify=_warn):
@@ -573,7 +597,9 @@ def _learn(
     """The run itself, with ``out`` held."""
     from ..irl import ALGORITHMS, BatchProblem
 
-    batch = load_batch(expert, others, features, env, n_actions)
+    auto = "auto_seed" in settings
+    batch = load_batch(expert, others, None if auto else features, env, n_actions)
+    search = _auto(batch, features, settings, progress) if auto else None
     lines, warnings = plan(batch, settings["gamma"])
     if settings["algorithm"] == "bc":  # no LSTD system, no discount: the data and features
         lines, warnings = lines[:2], []
@@ -621,8 +647,98 @@ def _learn(
         with console.status(f"{algorithm}: fitting"):
             learner.fit(batch.expert)
         result = None
+    if search is not None:
+        settings["auto_search"] = search
     settings["algorithm_options"] = options
     _write_outputs(learner, result, batch, settings, expert, others, out, warnings)
+
+
+# ------------------------------------------------------------------ --auto
+def _check_auto(auto: bool, algorithm: str, estimator: str | None, select: str | None) -> None:
+    if not auto:
+        return
+    if algorithm != "abbeel-ng":
+        fail(f"--auto: expected --algorithm abbeel-ng, got {algorithm!r}")
+    if estimator or select:
+        fail("--auto: chooses the estimator and the rule; expected no --estimator or --select")
+
+
+def auto_features(spec: str, batch: Batch) -> dict[str, Any]:
+    """--auto's candidate feature maps: tabular for integer states; Gaussian grids of
+    two sizes at two widths (:func:`lstdmu.irl.tuning.rbf_candidates`) for vector states
+    when ``spec`` is tabular (the default) or ``rbf:K``; otherwise the user's map only."""
+    from ..feature_spec import feature_bounds, parse_features
+    from ..irl.tuning import rbf_candidates
+
+    pool = batch.pool
+    obs = np.concatenate([pool.observations, pool.next_observations])
+    kind, _, arg = spec.partition(":")
+    if obs.dtype.kind in "iu" and obs.ndim == 1:
+        name = spec if kind == "tabular" else "tabular"
+        return {name: parse_features(name, obs, observation_space=batch.obs_space)}
+    if kind == "tabular" or (kind == "rbf" and ":" not in arg):
+        lo, hi = feature_bounds(obs, batch.obs_space)
+        found = rbf_candidates(obs, lo, hi, batch.n_actions)
+        if kind == "rbf" and spec not in found:  # the user's grid is tried too
+            found[spec] = parse_features(spec, obs, observation_space=batch.obs_space)
+        return found
+    return {spec: parse_features(spec, obs, observation_space=batch.obs_space)}
+
+
+def _auto(batch: Batch, spec: str, settings: dict[str, Any], progress: bool) -> dict[str, Any]:
+    """Run the search, print its table, set the winner's features into ``batch`` and its
+    settings into ``settings``; returns what summary.json keeps of the search."""
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from ..features import StateAction
+    from ..irl.tuning import tune
+
+    candidates = auto_features(spec, batch)
+    other = batch.pool[len(batch.expert) :] if batch.n_other else None
+    with Progress(console=console, disable=not progress, transient=True) as bar:
+        task = bar.add_task("--auto: cross-validation", total=None)
+        result = tune(
+            batch.expert,
+            other,
+            candidates,
+            batch.n_actions,
+            rng=np.random.default_rng(settings["auto_seed"]),
+            on_loop=lambda what, n: bar.update(task, completed=n, description=f"--auto: {what}"),
+        )
+    best = result.best
+    table = Table(title=f"--auto: {len(result.table)} candidates, {len(result.folds)} folds")
+    for col in ("", "stage", "features", "gamma", "ridge", "estimator", "rule", "agreement",
+                "value rank", "score", "s"):  # fmt: skip
+        table.add_column(col, justify="right" if col in ("gamma", "ridge", "s") else "left")
+    shown = sorted(result.table, key=lambda r: -r["score"])[:12]
+    for r in shown:
+        table.add_row(
+            "*" if r is best else "", str(r["stage"]), r["features"], f"{r['gamma']:g}",
+            f"{r['ridge']:g}", r["estimator"], r["select"], f"{r['agreement']:.3f}",
+            f"{r['value_rank']:.2f}", f"{r['score']:.3f}", f"{r['seconds']:.1f}",
+        )  # fmt: skip
+    console.print(table)
+    console.print(
+        f"--auto chose {best['features']}, gamma {best['gamma']:g}, ridge {best['ridge']:g}, "
+        f"{best['estimator']} + {best['select']}: {result.why()} ({result.seconds:.0f} s; "
+        "every candidate in summary.json, auto_search)",
+        highlight=False,
+    )
+    batch.phi = candidates[best["features"]]
+    batch.psi_sa = StateAction(batch.phi, batch.n_actions)
+    settings.update(
+        gamma=best["gamma"], ridge=best["ridge"], estimator=best["estimator"],
+        select=best["select"],
+    )  # fmt: skip
+    return {
+        "best": best,
+        "why": result.why(),
+        "folds": result.folds,
+        "value_weight": result.value_weight,
+        "seconds": result.seconds,
+        "table": result.table,
+    }
 
 
 def _estimator_name(estimator: Any) -> str:

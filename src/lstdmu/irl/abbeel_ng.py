@@ -456,6 +456,10 @@ def attach_truth(
 
 
 DEFAULT_SELECT = "agreement"  # the measured best rule (benchmarks/SELECTION.md)
+# tabular features (from_problem): LSTD-mu + its own estimate, 0.40 / 0.40 / 0.32 on the
+# quality benchmark's GridWorld (1 / 5 / 10 expert episodes) where agreement gets 0.30 /
+# 0.32 / 0.25 (docs/quality/results.csv, 10 seeds)
+TABULAR_SELECT = "estimate"
 
 
 class ApprenticeshipLearner(LearnerMixin):
@@ -545,13 +549,16 @@ class ApprenticeshipLearner(LearnerMixin):
         (a name of ``ESTIMATORS``: ``"lstd"``, the paper's state-action LSTD-mu, on the same
         prepared data; ``"averager"``, the bounded kNN averager, the default except for
         tabular features, where LSTD-mu is the regularised empirical model), and the
-        policy kept by the rule ``select`` (default ``DEFAULT_SELECT``)."""
+        policy kept by the rule ``select`` (default ``DEFAULT_SELECT``; ``TABULAR_SELECT``,
+        the loop's own estimate, for tabular features)."""
         from .estimators import DEFAULT_ESTIMATOR, make_estimator
 
         # tabular features: LSTD-mu with its ridge is the empirical model, regularised where
         # the data lack an action (where the averager is undefined)
         default = "lstd" if isinstance(problem.phi, Tabular) else DEFAULT_ESTIMATOR
         name = default if estimator is None else estimator
+        if select is None and isinstance(problem.phi, Tabular):
+            select = TABULAR_SELECT
         prepared = problem.prepared()
         mu_estimator = make_estimator(
             name,

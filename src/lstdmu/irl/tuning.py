@@ -1,0 +1,429 @@
+"""Settings chosen without a simulator: cross-validation on held-out expert episodes.
+
+:func:`tune` tries candidate settings of batch apprenticeship learning (features,
+discount, ridge, estimator, selection rule; the solver is a named dimension, LSPI
+today) and keeps the one whose policies, learnt on some of the expert's episodes,
+best explain the episodes held out:
+
+- **agreement**: the share of held-out expert transitions where the picked policy
+  takes the expert's action (:func:`lstdmu.irl.action_agreement`);
+- **value rank**: under the picked policy's learnt reward ``theta``, the share of the
+  run's learnt policies (``pi^(1)``, ...) whose estimated value ``theta . mu_j`` is at
+  most the held-out expert's ``theta . mu_E`` (``mu_E`` by
+  :func:`lstdmu.irl.trajectory_mu` on the held-out episodes): 1 when the reward says
+  the unseen expert is at least as good as everything the run learnt. Scale-free, so
+  comparable across features and discounts.
+
+``score = agreement + value_weight * value_rank`` (default weight
+``VALUE_WEIGHT``); ties go to the earlier candidate of the grid (smaller features,
+shorter horizons first). Folds are whole episodes (:func:`episode_folds`); with one
+expert episode, its two contiguous halves. The held-out episodes are removed from
+the batch of their fold, so nothing of them is seen while learning.
+
+The grid is coarse first, then pruned (:func:`tune`): stage 1 tries every feature
+map and discount at the data type's default estimator and ridge; stage 2 tries the
+other estimators and ridges for the ``keep`` best of stage 1 only. One projection
+loop per (features, discount, ridge, estimator, solver) and fold gives every rule's
+pick at once, so rules cost nothing extra.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..data import Transitions, concatenate
+from ..errors import DataError
+from ..features import RBF, FeatureMap, StateAction, Tabular
+
+__all__ = [
+    "RULES",
+    "SOLVERS",
+    "VALUE_WEIGHT",
+    "Candidate",
+    "TuningResult",
+    "episode_folds",
+    "fit_candidate",
+    "rbf_candidates",
+    "split_fold",
+    "tune",
+]
+
+VALUE_WEIGHT = 0.25  # agreement decides; the value rank breaks near-ties (measured: README)
+RULES = ("first", "estimate", "agreement")  # the rules computed from the loop alone
+SOLVERS = ("lspi",)  # by name; another solver of irl.solvers joins here
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One setting: feature map name (a key of the feature candidates), discount, ridge,
+    estimator, selection rule and solver (all by name)."""
+
+    features: str
+    gamma: float
+    ridge: float
+    estimator: str
+    select: str
+    solver: str = "lspi"
+
+    def loop_key(self) -> tuple[str, float, float, str, str]:
+        """What one projection loop depends on (the rule only picks afterwards)."""
+        return (self.features, self.gamma, self.ridge, self.estimator, self.solver)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "features": self.features,
+            "gamma": self.gamma,
+            "ridge": self.ridge,
+            "estimator": self.estimator,
+            "select": self.select,
+            "solver": self.solver,
+        }
+
+
+@dataclass
+class TuningResult:
+    """``table``: one row per candidate (settings, per-fold and mean scores, stage,
+    seconds of its loops); ``best``: the winning row; ``folds``: the held-out expert
+    episodes of each fold (episode indices; one episode: ``"first half"``, ``"second
+    half"``); ``value_weight``; ``seconds``: the whole search."""
+
+    table: list[dict[str, Any]]
+    best: dict[str, Any]
+    folds: list[Any]
+    value_weight: float
+    seconds: float
+    candidate: Candidate = field(repr=False, default=None)  # type: ignore[assignment]
+
+    def winner_by(self, value_weight: float) -> dict[str, Any]:
+        """The row that would win with another weight of the value rank (measurement)."""
+        return _best(self.table, value_weight)
+
+    def why(self) -> str:
+        """One sentence: why the winner won."""
+        b = self.best
+        others = [r for r in self.table if r is not b]
+        runner = max(others, key=lambda r: r["score"], default=None)
+        text = (
+            f"held-out agreement {b['agreement']:.3f} and value rank {b['value_rank']:.2f} "
+            f"(score {b['score']:.3f} = agreement + {self.value_weight:g} x value rank) over "
+            f"{len(self.folds)} folds"
+        )
+        if runner is not None:
+            text += f"; the runner-up scored {runner['score']:.3f}"
+        return text
+
+
+def episode_folds(expert: Transitions, n_folds: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Disjoint folds of the expert's episodes (each a sorted array of episode indices).
+
+    The episodes are shuffled by ``rng`` and dealt round robin into ``min(n_folds,
+    n_episodes)`` folds: every episode in exactly one. One episode gives one fold
+    ``[0]`` (split into halves by :func:`split_fold`).
+    """
+    n_ep = int(expert.n_episodes)
+    if n_ep < 1:
+        raise DataError("expert data: expected at least one episode, got none")
+    if int(n_folds) < 2:
+        raise DataError(f"n_folds: expected an integer >= 2, got {n_folds!r}")
+    if n_ep == 1:
+        return [np.array([0])]
+    k = min(int(n_folds), n_ep)
+    order = rng.permutation(n_ep)
+    return [np.sort(order[i::k]) for i in range(k)]
+
+
+def _whole(t: Transitions) -> Transitions:
+    """A slice made a whole episode (its first transition a start)."""
+    starts = t.episode_starts.copy()
+    starts[0] = True
+    return t.replace(episode_starts=starts)
+
+
+def split_fold(
+    expert: Transitions, fold: np.ndarray, n_folds: int
+) -> list[tuple[Transitions, Transitions, str]]:
+    """``(train, held_out, label)`` pairs for one fold of :func:`episode_folds`.
+
+    Several episodes: one pair, the fold's episodes held out. One episode
+    (``n_folds`` ignored): two pairs, each contiguous half held out in turn.
+    """
+    n = len(expert)
+    if expert.n_episodes == 1:
+        if n < 4:
+            raise DataError(f"expert data: expected at least 4 transitions to split, got {n}")
+        h = n // 2
+        first, second = _whole(expert[:h]), _whole(expert[h:])
+        return [(second, first, "first half"), (first, second, "second half")]
+    ep = np.cumsum(expert.episode_starts) - 1
+    held = np.isin(ep, fold)
+    return [(expert[~held], expert[held], ",".join(str(int(i)) for i in fold))]
+
+
+def rbf_candidates(
+    observations: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+    n_actions: int,
+    *,
+    max_features: int = 700,
+    widths: Sequence[float | None] = (None, 0.1),
+    max_sizes: int = 2,
+    sizes: Sequence[int] = (2, 3, 4, 5, 7),
+) -> dict[str, FeatureMap]:
+    """Gaussian grids over ``[low, high]``: the ``max_sizes`` largest ``K`` of ``sizes`` whose
+    ``(K^d + 1) * n_actions`` state-action features stay within ``max_features``, each
+    at every width of ``widths`` (None: the grid spacing, ``1/(K-1)`` of the range, as
+    ``rbf:K``; a number: that share of the range). Names ``rbf:K`` and ``rbf:K@w``."""
+    del observations
+    lo, hi = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    d = lo.shape[0]
+    sizes = [k for k in sizes if (k**d + 1) * n_actions <= max_features]
+    if not sizes:
+        sizes = [2]
+    out: dict[str, FeatureMap] = {}
+    span = np.where(hi > lo, hi - lo, 1.0)
+    for k in sorted(sizes[-max_sizes:]):
+        for w in widths:
+            if w is None:
+                out[f"rbf:{k}"] = RBF.from_bounds(lo, hi, k)
+            elif not np.isclose(w, 1.0 / (k - 1)):
+                out[f"rbf:{k}@{w:g}"] = RBF.from_bounds(lo, hi, k, sigma=w * span)
+    return out
+
+
+def _quiet(fn: Callable[[], Any]) -> Any:
+    from ..errors import RidgeDominatesWarning
+    from .estimators import UnboundedEstimateWarning
+
+    with warnings.catch_warnings():  # the off-policy bound warning fires on most loops
+        warnings.simplefilter("ignore", UnboundedEstimateWarning)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("ignore", RidgeDominatesWarning)
+        return fn()
+
+
+def _learner(
+    expert: Transitions,
+    data: Transitions,
+    phi: FeatureMap,
+    n_actions: int,
+    c: Candidate,
+    *,
+    irl_eps: float,
+    irl_max_iter: int,
+    lspi_eps: float,
+    lspi_max_iter: int,
+    select: str | None = None,
+) -> Any:
+    from .abbeel_ng import ApprenticeshipLearner
+    from .base import BatchProblem
+
+    if c.solver not in SOLVERS:
+        raise DataError(f"solver: expected one of {list(SOLVERS)}, got {c.solver!r}")
+    problem = BatchProblem(
+        expert=expert,
+        data=data,
+        phi=phi,
+        psi_sa=StateAction(phi, n_actions),
+        gamma=c.gamma,
+        ridge=c.ridge,
+        lspi_eps=lspi_eps,
+        lspi_max_iter=lspi_max_iter,
+    )
+    return ApprenticeshipLearner.from_problem(
+        problem,
+        eps=irl_eps,
+        max_iter=irl_max_iter,
+        estimator=c.estimator,
+        select=select or "first",
+        record_picks=False,  # the rules of RULES are picked by tune (ope's averager is slow)
+    )
+
+
+def fit_candidate(
+    candidate: Candidate,
+    expert: Transitions,
+    other: Transitions | None,
+    phi: FeatureMap,
+    n_actions: int,
+    *,
+    irl_eps: float = 0.01,
+    irl_max_iter: int = 10,
+    lspi_eps: float = 0.01,
+    lspi_max_iter: int = 30,
+) -> Any:
+    """The fitted :class:`lstdmu.irl.ApprenticeshipLearner` of one candidate on all the
+    data (``expert`` + ``other``)."""
+    data = expert if other is None or len(other) == 0 else concatenate([expert, other])
+    learner = _learner(
+        expert, data, phi, n_actions, candidate, irl_eps=irl_eps, irl_max_iter=irl_max_iter,
+        lspi_eps=lspi_eps, lspi_max_iter=lspi_max_iter, select=candidate.select,
+    )  # fmt: skip
+    return _quiet(lambda: learner.fit(expert))
+
+
+def _scores(result: Any, pick: int, held: Transitions, phi: FeatureMap, gamma: float):
+    from .estimators import trajectory_mu
+    from .selection import action_agreement
+
+    rec = result.records[pick]
+    agree = action_agreement(rec.policy, held)[0]
+    if rec.theta is None or len(result.records) < 2:
+        return agree, 0.0
+    mu_held = trajectory_mu(held, phi, gamma)
+    v_held = float(rec.theta @ mu_held)
+    values = np.array([float(rec.theta @ r.mu) for r in result.records[1:]])
+    return agree, float(np.mean(values <= v_held + 1e-12 * max(1.0, abs(v_held))))
+
+
+def _best(table: list[dict[str, Any]], value_weight: float) -> dict[str, Any]:
+    def key(i: int) -> tuple[float, int]:
+        r = table[i]
+        s = r["agreement"] + value_weight * r["value_rank"]
+        return (s if np.isfinite(s) else -np.inf, -i)
+
+    return table[max(range(len(table)), key=key)]
+
+
+def tune(
+    expert: Transitions,
+    other: Transitions | None,
+    features: Mapping[str, FeatureMap],
+    n_actions: int,
+    *,
+    rng: np.random.Generator,
+    gammas: Sequence[float] = (0.9, 0.95, 0.99),
+    ridges: Sequence[float] = (0.1, 0.01, 1.0),
+    estimators: Sequence[str] | None = None,
+    rules: Sequence[str] = RULES,
+    solvers: Sequence[str] = SOLVERS,
+    n_folds: int = 3,
+    keep: int = 2,
+    value_weight: float = VALUE_WEIGHT,
+    irl_eps: float = 0.01,
+    irl_max_iter: int = 8,
+    lspi_eps: float = 0.01,
+    lspi_max_iter: int = 20,
+    on_loop: Callable[[str, int], None] | None = None,
+) -> TuningResult:
+    """Choose the settings by cross-validation on the expert's held-out episodes.
+
+    ``features``: candidate feature maps by name (their order is the tie order).
+    ``estimators``: default ``["lstd", "averager"]`` (``["lstd"]`` for a
+    :class:`Tabular` map: LSTD-mu is then the regularised empirical model); the first is
+    stage 1's, as ``ridges[0]``. A loop that fails (e.g. the averager where the data
+    lack an action) gives rows of NaN scores with ``failed``, its message. Stage 2 tries the rest for the ``keep`` best
+    (features, discount, solver) of stage 1. ``on_loop(description, n_done)`` is
+    called after every projection loop (a progress bar). Deterministic for a given
+    ``rng`` (it only shuffles the episodes into folds).
+    """
+    from .selection import SelectionContext, get_rule
+
+    if not features:
+        raise DataError("features: expected at least one candidate feature map, got none")
+    if not gammas or not ridges:
+        raise DataError("gammas and ridges: expected at least one value each, got none")
+    for r in rules:
+        if r not in RULES:
+            raise DataError(f"rules: expected names among {list(RULES)}, got {r!r}")
+
+    def estimators_of(name: str) -> list[str]:
+        if estimators is not None:
+            return list(estimators)
+        return ["lstd"] if isinstance(features[name], Tabular) else ["lstd", "averager"]
+    t_start = time.perf_counter()
+    folds = episode_folds(expert, n_folds, rng)
+    splits = [s for f in folds for s in split_fold(expert, f, n_folds)]
+    labels = [lab for _, _, lab in splits]
+    other = other if other is not None and len(other) > 0 else None
+    loops: dict[tuple, list[tuple[Any, Transitions]]] = {}
+    seconds: dict[tuple, float] = {}
+    stage_of: dict[tuple, int] = {}
+    n_done = 0
+
+    def run(key: tuple, stage: int) -> None:
+        nonlocal n_done
+        if key in loops:
+            return
+        name, gamma, ridge, est, solver = key
+        c = Candidate(name, gamma, ridge, est, "first", solver)
+        t0 = time.perf_counter()
+        out: list[tuple[Any, Transitions]] | str = []
+        try:
+            for train, held, _ in splits:
+                data = train if other is None else concatenate([train, other])
+                learner = _learner(
+                    train, data, features[name], n_actions, c, irl_eps=irl_eps,
+                    irl_max_iter=irl_max_iter, lspi_eps=lspi_eps, lspi_max_iter=lspi_max_iter,
+                )  # fmt: skip
+                fitted = _quiet(lambda lr=learner, t=train: lr.fit(t))
+                context = SelectionContext(train, fitted.estimator)
+                for rule in rules:
+                    fitted.result_.picks[rule] = int(get_rule(rule).pick(fitted.result_, context))
+                out.append((fitted.result_, held))
+        except (DataError, np.linalg.LinAlgError) as exc:  # a row saying why, not dropped
+            out = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+        loops[key], seconds[key], stage_of[key] = out, time.perf_counter() - t0, stage
+        n_done += 1
+        if on_loop is not None:
+            on_loop(f"{name} gamma {gamma:g} ridge {ridge:g} {est} {solver}", n_done)
+
+    def rows_of(key: tuple) -> list[dict[str, Any]]:
+        name, gamma, _, _, _ = key
+        rows = []
+        for rule in rules:
+            c = Candidate(key[0], key[1], key[2], key[3], rule, key[4])
+            if isinstance(loops[key], str):
+                rows.append({**c.as_dict(), "stage": stage_of[key], "agreement": float("nan"),
+                             "value_rank": float("nan"), "score": float("nan"),
+                             "fold_agreement": [], "fold_value_rank": [],
+                             "seconds": seconds[key], "failed": loops[key]})  # fmt: skip
+                continue
+            per_fold = []
+            for result, held in loops[key]:
+                pick = result.picks.get(rule)
+                if pick is None:
+                    per_fold.append((float("nan"), float("nan")))
+                    continue
+                per_fold.append(_scores(result, pick, held, features[name], gamma))
+            arr = np.array(per_fold, dtype=np.float64)
+            agree, rank = float(np.nanmean(arr[:, 0])), float(np.nanmean(arr[:, 1]))
+            rows.append({
+                **c.as_dict(),
+                "stage": stage_of[key],
+                "agreement": agree,
+                "value_rank": rank,
+                "score": agree + value_weight * rank,
+                "fold_agreement": arr[:, 0].tolist(),
+                "fold_value_rank": arr[:, 1].tolist(),
+                "seconds": seconds[key],
+            })  # fmt: skip
+        return rows
+
+    stage1 = [(n, g, ridges[0], estimators_of(n)[0], s) for n in features for g in gammas
+              for s in solvers]  # fmt: skip
+    for key in stage1:
+        run(key, 1)
+    table = [row for key in stage1 for row in rows_of(key)]
+    best_loops: list[tuple] = []
+    for row in sorted(table, key=lambda r: -np.nan_to_num(r["score"], nan=-np.inf)):
+        k = (row["features"], row["gamma"], row["solver"])
+        if k not in best_loops:
+            best_loops.append(k)
+    stage2 = [(n, g, r, e, s) for n, g, s in best_loops[:keep] for e in estimators_of(n)
+              for r in ridges if (n, g, r, e, s) not in loops]  # fmt: skip
+    for key in stage2:
+        run(key, 2)
+    table += [row for key in stage2 for row in rows_of(key)]
+    best = _best(table, value_weight)
+    winner = Candidate(**{k: best[k] for k in Candidate.__dataclass_fields__})
+    return TuningResult(
+        table=table, best=best, folds=labels, value_weight=value_weight,
+        seconds=time.perf_counter() - t_start, candidate=winner,
+    )  # fmt: skip
