@@ -594,10 +594,10 @@ def test_a_run_refused_on_its_data_leaves_no_folder(grid_files, tmp_path):
 def test_summary_names_the_estimator_rule_and_options_used(grid_files, finished_run, tmp_path):
     summary = json.loads((finished_run / "summary.json").read_text())
     assert summary["estimator"] == "lstd"  # the default for tabular features
-    assert summary["select"] == "agreement" == summary["chosen_by"]
+    assert summary["select"] == "estimate" == summary["chosen_by"]  # tabular's default rule
     options = summary["algorithm_options"]
     assert options["method"] == "projection" and options["max_iter"] == 6
-    assert options["select"] == "agreement"
+    assert options["select"] == "estimate"
     assert options["estimator"]["class"] == "LSTDEstimator"
     assert options["estimator"]["ridge"] == 0.1
     assert options["solver"]["class"] == "LSPISolver"
