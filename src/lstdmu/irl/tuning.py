@@ -318,9 +318,10 @@ def tune(
     ``estimators``: default ``["lstd", "averager"]`` (``["lstd"]`` for a
     :class:`Tabular` map: LSTD-mu is then the regularised empirical model); the first is
     stage 1's, as ``ridges[0]``. A loop that fails (e.g. the averager where the data
-    lack an action) gives rows of NaN scores with ``failed``, its message. Stage 2 tries the rest for the ``keep`` best
-    (features, discount, solver) of stage 1. ``on_loop(description, n_done)`` is
-    called after every projection loop (a progress bar). Deterministic for a given
+    lack an action) gives rows of NaN scores with ``failed``, its message. Stage 2
+    tries the rest for the ``keep`` best (features, discount, solver) of stage 1.
+    ``on_loop(description, n_done)`` is called after every projection loop (a progress
+    bar). Deterministic for a given
     ``rng`` (it only shuffles the episodes into folds).
     """
     from .selection import SelectionContext, get_rule
@@ -337,6 +338,7 @@ def tune(
         if estimators is not None:
             return list(estimators)
         return ["lstd"] if isinstance(features[name], Tabular) else ["lstd", "averager"]
+
     t_start = time.perf_counter()
     folds = episode_folds(expert, n_folds, rng)
     splits = [s for f in folds for s in split_fold(expert, f, n_folds)]

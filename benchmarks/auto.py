@@ -1,0 +1,201 @@
+"""``python -m benchmarks.auto [--tasks gridworld,cartpole] [--seeds 3] [--out F]``: ``--auto``
+against today's default and behaviour cloning on the quality benchmark's tasks.
+
+Per task, seed and number of expert episodes, the same batch as
+``benchmarks.quality`` (its data seeds; evaluation on its evaluation seeds: exact
+values on the GridWorld, seeded episodes on Gymnasium tasks):
+
+- ``default``: ``ApprenticeshipLearner.from_problem`` with the task's features,
+  discount and ridge and the library's default estimator and rule for that data type;
+- ``bc``: :class:`lstdmu.baselines.BehaviourCloning` (its defaults);
+- ``auto``: :func:`lstdmu.irl.tuning.tune` (no simulator) then the winner refitted
+  on all the data; ``auto-agreement`` and ``auto-value``: the winners with the value
+  rank's weight 0 and 100 (is each score of use?).
+
+Writes ``F.csv`` (one row per method and case) and prints means with 95% CIs
+(t interval over seeds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _ci(values: list[float]) -> tuple[float, float]:
+    from scipy import stats
+
+    x = np.asarray(values, dtype=np.float64)
+    if len(x) < 2:
+        return float(x.mean()), float("nan")
+    half = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x))
+    return float(x.mean()), float(half)
+
+
+def _auto_policies(d_e, other, feats, n_actions, seed, **grid) -> tuple[dict[str, Any], Any]:
+    from lstdmu.irl.tuning import Candidate, fit_candidate, tune
+
+    res = tune(d_e, other, feats, n_actions, rng=np.random.default_rng(seed), **grid)
+    out = {}
+    for name, weight in (("auto", res.value_weight), ("auto-agreement", 0.0),
+                         ("auto-value", 100.0)):  # fmt: skip
+        row = res.winner_by(weight)
+        c = Candidate(**{k: row[k] for k in Candidate.__dataclass_fields__})
+        out[name] = (fit_candidate(c, d_e, other, feats[c.features], n_actions).policy_, row)
+    return out, res
+
+
+def gridworld_cases(seed: int, episodes: tuple[int, ...]):
+    from benchmarks.quality import gridworld as gw
+    from lstdmu.data import concatenate
+    from lstdmu.experiments.configs import derive_seed
+    from lstdmu.features import Tabular
+    from lstdmu.irl import ExactEstimator
+    from lstdmu.policies import UniformPolicy
+    from lstdmu.rollouts import simulate
+
+    g, s = gw._model(), gw.GridWorldSettings()
+    truth = ExactEstimator(g["P"], g["terminal"], np.eye(25), gamma=s.gamma,
+                           start_distribution=g["d0"], horizon=s.horizon)  # fmt: skip
+    rng = np.random.default_rng(derive_seed(seed, "quality-gridworld-data"))
+    experts = simulate(g["env"], g["expert"], n_episodes=max(s.expert_episodes),
+                       horizon=s.horizon, seed=rng)  # fmt: skip
+    walks = simulate(g["env"], UniformPolicy(4), n_episodes=s.random_walks,
+                     horizon=s.walk_length, seed=rng,
+                     start_observations=np.flatnonzero(~g["terminal"]))  # fmt: skip
+    starts = np.flatnonzero(experts.episode_starts)
+    for n_ep in episodes:
+        d_e = experts[: starts[n_ep] if n_ep < len(starts) else len(experts)]
+        yield dict(
+            case=f"gridworld:{n_ep}", d_e=d_e, other=walks, data=concatenate([d_e, walks]),
+            phi=Tabular(25), feats={"tabular": Tabular(25)}, n_actions=4, gamma=s.gamma,
+            ridge=s.ridge, lspi_eps=s.lspi_eps, lspi_max_iter=s.lspi_max_iter,
+            irl_eps=s.irl_eps, irl_max_iter=s.irl_max_iter,
+            evaluate=lambda p: float(g["reward"] @ truth.policy(p)),
+        )  # fmt: skip
+
+
+def control_cases(task: str, seed: int, episodes: tuple[int, ...]):
+    import lstdmu
+    from benchmarks.quality import control
+    from lstdmu.experiments.configs import derive_seed
+    from lstdmu.feature_spec import feature_bounds
+    from lstdmu.irl.tuning import rbf_candidates
+
+    s = {"cartpole": control.CartPoleSettings(), "acrobot": control.AcrobotSettings()}[task]
+    env = control.make_env(s)
+    experts = lstdmu.collect(env, control.expert_policy(s), n_episodes=max(s.expert_episodes),
+                             seed=derive_seed(seed, task, "expert"))  # fmt: skip
+    randoms = control.random_batch(s, derive_seed(seed, task, "random"))
+    n_actions = int(env.action_space.n)
+    ev = control.episode_evaluator(s, derive_seed(seed, task, "evaluation"))
+    starts = np.flatnonzero(experts.episode_starts)
+    for n_ep in episodes:
+        d_e = experts[: starts[n_ep] if n_ep < len(starts) else len(experts)]
+        data = lstdmu.concatenate([d_e, randoms])
+        obs = np.concatenate([data.observations, data.next_observations])
+        phi = control.features(s, obs, env)
+        if task == "acrobot":
+            feats = {"acrobot:2": control.AcrobotAngles(2), "acrobot:3": control.AcrobotAngles(3)}
+        else:
+            lo, hi = feature_bounds(obs)
+            feats = rbf_candidates(obs, lo, hi, n_actions, max_sizes=1, max_features=200)
+        yield dict(
+            case=f"{task}:{n_ep}", d_e=d_e, other=randoms, data=data, phi=phi, feats=feats,
+            n_actions=n_actions, gamma=s.gamma, ridge=s.ridge, lspi_eps=s.lspi_eps,
+            lspi_max_iter=s.lspi_max_iter, irl_eps=s.irl_eps, irl_max_iter=s.irl_max_iter,
+            evaluate=lambda p: ev.fn(p)["return"],
+        )  # fmt: skip
+
+
+def run_case(c: dict[str, Any], seed: int) -> list[dict[str, Any]]:
+    import warnings
+
+    from lstdmu.baselines import BehaviourCloning
+    from lstdmu.features import StateAction, Tabular
+    from lstdmu.irl import ApprenticeshipLearner, BatchProblem
+
+    rows = []
+    problem = BatchProblem(expert=c["d_e"], data=c["data"], phi=c["phi"],
+                           psi_sa=StateAction(c["phi"], c["n_actions"]), gamma=c["gamma"],
+                           ridge=c["ridge"], lspi_eps=c["lspi_eps"],
+                           lspi_max_iter=c["lspi_max_iter"])  # fmt: skip
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        default = ApprenticeshipLearner.from_problem(
+            problem, eps=c["irl_eps"], max_iter=c["irl_max_iter"], record_picks=False
+        ).fit(c["d_e"])
+        rows.append(
+            dict(
+                method="default",
+                value=c["evaluate"](default.policy_),
+                seconds=time.perf_counter() - t0,
+                note=f"{type(default.estimator).__name__}+{default.result_.selected}",
+            )
+        )
+        if isinstance(c["phi"], Tabular):  # main's default for tabular: lstd + agreement
+            main = ApprenticeshipLearner.from_problem(
+                problem, eps=c["irl_eps"], max_iter=c["irl_max_iter"], record_picks=False,
+                select="agreement",
+            ).fit(c["d_e"])  # fmt: skip
+            rows.append(dict(method="main-default", value=c["evaluate"](main.policy_),
+                             seconds=float("nan"), note="LSTDEstimator+agreement"))  # fmt: skip
+        t0 = time.perf_counter()
+        bc = BehaviourCloning(c["phi"], n_actions=c["n_actions"]).fit(c["d_e"]).policy_
+        rows.append(dict(method="bc", value=c["evaluate"](bc), seconds=time.perf_counter() - t0,
+                         note=""))  # fmt: skip
+        t0 = time.perf_counter()
+        autos, res = _auto_policies(c["d_e"], c["other"], c["feats"], c["n_actions"], seed)
+        for name, (policy, row) in autos.items():
+            note = (f"{row['features']} g{row['gamma']:g} r{row['ridge']:g} {row['estimator']}"
+                    f"+{row['select']}")  # fmt: skip
+            rows.append(dict(method=name, value=c["evaluate"](policy), seconds=res.seconds,
+                             note=note))  # fmt: skip
+    for r in rows:
+        r.update(case=c["case"], seed=seed)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.auto", description=__doc__)
+    p.add_argument("--tasks", default="gridworld")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--episodes", default="", help="e.g. 5,10 (default: the task's)")
+    p.add_argument("--out", type=Path, default=Path("benchmarks/auto_results"))
+    args = p.parse_args(argv)
+    rows: list[dict[str, Any]] = []
+    for task in args.tasks.split(","):
+        default_eps = {"gridworld": (5, 10), "cartpole": (1, 5, 10), "acrobot": (5,)}[task]
+        eps = tuple(int(e) for e in args.episodes.split(",")) if args.episodes else default_eps
+        for seed in range(args.seeds):
+            cases = (gridworld_cases(seed, eps) if task == "gridworld"
+                     else control_cases(task, seed, eps))  # fmt: skip
+            for c in cases:
+                new = run_case(c, seed)
+                rows += new
+                print(" | ".join(f"{r['case']} s{seed} {r['method']} {r['value']:.3f} "
+                                 f"({r['seconds']:.0f} s)" for r in new), flush=True)  # fmt: skip
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    path = args.out.with_suffix(".csv")
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["case", "seed", "method", "value", "seconds", "note"])
+        w.writeheader()
+        w.writerows(rows)
+    print("\n| case | method | mean | 95% CI | seeds |\n|---|---|---:|---:|---:|")
+    for case in dict.fromkeys(r["case"] for r in rows):
+        for method in dict.fromkeys(r["method"] for r in rows):
+            vals = [r["value"] for r in rows if r["case"] == case and r["method"] == method]
+            m, h = _ci(vals)
+            print(f"| {case} | {method} | {m:.3f} | +- {h:.3f} | {len(vals)} |")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
