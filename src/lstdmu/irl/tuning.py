@@ -171,7 +171,7 @@ def rbf_candidates(
     high: np.ndarray,
     n_actions: int,
     *,
-    max_features: int = 700,
+    max_features: int = 300,
     widths: Sequence[float | None] = (None, 0.1),
     max_sizes: int = 2,
     sizes: Sequence[int] = (2, 3, 4, 5, 7),
