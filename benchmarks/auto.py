@@ -8,6 +8,9 @@ values on the GridWorld, seeded episodes on Gymnasium tasks):
 - ``default``: ``ApprenticeshipLearner.from_problem`` with the task's features,
   discount and ridge and the library's default estimator and rule for that data type;
 - ``bc``: :class:`lstdmu.baselines.BehaviourCloning` (its defaults);
+- ``main-default`` (tabular): LSTD-mu + ``agreement``, the default before
+  ``TABULAR_SELECT``; ``true-reward`` (GridWorld): the true reward solved by the same
+  LSPI on the same batch (the solver's error alone);
 - ``auto``: :func:`lstdmu.irl.tuning.tune` (no simulator) then the winner refitted
   on all the data; ``auto-agreement`` and ``auto-value``: the winners with the value
   rank's weight 0 and 100 (is each score of use?).
@@ -76,7 +79,7 @@ def gridworld_cases(seed: int, episodes: tuple[int, ...]):
             phi=Tabular(25), feats={"tabular": Tabular(25)}, n_actions=4, gamma=s.gamma,
             ridge=s.ridge, lspi_eps=s.lspi_eps, lspi_max_iter=s.lspi_max_iter,
             irl_eps=s.irl_eps, irl_max_iter=s.irl_max_iter,
-            evaluate=lambda p: float(g["reward"] @ truth.policy(p)),
+            evaluate=lambda p: float(g["reward"] @ truth.policy(p)), true_theta=g["reward"],
         )  # fmt: skip
 
 
@@ -119,6 +122,7 @@ def run_case(c: dict[str, Any], seed: int) -> list[dict[str, Any]]:
     from lstdmu.baselines import BehaviourCloning
     from lstdmu.features import StateAction, Tabular
     from lstdmu.irl import ApprenticeshipLearner, BatchProblem
+    from lstdmu.rewards import LinearReward
 
     rows = []
     problem = BatchProblem(expert=c["d_e"], data=c["data"], phi=c["phi"],
@@ -146,6 +150,12 @@ def run_case(c: dict[str, Any], seed: int) -> list[dict[str, Any]]:
             ).fit(c["d_e"])  # fmt: skip
             rows.append(dict(method="main-default", value=c["evaluate"](main.policy_),
                              seconds=float("nan"), note="LSTDEstimator+agreement"))  # fmt: skip
+        if "true_theta" in c:  # the solver's error alone: the true reward, the same LSPI
+            true = problem.lspi_solver(problem.prepared()).solve(
+                LinearReward(c["true_theta"], c["phi"], gamma=c["gamma"])
+            )
+            rows.append(dict(method="true-reward", value=c["evaluate"](true),
+                             seconds=float("nan"), note="LSPI on the batch"))  # fmt: skip
         t0 = time.perf_counter()
         bc = BehaviourCloning(c["phi"], n_actions=c["n_actions"]).fit(c["d_e"]).policy_
         rows.append(dict(method="bc", value=c["evaluate"](bc), seconds=time.perf_counter() - t0,
