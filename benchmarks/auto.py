@@ -12,8 +12,9 @@ values on the GridWorld, seeded episodes on Gymnasium tasks):
   ``TABULAR_SELECT``; ``true-reward`` (GridWorld): the true reward solved by the same
   LSPI on the same batch (the solver's error alone);
 - ``auto``: :func:`lstdmu.irl.tuning.tune` (no simulator) then the winner refitted
-  on all the data; ``auto-agreement`` and ``auto-value``: the winners with the value
-  rank's weight 0 and 100 (is each score of use?).
+  on all the data (its default weight of the value rank per data type);
+  ``auto-agreement`` and ``auto-value``: the winners with the weight 0 and 100, and
+  ``auto-0.25``: with 0.25 (is each score of use?).
 
 Writes ``F.csv`` (one row per method and case) and prints means with 95% CIs
 (t interval over seeds).
@@ -46,7 +47,7 @@ def _auto_policies(d_e, other, feats, n_actions, seed, **grid) -> tuple[dict[str
     res = tune(d_e, other, feats, n_actions, rng=np.random.default_rng(seed), **grid)
     out = {}
     for name, weight in (("auto", res.value_weight), ("auto-agreement", 0.0),
-                         ("auto-value", 100.0)):  # fmt: skip
+                         ("auto-value", 100.0), ("auto-0.25", 0.25)):  # fmt: skip
         row = res.winner_by(weight)
         c = Candidate(**{k: row[k] for k in Candidate.__dataclass_fields__})
         out[name] = (fit_candidate(c, d_e, other, feats[c.features], n_actions).policy_, row)

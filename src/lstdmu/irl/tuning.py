@@ -15,9 +15,11 @@ best explain the episodes held out:
   comparable across features and discounts.
 
 ``score = agreement + value_weight * value_rank`` (default weight
-``VALUE_WEIGHT``); ties go to the earlier candidate of the grid (smaller features,
-shorter horizons first). Folds are whole episodes (:func:`episode_folds`); with one
-expert episode, its two contiguous halves. The held-out episodes are removed from
+``TABULAR_VALUE_WEIGHT``, the value rank first, when every candidate map is tabular,
+else ``VALUE_WEIGHT``, agreement alone: each measured the better there); ties go to
+the earlier candidate of the grid (smaller features, shorter horizons first). Folds
+are whole episodes (:func:`episode_folds`); with one expert episode, its two
+contiguous halves. The held-out episodes are removed from
 the batch of their fold, so nothing of them is seen while learning.
 
 The grid is coarse first, then pruned (:func:`tune`): stage 1 tries every feature
@@ -44,6 +46,7 @@ from ..features import RBF, FeatureMap, StateAction, Tabular
 __all__ = [
     "RULES",
     "SOLVERS",
+    "TABULAR_VALUE_WEIGHT",
     "VALUE_WEIGHT",
     "Candidate",
     "TuningResult",
@@ -54,7 +57,13 @@ __all__ = [
     "tune",
 ]
 
-VALUE_WEIGHT = 0.25  # agreement decides; the value rank breaks near-ties (measured: README)
+# the value rank's weight per data type (benchmarks/AUTO.md): on the GridWorld, where
+# several actions are optimal, agreement misleads and the value rank first gets 0.396 /
+# 0.320 (5 / 10 expert episodes, 10 seeds) against 0.360 / 0.250 at weight 0.25; on
+# CartPole the value rank misleads and agreement alone gets 180 / 259 / 360 (1 / 5 / 10
+# episodes, 3 seeds) against 138 / 203 / 218
+VALUE_WEIGHT = 0.0  # vector states: agreement alone
+TABULAR_VALUE_WEIGHT = 100.0  # tabular features: the value rank first, agreement breaks ties
 RULES = ("first", "estimate", "agreement")  # the rules computed from the loop alone
 SOLVERS = ("lspi",)  # by name; another solver of irl.solvers joins here
 
@@ -305,7 +314,7 @@ def tune(
     solvers: Sequence[str] = SOLVERS,
     n_folds: int = 3,
     keep: int = 1,
-    value_weight: float = VALUE_WEIGHT,
+    value_weight: float | None = None,
     irl_eps: float = 0.01,
     irl_max_iter: int = 8,
     lspi_eps: float = 0.01,
@@ -339,6 +348,9 @@ def tune(
             return list(estimators)
         return ["lstd"] if isinstance(features[name], Tabular) else ["lstd", "averager"]
 
+    if value_weight is None:
+        tabular = all(isinstance(f, Tabular) for f in features.values())
+        value_weight = TABULAR_VALUE_WEIGHT if tabular else VALUE_WEIGHT
     t_start = time.perf_counter()
     folds = episode_folds(expert, n_folds, rng)
     splits = [s for f in folds for s in split_fold(expert, f, n_folds)]
