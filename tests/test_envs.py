@@ -436,3 +436,58 @@ def test_pendulum_constants_are_arguments():
 def test_pendulum_invalid_constants(kwargs):
     with pytest.raises(ValueError, match=f"{next(iter(kwargs))} must be > 0"):
         InvertedPendulumEnv(**kwargs)
+
+
+# ----------------------------------------------------------------------------- changed dynamics
+def test_pendulum_negative_force_reverses_the_motor():
+    """force_magnitude=-50: action 0 pushes as action 2 of the standard motor, and back."""
+    std = InvertedPendulumEnv(noise="none")
+    rev = InvertedPendulumEnv(noise="none", force_magnitude=-50.0)
+    obs = np.array([[0.2, -0.3], [-0.1, 0.5], [0.0, 0.0]])
+    rng = np.random.default_rng(0)
+    for a, b in ((0, 2), (1, 1), (2, 0)):
+        got = rev.step_batch(obs, np.full(3, a), rng)[0]
+        want = std.step_batch(obs, np.full(3, b), rng)[0]
+        np.testing.assert_allclose(got, want)
+    assert not np.allclose(rev.step_batch(obs, np.zeros(3, int), rng)[0],
+                           std.step_batch(obs, np.zeros(3, int), rng)[0])  # fmt: skip
+
+
+def test_gridworld_defaults_are_the_papers_grid():
+    env = GridWorldEnv(size=5, slip=0.1, walls=())
+    np.testing.assert_array_equal(env.transition_matrix(), gridworld_transition_matrix())
+    assert env.n_states == 25 and env.goal_state == 24
+
+
+def test_wall_with_gap_cells():
+    from lstdmu.envs.gridworld import wall_with_gap
+
+    # 7 x 7, column 3: every row but the gap's; s = x + 7 y
+    assert wall_with_gap(7, 3, 6) == (3, 10, 17, 24, 31, 38)
+    assert wall_with_gap(7, 3, 0) == (10, 17, 24, 31, 38, 45)
+    with pytest.raises(ValueError, match="gap_row"):
+        wall_with_gap(7, 3, 7)
+
+
+def test_gridworld_walls_block_moves_and_the_gap_lets_through():
+    from lstdmu.envs.gridworld import wall_with_gap
+
+    walls = wall_with_gap(7, 3, 0)  # the gap at the bottom
+    env = GridWorldEnv(size=7, slip=0.0, walls=walls)
+    p = env.transition_matrix()
+    assert p.shape == (49, 4, 49)
+    np.testing.assert_allclose(p.sum(axis=2), 1.0)
+    east = 2
+    assert p[2 + 7 * 6, east, 2 + 7 * 6] == 1.0  # (2, 6) east: the wall at (3, 6), stays
+    assert p[2, east, 3] == 1.0  # (2, 0) east: through the gap to (3, 0)
+    free = np.setdiff1d(np.arange(49), walls)
+    assert p[np.ix_(free, range(4), list(walls))].sum() == 0.0  # a wall cell is never entered
+    rng = np.random.default_rng(0)
+    nxt, _, _ = env.step_batch(np.array([2 + 7 * 6, 2]), np.array([east, east]), rng)
+    np.testing.assert_array_equal(nxt, [2 + 7 * 6, 3])
+    assert env.terminal_states()[48] and env.state_rewards()[48] == 1.0
+    with pytest.raises(ValueError, match="walls"):
+        GridWorldEnv(size=7, walls=(48,))
+    with pytest.raises(ValueError, match="size"):
+        GridWorldEnv(size=1)
+    assert "#" in GridWorldEnv(size=7, walls=walls, render_mode="ansi").render()

@@ -12,6 +12,7 @@ from ._batch import check_count
 
 __all__ = [
     "GridWorldEnv",
+    "wall_with_gap",
     "gridworld_reset_batch",
     "gridworld_start_distribution",
     "gridworld_state_rewards",
@@ -42,41 +43,74 @@ def _check_int_array(name: str, values: Any, upper: int) -> np.ndarray:
     return arr.astype(np.int64, copy=False)
 
 
-def _move(states: np.ndarray, directions: np.ndarray) -> np.ndarray:
-    """Cells reached by moving each state one step in its direction; walls keep it in place."""
-    x = np.clip(states % SIZE + _MOVES[directions, 0], 0, SIZE - 1)
-    y = np.clip(states // SIZE + _MOVES[directions, 1], 0, SIZE - 1)
-    return x + SIZE * y
+def wall_with_gap(size: int, column: int, gap_row: int) -> tuple[int, ...]:
+    """The cells of a wall filling column ``column`` except the cell of row ``gap_row``
+    (0 = bottom): the ``walls`` of :class:`GridWorldEnv` with one way through."""
+    if not (0 <= column < size and 0 <= gap_row < size):
+        raise ValueError(f"column and gap_row: expected in [0, {size}), got {column}, {gap_row}")
+    return tuple(column + size * y for y in range(size) if y != gap_row)
 
 
-def gridworld_transition_matrix() -> np.ndarray:
-    """Exact dynamics ``P[s, a, s']``, shape ``(25, 4, 25)``."""
-    p = np.zeros((N_STATES, N_ACTIONS, N_STATES))
-    states = np.arange(N_STATES)
+def _check_layout(size: int, slip: float, walls: Any) -> tuple[int, float, np.ndarray]:
+    if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 2:
+        raise ValueError(f"size: expected an integer >= 2, got {size!r}")
+    if not 0.0 <= slip <= 1.0:
+        raise ValueError(f"slip: expected a probability in [0, 1], got {slip!r}")
+    n = int(size) * int(size)
+    cells = _check_int_array("walls", np.asarray(list(walls), dtype=np.int64), n)
+    blocked = np.zeros(n, dtype=bool)
+    blocked[cells] = True
+    if blocked[0] or blocked[n - 1]:
+        raise ValueError(f"walls: expected neither the start 0 nor the goal {n - 1}, got "
+                         f"{sorted(cells.tolist())}")  # fmt: skip
+    return int(size), float(slip), blocked
+
+
+def _move(
+    states: np.ndarray, directions: np.ndarray, size: int = SIZE, blocked: np.ndarray | None = None
+) -> np.ndarray:
+    """Cells reached by moving each state one step in its direction; the border and the
+    ``blocked`` cells (walls) keep it in place."""
+    x = np.clip(states % size + _MOVES[directions, 0], 0, size - 1)
+    y = np.clip(states // size + _MOVES[directions, 1], 0, size - 1)
+    out = x + size * y
+    if blocked is not None:
+        out = np.where(blocked[out], states, out)
+    return out
+
+
+def gridworld_transition_matrix(
+    size: int = SIZE, slip: float = SLIP_PROB, walls: Any = ()
+) -> np.ndarray:
+    """Exact dynamics ``P[s, a, s']``, shape ``(size^2, 4, size^2)`` (the paper's: 25 states)."""
+    size, slip, blocked = _check_layout(size, slip, walls)
+    n = size * size
+    p = np.zeros((n, N_ACTIONS, n))
+    states = np.arange(n)
     for a in range(N_ACTIONS):
-        p[states, a, _move(states, np.full(N_STATES, a))] += 1.0 - SLIP_PROB
+        p[states, a, _move(states, np.full(n, a), size, blocked)] += 1.0 - slip
         for d in range(N_ACTIONS):
-            p[states, a, _move(states, np.full(N_STATES, d))] += SLIP_PROB / N_ACTIONS
+            p[states, a, _move(states, np.full(n, d), size, blocked)] += slip / N_ACTIONS
     return p
 
 
-def gridworld_terminal_states() -> np.ndarray:
-    """Boolean mask ``(25,)``, True at the goal only."""
-    mask = np.zeros(N_STATES, dtype=bool)
-    mask[GOAL_STATE] = True
+def gridworld_terminal_states(size: int = SIZE) -> np.ndarray:
+    """Boolean mask ``(size^2,)``, True at the goal (the last cell) only."""
+    mask = np.zeros(size * size, dtype=bool)
+    mask[-1] = True
     return mask
 
 
-def gridworld_state_rewards() -> np.ndarray:
-    """State rewards ``R(s)``, shape ``(25,)``: 1 at the goal, 0 elsewhere."""
-    r = np.zeros(N_STATES)
-    r[GOAL_STATE] = 1.0
+def gridworld_state_rewards(size: int = SIZE) -> np.ndarray:
+    """State rewards ``R(s)``, shape ``(size^2,)``: 1 at the goal, 0 elsewhere."""
+    r = np.zeros(size * size)
+    r[-1] = 1.0
     return r
 
 
-def gridworld_start_distribution() -> np.ndarray:
-    """Initial state distribution ``(25,)``: all mass on state 0."""
-    d = np.zeros(N_STATES)
+def gridworld_start_distribution(size: int = SIZE) -> np.ndarray:
+    """Initial state distribution ``(size^2,)``: all mass on state 0."""
+    d = np.zeros(size * size)
     d[START_STATE] = 1.0
     return d
 
@@ -90,13 +124,19 @@ def gridworld_reset_batch(n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def gridworld_step_batch(
-    obs: Any, actions: Any, rng: np.random.Generator
+    obs: Any,
+    actions: Any,
+    rng: np.random.Generator,
+    size: int = SIZE,
+    slip: float = SLIP_PROB,
+    walls: Any = (),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One step of ``n`` independent rollouts.
 
     Returns ``(next_obs, rewards, terminated)``: int64, float64 and bool arrays ``(n,)``.
     """
-    states = _check_int_array("obs", obs, N_STATES)
+    size, slip, blocked = _check_layout(size, slip, walls)
+    states = _check_int_array("obs", obs, size * size)
     acts = _check_int_array("actions", actions, N_ACTIONS)
     if states.ndim != 1 or acts.shape != states.shape:
         raise ValueError(
@@ -104,10 +144,10 @@ def gridworld_step_batch(
             f"got shapes {states.shape} and {acts.shape}"
         )
     n = states.shape[0]
-    slip = rng.random(n) < SLIP_PROB
+    slipped = rng.random(n) < slip
     random_dirs = rng.integers(0, N_ACTIONS, size=n)
-    next_states = _move(states, np.where(slip, random_dirs, acts))
-    terminated = next_states == GOAL_STATE
+    next_states = _move(states, np.where(slipped, random_dirs, acts), size, blocked)
+    terminated = next_states == size * size - 1
     return next_states, terminated.astype(np.float64), terminated
 
 
@@ -168,6 +208,10 @@ class GridWorldEnv(gym.Env):
     ```
 
     - `render_mode`: `None` or `"ansi"` (a text drawing of the grid).
+    - `size` (5), `slip` (0.1), `walls` (none): a `size x size` grid (start the cell 0,
+      goal the last), the slip probability, and cells that cannot be entered (a move
+      into one leaves the agent in place; `wall_with_gap(size, column, gap_row)` makes a
+      wall with one way through). The defaults are the paper's grid.
     """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}
@@ -177,34 +221,45 @@ class GridWorldEnv(gym.Env):
     start_state = START_STATE
     goal_state = GOAL_STATE
 
-    def __init__(self, render_mode: str | None = None):
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        *,
+        size: int = SIZE,
+        slip: float = SLIP_PROB,
+        walls: Any = (),
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
                 f"got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self.observation_space = spaces.Discrete(N_STATES)
+        self.size, self.slip, blocked = _check_layout(size, slip, walls)
+        self.walls = tuple(int(c) for c in np.flatnonzero(blocked))
+        self.n_states = self.size * self.size
+        self.goal_state = self.n_states - 1
+        self.observation_space = spaces.Discrete(self.n_states)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.state = START_STATE
 
     # Exact model.
 
     def transition_matrix(self) -> np.ndarray:
-        """Exact dynamics ``P[s, a, s']``, shape ``(25, 4, 25)``."""
-        return gridworld_transition_matrix()
+        """Exact dynamics ``P[s, a, s']``, shape ``(n_states, 4, n_states)``."""
+        return gridworld_transition_matrix(self.size, self.slip, self.walls)
 
     def terminal_states(self) -> np.ndarray:
-        """Boolean mask ``(25,)``, True at the goal only."""
-        return gridworld_terminal_states()
+        """Boolean mask ``(n_states,)``, True at the goal only."""
+        return gridworld_terminal_states(self.size)
 
     def state_rewards(self) -> np.ndarray:
-        """State rewards ``R(s)``, shape ``(25,)``."""
-        return gridworld_state_rewards()
+        """State rewards ``R(s)``, shape ``(n_states,)``."""
+        return gridworld_state_rewards(self.size)
 
     def start_distribution(self) -> np.ndarray:
-        """Initial state distribution ``(25,)``."""
-        return gridworld_start_distribution()
+        """Initial state distribution ``(n_states,)``."""
+        return gridworld_start_distribution(self.size)
 
     # Batched simulation.
 
@@ -216,7 +271,7 @@ class GridWorldEnv(gym.Env):
         self, obs: Any, actions: Any, rng: np.random.Generator
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One step of ``n`` rollouts: ``(next_obs, rewards, terminated)``, each ``(n,)``."""
-        return gridworld_step_batch(obs, actions, rng)
+        return gridworld_step_batch(obs, actions, rng, self.size, self.slip, self.walls)
 
     # Gymnasium API.
 
@@ -229,7 +284,7 @@ class GridWorldEnv(gym.Env):
 
     def step(self, action: Any) -> tuple[np.int64, float, bool, bool, dict[str, Any]]:
         # The batch kernel with n = 1, so single and batched steps share one sampler.
-        next_s, reward, terminated = gridworld_step_batch(
+        next_s, reward, terminated = self.step_batch(
             np.array([self.state]), np.array([action]), self.np_random
         )
         self.state = int(next_s[0])
@@ -239,10 +294,11 @@ class GridWorldEnv(gym.Env):
         if self.render_mode != "ansi":
             return None
         rows = []
-        for y in reversed(range(SIZE)):
+        for y in reversed(range(self.size)):
             cells = []
-            for x in range(SIZE):
-                s = x + SIZE * y
-                cells.append("A" if s == self.state else "G" if s == GOAL_STATE else ".")
+            for x in range(self.size):
+                s = x + self.size * y
+                cells.append("A" if s == self.state else "G" if s == self.goal_state
+                             else "#" if s in self.walls else ".")  # fmt: skip
             rows.append(" ".join(cells))
         return "\n".join(rows) + "\n"

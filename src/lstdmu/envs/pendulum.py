@@ -93,8 +93,9 @@ class InvertedPendulumEnv(gym.Env):
       noise_amplitude]`; `"integer"` adds an integer uniform in `{-1, 0, 1}` (as in the 2011
       authors' code); `"none"` makes the dynamics deterministic.
     - `gravity` (g, 9.8 m/s^2), `pole_mass` (m, 2.0 kg), `cart_mass` (M, 8.0 kg),
-      `pole_length` (l, 0.5 m), `dt` (0.1 s), `force_magnitude` (50.0 N),
-      `noise_amplitude` (10.0 N).
+      `pole_length` (l, 0.5 m), `dt` (0.1 s), `force_magnitude` (50.0 N; negative:
+      the motor reversed, action 0 pushes with `+|force_magnitude|`), `noise_amplitude`
+      (10.0 N).
     - `render_mode`: only `None`.
     """
 
