@@ -58,6 +58,18 @@ TASKS: dict[str, Task] = {
         Task("transfer-pendulum", transfer.PendulumTransferSettings(), transfer.run_pendulum,
              "success", "pendulum learnt with a 50 N motor, run with 25 N: success share",
              family="transfer"),
+        Task("transfer-pendulum-reversed",
+             transfer.PendulumTransferSettings(target={"force_magnitude": -50.0}),
+             partial(transfer.run_pendulum, task="transfer-pendulum-reversed"), "success",
+             "pendulum learnt with forces -50, 0, +50 N, run with +50, 0, -50 N (the motor "
+             "reversed): success share", family="transfer"),
+        Task("transfer-grid", transfer.GridTransferSettings(), transfer.run_grid, "value",
+             "7x7 GridWorld, 10% slip, a wall down the middle column whose gap moves from the "
+             "top row to the bottom: exact value V(s0) on the target", family="transfer"),
+        Task("transfer-mountaincar-reversed",
+             transfer.MountainCarTransferSettings(target={"reversed_actions": True}),
+             partial(transfer.run_gym, task="transfer-mountaincar-reversed"), "return",
+             "MountainCar with its pushes swapped (0 <-> 2): mean return", family="transfer"),
         Task("transfer-cartpole", transfer.CartPoleTransferSettings(),
              partial(transfer.run_gym, task="transfer-cartpole"), "return",
              "CartPole learnt with pole half-length 0.5, run with 0.1: mean return",

@@ -176,14 +176,41 @@ class AcrobotSettings(ControlSettings):
 
 
 # ----------------------------------------------------------------------------- running
-def make_env(settings: ControlSettings, **attrs: float) -> Any:
-    """The environment, with ``attrs`` set on the unwrapped one (changed dynamics)."""
+def ReversedActions(env: Any) -> Any:  # noqa: N802 - a wrapper class, made lazily
+    """``env`` with its discrete actions reversed (``a -> n - 1 - a``: CartPole's two
+    pushes swapped, MountainCar's left and right): a change that breaks the expert's
+    action mapping while the dynamics stay the same."""
     import gymnasium as gym
 
+    class _Reversed(gym.ActionWrapper):
+        def action(self, action: Any) -> Any:
+            return int(self.action_space.n) - 1 - int(action)
+
+    return _Reversed(env)
+
+
+def reversed_policy(policy: Any, n_actions: int) -> Any:
+    """``policy`` acting through :func:`ReversedActions` (what it did, in the new names)."""
+
+    def reversed_(obs: np.ndarray) -> np.ndarray:
+        return n_actions - 1 - np.asarray(policy(obs))
+
+    return reversed_
+
+
+def make_env(settings: ControlSettings, max_steps: int | None = None, **attrs: Any) -> Any:
+    """The environment, with ``attrs`` set on the unwrapped one (changed dynamics) but
+    ``reversed_actions=True``, which wraps it in :func:`ReversedActions`; ``max_steps``:
+    a time limit instead of the registered one."""
+    import gymnasium as gym
+
+    reverse = bool(attrs.pop("reversed_actions", False))
     env = gym.make(settings.env_id)
     for k, v in attrs.items():
         setattr(env.unwrapped, k, v)
-    return env
+    if max_steps is not None:
+        env = gym.wrappers.TimeLimit(env.unwrapped, max_steps)
+    return ReversedActions(env) if reverse else env
 
 
 def vector_env(settings: ControlSettings, n: int = 10, **attrs: float) -> Any:
@@ -205,11 +232,7 @@ def features(settings: ControlSettings, observations: np.ndarray, env: Any) -> F
 
 def random_batch(settings: ControlSettings, seed: int, **attrs: float) -> lstdmu.Transitions:
     """The random-action episodes of one seed (on dynamics changed by ``attrs``)."""
-    import gymnasium as gym
-
-    env = make_env(settings, **attrs)
-    if settings.random_max_steps is not None:
-        env = gym.wrappers.TimeLimit(env.unwrapped, settings.random_max_steps)
+    env = make_env(settings, settings.random_max_steps, **attrs)
     return lstdmu.collect(env, "random", n_episodes=settings.random_episodes, seed=seed,
                           reset_options=settings.random_reset)  # fmt: skip
 
