@@ -24,7 +24,9 @@ class Task:
     """A task of the benchmark.
 
     ``metric``: the headline metric (higher is better); ``x``: the setting key of the
-    figures' x axis (None: no curve); ``description``: one line for the report.
+    figures' x axis (None: no curve); ``description``: one line for the report;
+    ``change``: for a transfer task, :data:`BREAKS` or :data:`STILL_WORK` (the report's
+    transfer section).
     """
 
     name: str
@@ -34,6 +36,11 @@ class Task:
     description: str
     x: str | None = None
     family: str = ""
+    change: str = ""
+
+
+BREAKS = "breaks the expert's actions"
+STILL_WORK = "the old actions still work"
 
 
 TASKS: dict[str, Task] = {
@@ -57,27 +64,29 @@ TASKS: dict[str, Task] = {
              x="expert_episodes", family="standard"),
         Task("transfer-pendulum", transfer.PendulumTransferSettings(), transfer.run_pendulum,
              "success", "pendulum learnt with a 50 N motor, run with 25 N: success share",
-             family="transfer"),
+             family="transfer", change=STILL_WORK),
         Task("transfer-pendulum-reversed",
              transfer.PendulumTransferSettings(target={"force_magnitude": -50.0}),
              partial(transfer.run_pendulum, task="transfer-pendulum-reversed"), "success",
              "pendulum learnt with forces -50, 0, +50 N, run with +50, 0, -50 N (the motor "
-             "reversed): success share", family="transfer"),
+             "reversed): success share", family="transfer", change=BREAKS),
         Task("transfer-grid", transfer.GridTransferSettings(), transfer.run_grid, "value",
              "7x7 GridWorld, 10% slip, a wall down the middle column whose gap moves from the "
-             "top row to the bottom: exact value V(s0) on the target", family="transfer"),
+             "top row to the bottom: exact value V(s0) on the target", family="transfer",
+             change=BREAKS),
         Task("transfer-mountaincar-reversed",
              transfer.MountainCarTransferSettings(target={"reversed_actions": True}),
              partial(transfer.run_gym, task="transfer-mountaincar-reversed"), "return",
-             "MountainCar with its pushes swapped (0 <-> 2): mean return", family="transfer"),
+             "MountainCar with its pushes swapped (0 <-> 2): mean return", family="transfer",
+             change=BREAKS),
         Task("transfer-cartpole", transfer.CartPoleTransferSettings(),
              partial(transfer.run_gym, task="transfer-cartpole"), "return",
              "CartPole learnt with pole half-length 0.5, run with 0.1: mean return",
-             family="transfer"),
+             family="transfer", change=STILL_WORK),
         Task("transfer-mountaincar", transfer.MountainCarTransferSettings(),
              partial(transfer.run_gym, task="transfer-mountaincar"), "return",
              "MountainCar learnt with force 0.001, run with 0.0008: mean return",
-             family="transfer"),
+             family="transfer", change=STILL_WORK),
         Task("noisy-expert", transfer.NoisyExpertSettings(), transfer.run_noisy, "success",
              "pendulum, expert data with 30% random actions (outside BC's model class)",
              family="transfer"),

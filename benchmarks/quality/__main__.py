@@ -70,6 +70,19 @@ def _report_only(out: Path) -> int:
     return 0
 
 
+def _previous(out: Path, seeds: int) -> tuple[list[dict[str, Any]], dict[str, Any]] | str:
+    """``--out``'s earlier rows and run (for ``--merge``), or what is wrong with them."""
+    from . import report
+
+    if not ((out / "results.csv").is_file() and (out / "run.json").is_file()):
+        return (f"expected {out / 'results.csv'} and {out / 'run.json'} from an earlier run, "
+                "got none")
+    run = json.loads((out / "run.json").read_text())
+    if run.get("seeds") != seeds:
+        return f"expected --seeds {run.get('seeds')} as the earlier run's, got {seeds}"
+    return report.read_csv(out / "results.csv"), run
+
+
 def main(argv: list[str] | None = None) -> int:
     from benchmarks.quality import TASKS
 
@@ -79,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("docs/quality"))
     p.add_argument("--jobs", type=int, default=2, help="parallel jobs (default 2)")
     p.add_argument("--quick", action="store_true", help="each task's smallest settings")
+    p.add_argument("--merge", action="store_true",
+                   help="keep --out's results.csv rows (and run.json timing) of the tasks not "
+                        "run now: re-run some tasks without losing the others' rows")
     p.add_argument("--report-only", action="store_true",
                    help="rewrite report.md and the figure from --out's results.csv and "
                         "run.json (no run)")  # fmt: skip
@@ -90,6 +106,10 @@ def main(argv: list[str] | None = None) -> int:
               f"{unknown or ''} seeds={args.seeds} jobs={args.jobs}", file=sys.stderr)  # fmt: skip
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
+    previous = _previous(args.out, args.seeds) if args.merge and not args.report_only else None
+    if isinstance(previous, str):
+        print(f"error: --merge: {previous}", file=sys.stderr)
+        return 2
     if args.report_only:
         return _report_only(args.out)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -103,7 +123,8 @@ def main(argv: list[str] | None = None) -> int:
 
     # the longest tasks first, so that the two workers finish together
     order = {"cartpole": 0, "mountaincar": 1, "acrobot": 2, "transfer-cartpole": 3,
-             "transfer-mountaincar": 4, "pendulum": 5}  # fmt: skip
+             "transfer-mountaincar": 4, "transfer-mountaincar-reversed": 4, "pendulum": 5,
+             "transfer-pendulum": 6, "transfer-pendulum-reversed": 6}  # fmt: skip
     jobs = sorted(((n, s) for n in names for s in range(args.seeds)),
                   key=lambda j: (order.get(j[0], 9), j[1]))  # fmt: skip
     console = Console(stderr=True)
@@ -119,11 +140,19 @@ def main(argv: list[str] | None = None) -> int:
             timing[name] = timing.get(name, 0.0) + sec
             bar.update(overall, advance=1, description=f"{name} seed {seed} ({sec:.0f} s)")
     seconds = time.perf_counter() - t0
-    rows.sort(key=lambda r: (names.index(r["task"]), r["seed"]))  # stable: settings in order
-    report.write_csv(rows, args.out / "results.csv")
     cmd = "python -m benchmarks.quality" + "".join(
         f" {a}" for a in (argv if argv is not None else sys.argv[1:])
     )
+    if previous is not None:
+        old_rows, old_run = previous
+        rows += [r for r in old_rows if r["task"] not in names]
+        timing = {**{k: v for k, v in old_run.get("timing", {}).items() if k not in names},
+                  **timing}  # fmt: skip
+        names = [n for n in TASKS if n in names or n in old_run.get("tasks", [])]
+        cmd = f"{old_run['command']}; then {cmd}"
+        seconds += float(old_run.get("seconds", 0.0))
+    rows.sort(key=lambda r: (names.index(r["task"]), r["seed"]))  # stable: settings in order
+    report.write_csv(rows, args.out / "results.csv")
     run = {"command": cmd, "seeds": args.seeds, "seconds": seconds, "timing": timing,
            "tasks": names}  # fmt: skip
     (args.out / "run.json").write_text(json.dumps(run, indent=1, sort_keys=True) + "\n")

@@ -280,6 +280,142 @@ def when_to_use(tab: Table, tasks: dict[str, Any]) -> list[str]:
     return out
 
 
+# ----------------------------------------------------------------------------- transfer
+TRUE = "reward:true"
+BC_CARRIED = "bc carried over"
+# the reward of each algorithm shown in the summary (Abbeel & Ng's: the default pick's)
+SUMMARY_REWARDS = ("reward:" + DEFAULT_METHOD.split(":", 1)[1], "reward:scirl", "reward:csi",
+                   "reward:mwal")  # fmt: skip
+
+
+def share(tab: Table, task: str, setting: str, method: str, metric: str) -> float:
+    """A method's mean as a share of the target's range: 0 = random, 1 = the target's
+    expert (NaN when they are equal)."""
+    e, r = tab.mean(task, setting, "expert", metric), tab.mean(task, setting, "random", metric)
+    v = tab.mean(task, setting, method, metric)
+    return (v - r) / (e - r) if np.isfinite(e - r) and abs(e - r) > 1e-12 else float("nan")
+
+
+def _pct(v: float) -> str:
+    return f"{100 * v:.0f}%" if np.isfinite(v) else "-"
+
+
+def _rewards(tab: Table, task: str) -> list[str]:
+    return [m for m in tab.methods[task] if m.startswith("reward:") and m != TRUE]
+
+
+def recommended_reward(tab: Table, tasks: dict[str, Any]) -> tuple[str, float, float]:
+    """The re-solved reward of highest mean share over the transfer tasks that break the
+    expert's actions (among those run on every one of them): ``(method, mean, worst)``."""
+    from . import BREAKS
+
+    cells = [(n, s) for n, t in tasks.items() if t.change == BREAKS for s in tab.order[n]]
+    if not cells:
+        return "", float("nan"), float("nan")
+    common = set.intersection(*(set(_rewards(tab, n)) for n, _ in cells))
+    best = ("", -np.inf, float("nan"))
+    for m in sorted(common):
+        v = np.array([share(tab, n, s, m, tasks[n].metric) for n, s in cells])
+        if np.all(np.isfinite(v)) and v.mean() > best[1] + 1e-12:
+            best = (m, float(v.mean()), float(v.min()))
+    return best
+
+
+def transfer_section(tab: Table, tasks: dict[str, Any]) -> list[str]:
+    """The decomposition of issue 18: per transfer task, each re-solved reward's gap to
+    the target's expert split into solver (expert - true reward re-solved) and reward
+    (true reward re-solved - learnt reward re-solved), and whether a reward beats BC."""
+    present = {n: t for n, t in tasks.items() if t.change and tab.order.get(n)}
+    if not present:
+        return []
+    lines = [
+        "## Transfer: the reward re-solved against BC carried over (issue 18)",
+        "",
+        "Each algorithm learns on the source dynamics; its reward is re-solved by LSPI "
+        "(`lstdmu.solve`) on a random batch of the target dynamics (no new expert data) and "
+        "compared with behaviour cloning carried over unchanged. `reward:true` is the same "
+        "solver on the same batch and features with the true rewards: the solver's ceiling. "
+        "Shares: 0% = random, 100% = the target's expert (means over seeds; the raw values "
+        "with 95% CIs are in the task tables below). Each gap (expert - learnt reward "
+        "re-solved) = **solver** (expert - true reward re-solved) + **reward** (true reward "
+        "re-solved - learnt reward re-solved); a negative reward part: the learnt reward "
+        "does better than the true one with this solver.",
+        "",
+    ]
+    head = ["task", "change", "BC carried over", "true reward re-solved"]
+    head += [m.split(":", 1)[1] + " reward" for m in SUMMARY_REWARDS] + ["best learnt reward"]
+    lines += ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 2)]
+    verdicts_ = []
+    for n, t in present.items():
+        for s in tab.order[n]:
+            f = (lambda m, n=n, s=s, t=t: share(tab, n, s, m, t.metric))  # noqa: E731
+            rewards = {m: f(m) for m in _rewards(tab, n)}
+            rewards = {m: v for m, v in rewards.items() if np.isfinite(v)}
+            best, bv = max(rewards.items(), key=lambda kv: kv[1]) if rewards else ("", np.nan)
+            cells = [f"{n} ({s})", t.change, _pct(f(BC_CARRIED)), _pct(f(TRUE))]
+            cells += [_pct(f(m)) for m in SUMMARY_REWARDS]
+            cells.append(f"{best.split(':', 1)[1]} {_pct(bv)}" if best else "-")
+            lines.append("| " + " | ".join(cells) + " |")
+            b, c = f(BC_CARRIED), f(TRUE)
+            if not best:
+                continue
+            if bv > b + 1e-9:
+                why = (f"**{n}**: the best learnt reward ({best}, {_pct(bv)}) beats BC carried "
+                       f"over ({_pct(b)}) by {100 * (bv - b):.0f} points")  # fmt: skip
+            elif c <= b + 0.05:
+                why = (f"**{n}**: no learnt reward beats BC carried over ({_pct(b)}; best "
+                       f"{best} {_pct(bv)}): the solver's ceiling, even the true reward "
+                       f"re-solved reaches {_pct(c)}")  # fmt: skip
+            else:
+                why = (f"**{n}**: no learnt reward beats BC carried over ({_pct(b)}; best "
+                       f"{best} {_pct(bv)}) though the true reward re-solved reaches "
+                       f"{_pct(c)}: the reward")  # fmt: skip
+            verdicts_.append(why + ".")
+    lines += [""] + [f"- {v}" for v in verdicts_] + [""]
+    m, mean, worst = recommended_reward(tab, tasks)
+    if m:
+        lines += [f"Over the changes that break the expert's actions, the re-solved reward of "
+                  f"highest mean share is `{m}`: {_pct(mean)} of the target's expert on average, "
+                  f"{_pct(worst)} at worst.", ""]  # fmt: skip
+    for n, t in present.items():
+        for s in tab.order[n]:
+            e, c = tab.mean(n, s, "expert", t.metric), tab.mean(n, s, TRUE, t.metric)
+            lines += [f"### decomposition: {n} ({s})", "",
+                      f"Expert of the target {_fmt(e, _is_share(t.metric))}; true reward "
+                      f"re-solved {_fmt(c, _is_share(t.metric))} (solver's gap "
+                      f"{_pct(1 - share(tab, n, s, TRUE, t.metric))} of the range).", "",
+                      "| re-solved reward | share of the expert | gap | of which solver | "
+                      "of which reward |", "|---|---:|---:|---:|---:|"]  # fmt: skip
+            solver_gap = 1 - share(tab, n, s, TRUE, t.metric)
+            for r in _rewards(tab, n) + [BC_CARRIED]:
+                v = share(tab, n, s, r, t.metric)
+                if not np.isfinite(v):
+                    continue
+                extra = ("(not re-solved: the clone, for comparison)" if r == BC_CARRIED
+                         else _pct(solver_gap))  # fmt: skip
+                rest = _pct(share(tab, n, s, TRUE, t.metric) - v) if r != BC_CARRIED else ""
+                lines.append(f"| {r} | {_pct(v)} | {_pct(1 - v)} | {extra} | {rest} |")
+            lines.append("")
+    return lines
+
+
+def transfer_targets(tab: Table, tasks: dict[str, Any]) -> list[str]:
+    """Issue 18's target: on the reversed motor and the moved wall, the recommended
+    reward re-solved >= 90% of the target's expert while BC carried over stays near 0."""
+    m, _, _ = recommended_reward(tab, tasks)
+    if not m:
+        return []
+    lines = ["| target (issue 18) | measured | verdict |", "|---|---|---|"]
+    for n in ("transfer-pendulum-reversed", "transfer-grid"):
+        for s in tab.order.get(n, []):
+            v, b = (share(tab, n, s, x, tasks[n].metric) for x in (m, BC_CARRIED))
+            ok = v >= 0.9 and b <= 0.1
+            lines.append(f"| {n}: `{m}` re-solved >= 90% of the expert, BC carried over "
+                         f"<= 10% | {_pct(v)}, BC {_pct(b)} | "
+                         f"{'met' if ok else '**missed**'} |")  # fmt: skip
+    return lines + [""]
+
+
 # ----------------------------------------------------------------------------- figures
 def figures(tab: Table, tasks: dict[str, Any], out: Path) -> list[Path]:
     """Metric vs expert data, a panel per task, CI bands: the default, BC, the expert,
@@ -362,12 +498,14 @@ def write_report(
         lines += ["Sizes cut for the time budget (and where):", ""]
         lines += [f"- {c}" for c in cuts] + [""]
     lines += verdicts(tab)
+    lines += transfer_targets(tab, present)
     losses = bc_losses(tab, present)
     lines += ["## Where lstdmu's default loses to behaviour cloning", ""]
     lines += losses if losses else ["Nowhere in this run."]
     lines += ["", "## When to use which", ""] + when_to_use(tab, present)
     lines += ["", "## Which estimator and rule (ranks over the standard tasks)", ""]
     lines += best_defaults(tab, present) + [""]
+    lines += transfer_section(tab, present)
     lines += ["## Tables", ""]
     for t in present.values():
         lines += task_table(tab, t)
