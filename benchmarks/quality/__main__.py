@@ -76,7 +76,7 @@ def _previous(out: Path, seeds: int) -> tuple[list[dict[str, Any]], dict[str, An
 
     if not ((out / "results.csv").is_file() and (out / "run.json").is_file()):
         return (f"expected {out / 'results.csv'} and {out / 'run.json'} from an earlier run, "
-                "got none")
+                "got none")  # fmt: skip
     run = json.loads((out / "run.json").read_text())
     if run.get("seeds") != seeds:
         return f"expected --seeds {run.get('seeds')} as the earlier run's, got {seeds}"
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="each task's smallest settings")
     p.add_argument("--merge", action="store_true",
                    help="keep --out's results.csv rows (and run.json timing) of the tasks not "
-                        "run now: re-run some tasks without losing the others' rows")
+                        "run now: re-run some tasks without losing the others' rows")  # fmt: skip
     p.add_argument("--report-only", action="store_true",
                    help="rewrite report.md and the figure from --out's results.csv and "
                         "run.json (no run)")  # fmt: skip

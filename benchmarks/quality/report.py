@@ -297,7 +297,7 @@ def share(tab: Table, task: str, setting: str, method: str, metric: str) -> floa
 
 
 def _pct(v: float) -> str:
-    return f"{100 * v:.0f}%" if np.isfinite(v) else "-"
+    return f"{round(100 * v) + 0}%" if np.isfinite(v) else "-"  # + 0: no "-0%"
 
 
 def _rewards(tab: Table, task: str) -> list[str]:
@@ -306,7 +306,8 @@ def _rewards(tab: Table, task: str) -> list[str]:
 
 def recommended_reward(tab: Table, tasks: dict[str, Any]) -> tuple[str, float, float]:
     """The re-solved reward of highest mean share over the transfer tasks that break the
-    expert's actions (among those run on every one of them): ``(method, mean, worst)``."""
+    expert's actions (among those run on every one of them; cells with shares):
+    ``(method, mean, worst)``."""
     from . import BREAKS
 
     cells = [(n, s) for n, t in tasks.items() if t.change == BREAKS for s in tab.order[n]]
@@ -316,7 +317,8 @@ def recommended_reward(tab: Table, tasks: dict[str, Any]) -> tuple[str, float, f
     best = ("", -np.inf, float("nan"))
     for m in sorted(common):
         v = np.array([share(tab, n, s, m, tasks[n].metric) for n, s in cells])
-        if np.all(np.isfinite(v)) and v.mean() > best[1] + 1e-12:
+        v = v[np.isfinite(v)]  # a cell where the expert ties random has no shares
+        if v.size and v.mean() > best[1] + 1e-12:
             best = (m, float(v.mean()), float(v.min()))
     return best
 
@@ -348,7 +350,7 @@ def transfer_section(tab: Table, tasks: dict[str, Any]) -> list[str]:
     verdicts_ = []
     for n, t in present.items():
         for s in tab.order[n]:
-            f = (lambda m, n=n, s=s, t=t: share(tab, n, s, m, t.metric))  # noqa: E731
+            f = lambda m, n=n, s=s, t=t: share(tab, n, s, m, t.metric)  # noqa: E731
             rewards = {m: f(m) for m in _rewards(tab, n)}
             rewards = {m: v for m, v in rewards.items() if np.isfinite(v)}
             best, bv = max(rewards.items(), key=lambda kv: kv[1]) if rewards else ("", np.nan)

@@ -317,7 +317,7 @@ def run_gym(settings: Any, seed: int, task: str) -> list[dict[str, Any]]:
     choices, failures, seconds = transferred(
         source, target, n_actions=n_actions, irl_eps=b.irl_eps, irl_max_iter=b.irl_max_iter,
         solver=s.solver, algorithm_options={"mwal": {"n_iter": b.mwal_iter}},
-    )
+    )  # fmt: skip
     # the scripted experts are feedback laws on the true dynamics; with the actions
     # reversed, the target's expert is the same law through the reversal
     tgt_expert = control.reversed_policy(expert, n_actions) if s.target.get(
