@@ -178,7 +178,7 @@ def test_merge_keeps_the_other_tasks_rows(tmp_path, monkeypatch):
     from benchmarks.quality.__main__ import main
 
     task = TASKS["transfer-grid"]  # the jobs run in this process (--jobs 1): tiny settings
-    tiny = replace(task.settings, expert_episodes=1, random_walks=20, irl_max_iter=1, mwal_iter=1)
+    tiny = replace(task.settings, expert_episodes=1, random_walks=60, irl_max_iter=1, mwal_iter=1)
     monkeypatch.setitem(TASKS, "transfer-grid", replace(task, settings=tiny))
     other = [dict(task="gridworld", setting="expert_episodes=1", method="expert", seed=0,
                   metric="value", value=0.4, note="")]  # fmt: skip

@@ -134,11 +134,17 @@ def transferred(
     seconds["bc" + CARRIED] = time.perf_counter() - t0
     for name in ESTIMATOR_NAMES:
         t0 = time.perf_counter()
-        est = make_estimator(name, phi=source.phi, psi_sa=source.psi_sa, gamma=source.gamma,
-                             data=source.data, ridge=source.ridge,
-                             start_observations=start_observations,
-                             **({"solver": "lu"} if name == "averager" else {}))  # fmt: skip
-        res = run_loop(source, est, irl_eps=irl_eps, irl_max_iter=irl_max_iter)
+        try:
+            est = make_estimator(name, phi=source.phi, psi_sa=source.psi_sa, gamma=source.gamma,
+                                 data=source.data, ridge=source.ridge,
+                                 start_observations=start_observations,
+                                 **({"solver": "lu"} if name == "averager" else {}))  # fmt: skip
+            res = run_loop(source, est, irl_eps=irl_eps, irl_max_iter=irl_max_iter)
+        except (DataError, np.linalg.LinAlgError) as exc:  # reported, as learn_all does
+            for rule in RULES:
+                if rule != "mixture":
+                    failures[reward_name(name, rule)] = f"{type(exc).__name__}: {exc}"
+            continue
         solved: dict[int, Any] = {}
         for rule in RULES:
             if rule == "mixture":  # a mixture of policies, no single reward to re-solve
