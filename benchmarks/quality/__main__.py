@@ -4,7 +4,10 @@ Runs every task of ``benchmarks.quality.TASKS`` for seeds ``0 .. N-1`` (one job 
 task and seed, in parallel with joblib; BLAS single-threaded in every job, which on
 2 cores is several times faster than threads fighting), shows progress with rich,
 and writes ``results.csv``, ``report.md`` and ``quality.png`` into ``--out``.
-``--seeds 3`` for a quick look; ``--quick`` uses each task's smallest settings.
+``--seeds 3`` for a quick look; ``--quick`` uses each task's smallest settings;
+``--tasks a,b --merge`` re-runs those tasks and keeps ``--out``'s rows of the others
+(one ``results.csv`` and one report for all: e.g. the transfer tasks alone,
+``--tasks transfer-pendulum-reversed,transfer-grid --merge``).
 """
 
 from __future__ import annotations

@@ -374,6 +374,13 @@ def transfer_section(tab: Table, tasks: dict[str, Any]) -> list[str]:
                        f"{_pct(c)}: the reward")  # fmt: skip
             verdicts_.append(why + ".")
     lines += [""] + [f"- {v}" for v in verdicts_] + [""]
+    older = [n for n in present if not set(SUMMARY_REWARDS[1:]) & set(tab.methods[n])]
+    if older:
+        lines += [f"The rows of {', '.join(older)} are from a run before issue 18: there "
+                  "`scirl` and `csi` were fitted with the target batch as theirs (SCIRL's reward "
+                  "depends on `D_E` alone, so its row is its reward re-solved; CSI's is not), and "
+                  "no `reward:<algorithm>` rows exist (`-` above). `python -m benchmarks.quality "
+                  "--tasks NAME --merge` brings them up to date.", ""]  # fmt: skip
     m, mean, worst = recommended_reward(tab, tasks)
     if m:
         lines += [f"Over the changes that break the expert's actions, the re-solved reward of "
