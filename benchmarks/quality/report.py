@@ -304,23 +304,29 @@ def _rewards(tab: Table, task: str) -> list[str]:
     return [m for m in tab.methods[task] if m.startswith("reward:") and m != TRUE]
 
 
-def recommended_reward(tab: Table, tasks: dict[str, Any]) -> tuple[str, float, float]:
-    """The re-solved reward of highest mean share over the transfer tasks that break the
-    expert's actions (among those run on every one of them; cells with shares):
-    ``(method, mean, worst)``."""
+def reward_ranking(tab: Table, tasks: dict[str, Any]) -> list[tuple[str, float, float]]:
+    """The re-solved rewards by mean share over the transfer tasks that break the expert's
+    actions (those run on every one of them; cells with shares), best first:
+    ``[(method, mean, worst), ...]``."""
     from . import BREAKS
 
     cells = [(n, s) for n, t in tasks.items() if t.change == BREAKS for s in tab.order[n]]
     if not cells:
-        return "", float("nan"), float("nan")
+        return []
     common = set.intersection(*(set(_rewards(tab, n)) for n, _ in cells))
-    best = ("", -np.inf, float("nan"))
+    out = []
     for m in sorted(common):
         v = np.array([share(tab, n, s, m, tasks[n].metric) for n, s in cells])
         v = v[np.isfinite(v)]  # a cell where the expert ties random has no shares
-        if v.size and v.mean() > best[1] + 1e-12:
-            best = (m, float(v.mean()), float(v.min()))
-    return best
+        if v.size:
+            out.append((m, float(v.mean()), float(v.min())))
+    return sorted(out, key=lambda x: (-x[1], -x[2]))
+
+
+def recommended_rewards(tab: Table, tasks: dict[str, Any], tie: float = 0.02) -> list[tuple]:
+    """The best of :func:`reward_ranking` and every one within ``tie`` of its mean share."""
+    ranking = reward_ranking(tab, tasks)
+    return [r for r in ranking if r[1] >= ranking[0][1] - tie] if ranking else []
 
 
 def transfer_section(tab: Table, tasks: dict[str, Any]) -> list[str]:
@@ -381,17 +387,19 @@ def transfer_section(tab: Table, tasks: dict[str, Any]) -> list[str]:
                   "depends on `D_E` alone, so its row is its reward re-solved; CSI's is not), and "
                   "no `reward:<algorithm>` rows exist (`-` above). `python -m benchmarks.quality "
                   "--tasks NAME --merge` brings them up to date.", ""]  # fmt: skip
-    m, mean, worst = recommended_reward(tab, tasks)
-    if m:
-        lines += [f"Over the changes that break the expert's actions, the re-solved reward of "
-                  f"highest mean share is `{m}`: {_pct(mean)} of the target's expert on average, "
-                  f"{_pct(worst)} at worst.", ""]  # fmt: skip
+    best = recommended_rewards(tab, tasks)
+    if best:
+        lines += ["Over the changes that break the expert's actions, the re-solved rewards of "
+                  "highest mean share (within 2 points of the best): "
+                  + "; ".join(f"`{m}` {_pct(mean)} of the target's expert on average, "
+                              f"{_pct(worst)} at worst" for m, mean, worst in best)
+                  + ".", ""]  # fmt: skip
     for n, t in present.items():
         for s in tab.order[n]:
             e, c = tab.mean(n, s, "expert", t.metric), tab.mean(n, s, TRUE, t.metric)
             lines += [f"### decomposition: {n} ({s})", "",
-                      f"Expert of the target {_fmt(e, _is_share(t.metric))}; true reward "
-                      f"re-solved {_fmt(c, _is_share(t.metric))} (solver's gap "
+                      f"Expert of the target {e:.3g}; true reward re-solved {c:.3g} "
+                      f"(`{t.metric}`; the solver's gap "
                       f"{_pct(1 - share(tab, n, s, TRUE, t.metric))} of the range).", "",
                       "| re-solved reward | share of the expert | gap | of which solver | "
                       "of which reward |", "|---|---:|---:|---:|---:|"]  # fmt: skip
@@ -410,18 +418,21 @@ def transfer_section(tab: Table, tasks: dict[str, Any]) -> list[str]:
 
 def transfer_targets(tab: Table, tasks: dict[str, Any]) -> list[str]:
     """Issue 18's target: on the reversed motor and the moved wall, the recommended
-    reward re-solved >= 90% of the target's expert while BC carried over stays near 0."""
-    m, _, _ = recommended_reward(tab, tasks)
-    if not m:
+    reward re-solved >= 90% of the target's expert while BC carried over stays near 0
+    (for each reward of :func:`recommended_rewards`: the best by mean share and those
+    tied with it)."""
+    best = recommended_rewards(tab, tasks)
+    if not best:
         return []
     lines = ["| target (issue 18) | measured | verdict |", "|---|---|---|"]
-    for n in ("transfer-pendulum-reversed", "transfer-grid"):
-        for s in tab.order.get(n, []):
-            v, b = (share(tab, n, s, x, tasks[n].metric) for x in (m, BC_CARRIED))
-            ok = v >= 0.9 and b <= 0.1
-            lines.append(f"| {n}: `{m}` re-solved >= 90% of the expert, BC carried over "
-                         f"<= 10% | {_pct(v)}, BC {_pct(b)} | "
-                         f"{'met' if ok else '**missed**'} |")  # fmt: skip
+    for m, _, _ in best:
+        for n in ("transfer-pendulum-reversed", "transfer-grid"):
+            for s in tab.order.get(n, []):
+                v, b = (share(tab, n, s, x, tasks[n].metric) for x in (m, BC_CARRIED))
+                ok = v >= 0.9 and b <= 0.1
+                lines.append(f"| {n}: `{m}` re-solved >= 90% of the expert, BC carried over "
+                             f"<= 10% | {_pct(v)}, BC {_pct(b)} | "
+                             f"{'met' if ok else '**missed**'} |")  # fmt: skip
     return lines + [""]
 
 
