@@ -175,3 +175,24 @@ def test_state_grid_refuses_bad_dimensions(dims):
     reward = LinearReward(np.ones(17), RBF(grid(*[[-1.0, 1.0]] * 4), sigma=1.0))
     with pytest.raises(ValueError, match="--dims"):
         state_grid(reward, gym.make("CartPole-v1").observation_space, dims=dims)
+
+
+def test_a_larger_gridworld_is_drawn_at_its_own_size(tmp_path, monkeypatch):
+    """A 7x7 grid (the transfer benchmark's) is drawn 7 by 7, not as the paper's 5 by 5."""
+    import lstdmu.cli.show as show
+    from lstdmu.envs.gridworld import GridWorldEnv
+
+    gym.register(id="lstdmu-test/Grid7-v0", entry_point=GridWorldEnv, kwargs={"size": 7})
+    theta = np.random.default_rng(1).normal(size=49)
+    seen = []
+
+    def record(items, title):
+        seen.append(items)
+        return figure(items, title)
+
+    monkeypatch.setattr(show, "figure", record)
+    path = save_reward(LinearReward(theta, Tabular(49), gamma=0.9), tmp_path / "r7")
+    res = invoke("show", path, "--env", "lstdmu-test/Grid7-v0", "--out", tmp_path / "r7.png")
+    assert res.exit_code == 0, res.output
+    want = np.array([[theta[x + 7 * y] for x in range(7)] for y in range(7)])
+    np.testing.assert_array_equal(drawn(figure(seen[0], "t"))[0], want)

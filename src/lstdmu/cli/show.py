@@ -320,9 +320,10 @@ def show_command(
             greedy = load_policy(policy)
             if not callable(getattr(greedy, "q_values", None)):
                 fail(f"--policy: expected a greedy policy (with Q-values), got {greedy!r:.80}")
-        from ..envs.gridworld import SIZE, GridWorldEnv
+        from ..envs.gridworld import GridWorldEnv
 
-        width = SIZE if isinstance(gym_env.unwrapped, GridWorldEnv) else None
+        u = gym_env.unwrapped
+        width = u.size if isinstance(u, GridWorldEnv) else None
         try:
             grid = state_grid(
                 learnt,
