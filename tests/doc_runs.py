@@ -94,6 +94,18 @@ class Step:
         return self.kind == "bash" and any(re.search(p, self.text) for p in SLOW)
 
 
+def param(step: Step):
+    """``step`` as a pytest parameter: skipped with its reason, or marked slow."""
+    import pytest
+
+    marks = []
+    if step.skip_reason():
+        marks.append(pytest.mark.skip(reason=step.skip_reason()))
+    elif step.slow:
+        marks.append(pytest.mark.slow)
+    return pytest.param(step, marks=marks, id=step.id)
+
+
 def steps_of(page: str) -> list[Step]:
     text = (ROOT / page).read_text()
     out: list[Step] = []

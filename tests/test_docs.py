@@ -9,27 +9,18 @@ from pathlib import Path
 
 import pytest
 
-from tests.doc_runs import DOCS, ROOT, Step, check, steps_of
+from tests.doc_runs import DOCS, ROOT, check, param, steps_of
 
 PAGES = sorted(str(p.relative_to(ROOT)) for p in DOCS.glob("*.md"))
 STEPS = [s for page in PAGES for s in steps_of(page)]
 LINKED = [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]
 
 
-def _param(step: Step):
-    marks = []
-    if step.skip_reason():
-        marks.append(pytest.mark.skip(reason=step.skip_reason()))
-    elif step.slow:
-        marks.append(pytest.mark.slow)
-    return pytest.param(step, marks=marks, id=step.id)
-
-
 def test_docs_have_steps():
     assert {s.page for s in STEPS} >= {"docs/tutorial.md", "docs/reward.md", "docs/cli.md"}
 
 
-@pytest.mark.parametrize("step", [_param(s) for s in STEPS])
+@pytest.mark.parametrize("step", [param(s) for s in STEPS])
 def test_docs_step_runs(step, doc_pages):
     check(doc_pages[step.page].result(step.index), step)
 

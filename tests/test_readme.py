@@ -10,18 +10,18 @@ from pathlib import Path
 
 import pytest
 
-from tests.doc_runs import README, VENV, Step, check, new_shell, run_in_shell, setup_lines, steps_of
+from tests.doc_runs import (
+    README,
+    VENV,
+    check,
+    new_shell,
+    param,
+    run_in_shell,
+    setup_lines,
+    steps_of,
+)
 
 STEPS = steps_of("README.md")
-
-
-def _param(step: Step):
-    marks = []
-    if step.skip_reason():
-        marks.append(pytest.mark.skip(reason=step.skip_reason()))
-    elif step.slow:
-        marks.append(pytest.mark.slow)
-    return pytest.param(step, marks=marks, id=step.id)
 
 
 def test_readme_has_examples():
@@ -50,7 +50,7 @@ def test_a_new_shell_after_the_setup_has_the_environment(doc_pages, tmp_path):
         assert Path(path).parent.resolve() == (VENV / "bin").resolve(), res.stdout
 
 
-@pytest.mark.parametrize("step", [_param(s) for s in STEPS])
+@pytest.mark.parametrize("step", [param(s) for s in STEPS])
 def test_readme_step_runs(step, doc_pages):
     check(doc_pages["README.md"].result(step.index), step)
 
