@@ -7,7 +7,7 @@ values on the GridWorld, seeded episodes on Gymnasium tasks):
 
 - ``default``: ``ApprenticeshipLearner.from_problem`` with the task's features,
   discount and ridge and the library's default estimator and rule for that data type;
-- ``bc``: :class:`lstdmu.baselines.BehaviourCloning` (its defaults);
+- ``bc``: :class:`lstdmu.irl.bc.BehaviourCloning` (its defaults);
 - ``main-default`` (tabular): LSTD-mu + ``agreement``, the default before
   ``TABULAR_SELECT``; ``true-reward`` (GridWorld): the true reward solved by the same
   LSPI on the same batch (the solver's error alone);
@@ -59,9 +59,9 @@ def gridworld_cases(seed: int, episodes: tuple[int, ...]):
     from lstdmu.data import concatenate
     from lstdmu.experiments.configs import derive_seed
     from lstdmu.features import Tabular
+    from lstdmu.interaction.rollouts import simulate
     from lstdmu.irl import ExactEstimator
     from lstdmu.policies import UniformPolicy
-    from lstdmu.rollouts import simulate
 
     g, s = gw._model(), gw.GridWorldSettings()
     truth = ExactEstimator(g["P"], g["terminal"], np.eye(25), gamma=s.gamma,
@@ -88,7 +88,7 @@ def control_cases(task: str, seed: int, episodes: tuple[int, ...]):
     import lstdmu
     from benchmarks.quality import control
     from lstdmu.experiments.configs import derive_seed
-    from lstdmu.feature_spec import feature_bounds
+    from lstdmu.features.spec import feature_bounds
     from lstdmu.irl.tuning import rbf_candidates
 
     s = {"cartpole": control.CartPoleSettings(), "acrobot": control.AcrobotSettings()}[task]
@@ -120,10 +120,10 @@ def control_cases(task: str, seed: int, episodes: tuple[int, ...]):
 def run_case(c: dict[str, Any], seed: int) -> list[dict[str, Any]]:
     import warnings
 
-    from lstdmu.baselines import BehaviourCloning
     from lstdmu.features import StateAction, Tabular
     from lstdmu.irl import ApprenticeshipLearner, BatchProblem
-    from lstdmu.rewards import LinearReward
+    from lstdmu.irl.bc import BehaviourCloning
+    from lstdmu.policies.rewards import LinearReward
 
     rows = []
     problem = BatchProblem(expert=c["d_e"], data=c["data"], phi=c["phi"],

@@ -18,11 +18,11 @@ import time
 
 import numpy as np
 
-from lstdmu.averagers import LU_MAX_ROWS
 from lstdmu.data import Transitions
 from lstdmu.features import RBF, StateAction, grid
 from lstdmu.irl import AveragerEstimator
 from lstdmu.policies import GreedyPolicy
+from lstdmu.td.averagers import LU_MAX_ROWS
 
 from ._common import median_time, pendulum_chunk
 

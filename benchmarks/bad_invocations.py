@@ -229,7 +229,7 @@ def write_files(folder: Path) -> None:
     import lstdmu
     from lstdmu import io as lio
     from lstdmu.policies import TabularPolicy
-    from lstdmu.serialize import save_policy
+    from lstdmu.policies.serialize import save_policy
 
     rng = np.random.default_rng(0)
     grid = lstdmu.collect(GRID, "random", n_episodes=5, seed=0)

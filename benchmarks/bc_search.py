@@ -4,7 +4,7 @@
 
 CartPole-v1 as ``examples/cartpole_apprenticeship.py``: the scripted expert's episodes
 (``--episodes``, 500 steps each) and 300 random episodes, a 4^4 Gaussian grid over the
-data's range (257 features). Each configuration of :class:`lstdmu.baselines.BehaviourCloning`
+data's range (257 features). Each configuration of :class:`lstdmu.irl.bc.BehaviourCloning`
 is fitted on the expert's episodes and scored on 10 other expert episodes (another seed):
 *held-out accuracy* is the share of their states where the clone takes the expert's action.
 
@@ -27,8 +27,8 @@ import time
 import numpy as np
 
 import lstdmu
-from lstdmu.baselines import BehaviourCloning
 from lstdmu.features import RBF
+from lstdmu.irl.bc import BehaviourCloning
 
 LEGACY = {"Cs": 10, "n_splits": 5, "c_range": (1e-4, 1e4), "max_iter": 2000, "large": None}
 CONFIGS = {

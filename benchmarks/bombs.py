@@ -139,7 +139,7 @@ def parquet_rle_bomb(folder: Path, rows: int = 2**25) -> Path:
 def policy_bomb(folder: Path, nbytes: int = 256 * 2**20) -> Path:
     """A consistent policy file (digests right) whose table decompresses to ``nbytes``."""
     from lstdmu.policies import TabularPolicy
-    from lstdmu.serialize import save_policy
+    from lstdmu.policies.serialize import save_policy
 
     folder = Path(folder)
     json_path = save_policy(TabularPolicy(np.zeros(4, dtype=np.int64), n_actions=2),
@@ -155,7 +155,7 @@ def policy_bomb(folder: Path, nbytes: int = 256 * 2**20) -> Path:
 
 def rewrite_policy_arrays(json_path: Path, blob: bytes) -> None:
     """Point a saved policy at new arrays ``blob``, every digest made to match."""
-    from lstdmu.serialize import _DIGEST, _canonical
+    from lstdmu.policies.serialize import _DIGEST, _canonical
 
     doc = json.loads(json_path.read_text())
     (json_path.parent / "bomb.arrays.npz").write_bytes(blob)

@@ -41,10 +41,10 @@ import numpy as np
 import scipy.linalg as sla
 
 from lstdmu import lstd_mu, lstd_mu_q, lstd_q, prepare
-from lstdmu.design import Dense
 from lstdmu.features import FeatureMap, StateAction
+from lstdmu.features.design import Dense
 from lstdmu.policies import GreedyPolicy
-from lstdmu.statistics import lstd_statistics, solve_system
+from lstdmu.td.statistics import lstd_statistics, solve_system
 
 from ._common import (
     GAMMA,

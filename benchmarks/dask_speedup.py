@@ -8,7 +8,7 @@ iterations (``eps=0``), which includes preparing the features once (``persist=Tr
 on the workers, :func:`lstdmu.prepare` in one process). The worker processes run
 BLAS on one thread each (Dask's nanny sets ``OMP_NUM_THREADS=1`` and the like);
 the single process uses BLAS as configured. The cluster is started under
-:func:`lstdmu.distributed.worker_config` (without it, Dask's
+:func:`lstdmu.td.distributed.worker_config` (without it, Dask's
 ``MALLOC_TRIM_THRESHOLD_`` makes every task 2-2.5x slower; see that module).
 """
 
@@ -55,7 +55,7 @@ def run(n: int, partitions: int, runs: int) -> list[Speedup]:
     from distributed import Client, LocalCluster, wait
 
     from lstdmu import lspi, lstd_mu, prepare
-    from lstdmu.distributed import lspi_distributed, lstd_mu_distributed, worker_config
+    from lstdmu.td.distributed import lspi_distributed, lstd_mu_distributed, worker_config
 
     from . import _common
 
@@ -64,7 +64,7 @@ def run(n: int, partitions: int, runs: int) -> list[Speedup]:
     sizes = _sizes(n, partitions)
     seeds = [(5, i) for i in range(partitions)]
     local = [pendulum_chunk(m, s) for m, s in zip(sizes, seeds, strict=True)]
-    with dask.config.set(worker_config()):  # heap reuse in the workers (see lstdmu.distributed)
+    with dask.config.set(worker_config()):  # heap reuse in the workers (see lstdmu.td.distributed)
         cluster = LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
         )

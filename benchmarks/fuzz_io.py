@@ -80,7 +80,7 @@ def valid_transitions() -> Any:
 def _policy_and_reward() -> tuple[Any, Any]:
     from lstdmu.features import RBF, StateAction
     from lstdmu.policies import GreedyPolicy
-    from lstdmu.rewards import LinearReward
+    from lstdmu.policies.rewards import LinearReward
 
     rbf = RBF.from_bounds([-1.0, -2.0], [1.0, 2.0], 3)
     w = np.linspace(-1.0, 1.0, rbf.n_features * 3)
@@ -102,7 +102,7 @@ def write_valid(folder: Path) -> dict[str, tuple[Path, Path]]:
     """Per kind: (template folder, the file in it that the cases mutate)."""
     import lstdmu
     from lstdmu import io as lio
-    from lstdmu.serialize import save_policy, save_reward
+    from lstdmu.policies.serialize import save_policy, save_reward
     from lstdmu.sweep import run_path, run_sweep
 
     out: dict[str, tuple[Path, Path]] = {}
@@ -204,7 +204,7 @@ def _reads(kind: str, d: Path, reference: str) -> list[Any]:
     from lstdmu import DataError
     from lstdmu import io as lio
     from lstdmu.data import concatenate
-    from lstdmu.serialize import load_policy, load_reward, save_policy, save_reward
+    from lstdmu.policies.serialize import load_policy, load_reward, save_policy, save_reward
 
     if kind in ("npz", "parquet", "npz_compressed"):
         path = next(p for p in d.iterdir() if p.suffix in (".npz", ".parquet"))
@@ -281,7 +281,7 @@ def _child_bomb(path: str) -> tuple[str, float, float]:
     """Load a bomb: outcome, ru_maxrss before and after (MB)."""
     from lstdmu import DataError
     from lstdmu import io as lio
-    from lstdmu.serialize import load_policy
+    from lstdmu.policies.serialize import load_policy
 
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     try:

@@ -28,9 +28,9 @@ import numpy as np
 from lstdmu import concatenate, lspi
 from lstdmu.envs.pendulum import InvertedPendulumEnv
 from lstdmu.features import RBF, StateAction, grid
+from lstdmu.interaction.rollouts import simulate
 from lstdmu.irl import CSI, SCIRL, ApprenticeshipLearner, LSPISolver, LSTDEstimator
 from lstdmu.policies import UniformPolicy
-from lstdmu.rollouts import simulate
 
 GAMMA, RIDGE = 0.9, 0.1
 

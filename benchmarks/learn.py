@@ -27,10 +27,10 @@ import numpy as np
 import scipy.linalg as sla
 
 import lstdmu
-from lstdmu.feature_spec import parse_features
 from lstdmu.features import StateAction
+from lstdmu.features.spec import parse_features
 from lstdmu.policies import GreedyPolicy
-from lstdmu.statistics import lstd_statistics, prepare, solve_system
+from lstdmu.td.statistics import lstd_statistics, prepare, solve_system
 
 GAMMA = 0.99
 RIDGE = 0.1
@@ -149,8 +149,8 @@ class BeforeAfter:
 def before_after(n: int = 50_000, repeats: int = 3, seed: int = 0) -> BeforeAfter:
     import gymnasium as gym
 
-    import lstdmu.design as design
-    from lstdmu.rewards import LinearReward
+    import lstdmu.features.design as design
+    from lstdmu.policies.rewards import LinearReward
 
     env = gym.make("Acrobot-v1")
     data = lstdmu.collect(env, "random", n_transitions=n, seed=seed)

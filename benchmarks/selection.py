@@ -31,11 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from lstdmu.baselines import BehaviourCloning
 from lstdmu.data import concatenate
-from lstdmu.estimators import lstd_mu, lstd_mu_q
 from lstdmu.experiments.configs import PendulumExperiment, derive_seed
 from lstdmu.experiments.pendulum import pendulum_expert, pendulum_features, run_data
+from lstdmu.interaction.rollouts import montecarlo_mu, rollout
 from lstdmu.irl import (
     SELECTION_RULES,
     ApprenticeshipLearner,
@@ -44,8 +43,9 @@ from lstdmu.irl import (
     UnboundedEstimateWarning,
     make_estimator,
 )
+from lstdmu.irl.bc import BehaviourCloning
 from lstdmu.policies import GreedyBank
-from lstdmu.rollouts import montecarlo_mu, rollout
+from lstdmu.td.lstd import lstd_mu, lstd_mu_q
 
 RULES = tuple(SELECTION_RULES)
 ESTIMATOR_NAMES = ("lstd", "averager")

@@ -24,10 +24,10 @@ import numpy as np
 
 import lstdmu
 from lstdmu import io as lio
-from lstdmu.baselines import BehaviourCloning
 from lstdmu.features import RBF, StateAction
 from lstdmu.irl import ApprenticeshipLearner, BatchProblem
-from lstdmu.serialize import load_policy, save_policy, save_reward
+from lstdmu.irl.bc import BehaviourCloning
+from lstdmu.policies.serialize import load_policy, save_policy, save_reward
 
 ENV_ID = "CartPole-v1"
 GAMMA = 0.9  # horizon ~10 steps: enough to see a fall coming

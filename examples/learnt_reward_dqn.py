@@ -2,7 +2,7 @@
 
 A reward is learnt from a batch (10 expert episodes of a scripted controller and 300
 random ones; the true reward, +1 per step, is never shown to the learner), saved as
-``reward.json``, and given to DQN through :class:`lstdmu.wrappers.LearntReward`. The
+``reward.json``, and given to DQN through :class:`lstdmu.interaction.wrappers.LearntReward`. The
 same DQN, with the same hyperparameters and seeds, is trained on the true reward. Both
 are then measured on the true return (at most 500) over the same start states.
 
@@ -22,9 +22,9 @@ import numpy as np
 
 import lstdmu
 from lstdmu.features import RBF, StateAction
+from lstdmu.interaction.wrappers import LearntReward
 from lstdmu.irl import ALGORITHMS, BatchProblem
-from lstdmu.serialize import save_reward
-from lstdmu.wrappers import LearntReward
+from lstdmu.policies.serialize import save_reward
 
 ENV_ID = "CartPole-v1"
 GAMMA = 0.95  # the discount of the reward's learning and of both agents

@@ -18,7 +18,7 @@ import numpy as np
 
 from lstdmu.features import Fourier, StateAction
 from lstdmu.policies import GreedyPolicy
-from lstdmu.serialize import save_policy
+from lstdmu.policies.serialize import save_policy
 
 
 def expert() -> GreedyPolicy:

@@ -21,8 +21,8 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import lstdmu
-from lstdmu import exact
 from lstdmu.policies import TabularPolicy
+from lstdmu.td import exact
 
 settings.register_profile(
     "ci", derandomize=True, max_examples=100, deadline=None, database=None, print_blob=True

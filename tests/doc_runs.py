@@ -16,7 +16,7 @@ running interpreter's ``bin`` first on the ``PATH`` and the environment inherite
 **Folders.** Each page runs in its own temporary folder, holding the files the
 documentation says the user brings: ``examples/`` (the repository's), ``expert.npz`` and
 ``random.npz`` (GridWorld transitions: "your own expert data") and ``expert_policy.json``
-(a policy saved with :func:`lstdmu.serialize.save_policy`). A page that says it continues
+(a policy saved with :func:`lstdmu.policies.serialize.save_policy`). A page that says it continues
 another (``CONTINUES``) runs in that page's folder, after its steps. Steps run at most
 once per session, in order, when a test asks for one (so a test of a later step first
 runs the earlier ones: the commands depend on each other as they do for a user).
@@ -145,10 +145,10 @@ def user_files(folder: Path, with_data: bool = True) -> None:
     import numpy as np
 
     import lstdmu
-    from lstdmu import exact
     from lstdmu import io as lio
     from lstdmu.policies import TabularPolicy, UniformPolicy
-    from lstdmu.serialize import save_policy
+    from lstdmu.policies.serialize import save_policy
+    from lstdmu.td import exact
 
     (folder / "examples").symlink_to(ROOT / "examples")
     if not with_data:
@@ -160,11 +160,13 @@ def user_files(folder: Path, with_data: bool = True) -> None:
     expert = TabularPolicy(best, 4)
     rng = np.random.default_rng(0)
     lio.save(
-        lstdmu.rollouts.simulate(u, expert, n_episodes=50, horizon=20, seed=rng),
+        lstdmu.interaction.rollouts.simulate(u, expert, n_episodes=50, horizon=20, seed=rng),
         folder / "expert.npz",
     )
     lio.save(
-        lstdmu.rollouts.simulate(u, UniformPolicy(4), n_episodes=200, horizon=20, seed=rng),
+        lstdmu.interaction.rollouts.simulate(
+            u, UniformPolicy(4), n_episodes=200, horizon=20, seed=rng
+        ),
         folder / "random.npz",
     )
     save_policy(expert, folder / "expert_policy")

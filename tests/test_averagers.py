@@ -8,17 +8,6 @@ import scipy.sparse as sp
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from lstdmu import exact
-from lstdmu.averagers import (
-    averager_fixed_point,
-    averager_start_value,
-    averager_targets,
-    exact_averages,
-    feature_bounds,
-    knn_averages,
-    policy_operator,
-    standardise,
-)
 from lstdmu.data import Transitions
 from lstdmu.errors import DataError
 from lstdmu.features import RBF, StateAction, Tabular, grid
@@ -30,6 +19,17 @@ from lstdmu.irl import (
     make_estimator,
 )
 from lstdmu.policies import ConstantPolicy, GreedyPolicy, TabularPolicy, UniformPolicy
+from lstdmu.td import exact
+from lstdmu.td.averagers import (
+    averager_fixed_point,
+    averager_start_value,
+    averager_targets,
+    exact_averages,
+    feature_bounds,
+    knn_averages,
+    policy_operator,
+    standardise,
+)
 
 from .helpers import assert_close, pendulum_data
 
@@ -358,7 +358,7 @@ def pendulum_case():
     from lstdmu.data import concatenate
     from lstdmu.envs.pendulum import InvertedPendulumEnv
     from lstdmu.experiments.pendulum import pendulum_features
-    from lstdmu.rollouts import simulate
+    from lstdmu.interaction.rollouts import simulate
 
     env = InvertedPendulumEnv()
     phi, sa = pendulum_features()

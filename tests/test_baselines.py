@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from lstdmu.baselines import BASELINES, BehaviourCloning, ClonedPolicy
 from lstdmu.data import Transitions
 from lstdmu.errors import DataError
 from lstdmu.features import RBF, Tabular, grid
 from lstdmu.features import grid as points
 from lstdmu.irl import action_agreement
+from lstdmu.irl.bc import BASELINES, BehaviourCloning, ClonedPolicy
 
 from .helpers import pendulum_data
 
@@ -95,7 +95,7 @@ def _cartpole_like(n: int, seed: int) -> Transitions:
 
 @pytest.mark.parametrize("case", ["two actions", "three of four actions"])
 def test_a_cloned_policy_saves_and_loads_exactly(tmp_path, grid, case):
-    from lstdmu.serialize import load_policy, save_policy
+    from lstdmu.policies.serialize import load_policy, save_policy
 
     if case == "two actions":
         data = _cartpole_like(300, 0)
@@ -131,8 +131,8 @@ def test_a_cloned_policy_file_is_checked(tmp_path):
     import hashlib
     import json
 
-    from lstdmu import serialize
-    from lstdmu.serialize import load_policy, save_policy
+    from lstdmu.policies import serialize
+    from lstdmu.policies.serialize import load_policy, save_policy
 
     bc = BehaviourCloning(Tabular(25), n_actions=4).fit(
         _expert_table_data(np.arange(25) % 4, repeats=3, episode_length=24)

@@ -17,7 +17,7 @@ from lstdmu import io as lio
 from lstdmu.cli import app
 from lstdmu.features import RBF, StateAction
 from lstdmu.policies import GreedyPolicy, TabularPolicy
-from lstdmu.serialize import save_policy
+from lstdmu.policies.serialize import save_policy
 
 runner = CliRunner()
 GRID = "lstdmu/GridWorld-v0"

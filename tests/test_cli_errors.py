@@ -23,7 +23,7 @@ from lstdmu import DataError
 from lstdmu import io as lio
 from lstdmu.cli import app
 from lstdmu.errors import LstdmuWarning
-from lstdmu.feature_spec import parse_features
+from lstdmu.features.spec import parse_features
 from lstdmu.sweep import Task, read_table, run_sweep
 
 runner = CliRunner()
@@ -236,7 +236,7 @@ class _CommClosed:
 
 def test_a_connection_closed_during_scatter_is_a_worker_lost_error():
     pytest.importorskip("distributed")
-    from lstdmu.distributed import WorkerLostError, _futures, _sum
+    from lstdmu.td.distributed import WorkerLostError, _futures, _sum
 
     data = lstdmu.collect(GRID, "random", n_episodes=2, seed=0)
     with pytest.raises(WorkerLostError, match="scattered.*file paths or dask.delayed"):
@@ -252,7 +252,7 @@ def test_a_sweep_task_that_kills_its_dask_worker_is_a_worker_lost_error(tmp_path
     distributed = pytest.importorskip("distributed")
     import logging
 
-    from lstdmu.distributed import WorkerLostError
+    from lstdmu.td.distributed import WorkerLostError
 
     tasks = [Task(key="k/0", fn="lstdmu.sweep:_demo_task", params={"exit": True}, seed=0)]
     with distributed.LocalCluster(

@@ -14,12 +14,12 @@ from typer.testing import CliRunner
 
 import lstdmu
 from lstdmu import io as lio
-from lstdmu import serialize
 from lstdmu.cli import app
 from lstdmu.errors import DataError
-from lstdmu.evaluation import load_results
 from lstdmu.features import Tabular
-from lstdmu.serialize import load_policy
+from lstdmu.interaction.evaluation import load_results
+from lstdmu.policies import serialize
+from lstdmu.policies.serialize import load_policy
 
 runner = CliRunner()
 
@@ -118,7 +118,7 @@ def test_a_policy_file_never_imports_a_module(user_module, tmp_path):
     (tmp_path / "evil.py").write_text("import pathlib\npathlib.Path('imported').touch()\n"
                                       "def f(obs):\n    return 0\n")  # fmt: skip
     from lstdmu.policies import ConstantPolicy
-    from lstdmu.serialize import save_policy
+    from lstdmu.policies.serialize import save_policy
 
     path = save_policy(ConstantPolicy(0, 2), tmp_path / "p")
     doc = json.loads(path.read_text())
@@ -184,8 +184,8 @@ def test_success_share_where_defined(env_id, flag, header):
 
 # ------------------------------------------------------------ learn --algorithm bc
 def test_learn_bc_writes_a_policy_evaluate_takes(tmp_path):
-    from lstdmu.baselines import BehaviourCloning, ClonedPolicy
-    from lstdmu.feature_spec import parse_features
+    from lstdmu.features.spec import parse_features
+    from lstdmu.irl.bc import BehaviourCloning, ClonedPolicy
 
     def lean(obs):
         o = np.atleast_2d(obs)
@@ -194,8 +194,8 @@ def test_learn_bc_writes_a_policy_evaluate_takes(tmp_path):
     data = lstdmu.collect("CartPole-v1", lean, n_episodes=4, seed=0)
     path = lio.save(data, tmp_path / "expert.npz")
     out = tmp_path / "bc"
-    from lstdmu.rewards import LinearReward
-    from lstdmu.serialize import save_reward
+    from lstdmu.policies.rewards import LinearReward
+    from lstdmu.policies.serialize import save_reward
 
     save_reward(LinearReward(np.zeros(2), Tabular(2)), out / "reward")  # an earlier run's
     r = runner.invoke(app, ["learn", str(path), "--algorithm", "bc", "--env", "CartPole-v1",

@@ -9,7 +9,7 @@ from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
 import lstdmu
 from lstdmu import DataError, Transitions
-from lstdmu.collection import collect_vector
+from lstdmu.interaction.collection import collect_vector
 from lstdmu.policies import ConstantPolicy, MixturePolicy, TabularPolicy, UniformPolicy
 from tests.helpers import assert_same_transitions
 

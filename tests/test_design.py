@@ -1,4 +1,4 @@
-"""Structured feature products (``lstdmu.design``) and the linear solve.
+"""Structured feature products (``lstdmu.features.design``) and the linear solve.
 
 ``cross(X, Y, w, rows)`` must equal the dense ``X[rows]^T diag(w[rows]) Y`` for every
 kind of operand (dense, one-hot, action blocks with one action or a distribution
@@ -17,10 +17,10 @@ import pytest
 import scipy.linalg
 
 from lstdmu import SingularSystemError, Transitions, lstd_mu
-from lstdmu.design import Blocks, Dense, OneHot, cross, matmul, to_dense
 from lstdmu.features import as_feature_map
+from lstdmu.features.design import Blocks, Dense, OneHot, cross, matmul, to_dense
 from lstdmu.policies import TIE_TOLERANCE, greedy_actions
-from lstdmu.statistics import _greedy_rows, lstd_statistics, solve_system
+from lstdmu.td.statistics import _greedy_rows, lstd_statistics, solve_system
 
 KINDS = [
     "dense",
@@ -219,7 +219,7 @@ def test_buffered_gathers_equal_fresh_gathers_bit_for_bit(monkeypatch, with_rows
     """The grouped product gathers each piece's rows into one reused buffer: the same
     values, so the same products as gathering into a new array per piece, over several
     pieces of rows (the buffer reused, later pieces shorter or longer than earlier ones)."""
-    import lstdmu.design as design
+    import lstdmu.features.design as design
 
     rng = np.random.default_rng(7)
     n, k = 5000, 40

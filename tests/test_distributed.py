@@ -28,7 +28,10 @@ from lstdmu import (  # noqa: E402
     lstd_mu_q,
     lstd_q,
 )
-from lstdmu.distributed import (  # noqa: E402
+from lstdmu.experiments import pendulum_features
+from lstdmu.features import StateAction, Tabular  # noqa: E402
+from lstdmu.policies import GreedyPolicy, UniformPolicy  # noqa: E402
+from lstdmu.td.distributed import (  # noqa: E402
     lspi_distributed,
     lstd_distributed,
     lstd_mu_distributed,
@@ -37,10 +40,7 @@ from lstdmu.distributed import (  # noqa: E402
     statistics_distributed,
     worker_config,
 )
-from lstdmu.experiments import pendulum_features
-from lstdmu.features import StateAction, Tabular  # noqa: E402
-from lstdmu.policies import GreedyPolicy, UniformPolicy  # noqa: E402
-from lstdmu.statistics import lstd_statistics  # noqa: E402
+from lstdmu.td.statistics import lstd_statistics  # noqa: E402
 from tests.helpers import (  # noqa: E402
     assert_close,
     assert_same_estimate,
@@ -212,7 +212,7 @@ def test_lspi_distributed_takes_a_plain_callable_basis(client, parts):
 
 
 def test_a_lost_worker_with_scattered_data_is_reported_with_advice():
-    from lstdmu.distributed import WorkerLostError
+    from lstdmu.td.distributed import WorkerLostError
 
     with dask.config.set(worker_config()):
         cluster = LocalCluster(

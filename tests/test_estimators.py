@@ -626,11 +626,12 @@ def test_lstd_statistics_add_up_over_pieces():
     psi_sa = StateAction(rbf, 3)
     pieces = [data[:120], data[120:121], data[121:]]
     for psi, policy in ((rbf, None), (psi_sa, SignStochasticPolicy())):
-        whole = lstdmu.statistics.lstd_statistics(data, rbf, psi, gamma=0.9, policy=policy)
+        whole = lstdmu.td.statistics.lstd_statistics(data, rbf, psi, gamma=0.9, policy=policy)
         parts = [
-            lstdmu.statistics.lstd_statistics(p, rbf, psi, gamma=0.9, policy=policy) for p in pieces
+            lstdmu.td.statistics.lstd_statistics(p, rbf, psi, gamma=0.9, policy=policy)
+            for p in pieces
         ]
-        total = lstdmu.statistics.LSTDStatistics.total(parts)
+        total = lstdmu.td.statistics.LSTDStatistics.total(parts)
         rel_close(total.a, whole.a, 1e-12)
         rel_close(total.b, whole.b, 1e-12)
         rel_close((parts[0] + parts[1] + parts[2]).a, whole.a, 1e-12)
@@ -641,7 +642,7 @@ def test_lstd_statistics_add_up_over_pieces():
         else:
             est = lstd_mu_q(data, policy, rbf, psi_sa, gamma=0.9, ridge=0.1)
             rel_close(xi, est.weights, 1e-12)
-        no_b = lstdmu.statistics.lstd_statistics(
+        no_b = lstdmu.td.statistics.lstd_statistics(
             data, rbf, psi, gamma=0.9, policy=policy, with_b=False
         )
         rel_close(no_b.a, whole.a, 1e-12)
@@ -668,7 +669,7 @@ def test_large_batch_equals_dense_algebra(weighted, monkeypatch):
     same boundary with fewer rows (the ``8 q^2 = 7200`` of the 30 state-action features
     then sets the LSTD-mu-Q block).
     """
-    from lstdmu import statistics
+    from lstdmu.td import statistics
 
     monkeypatch.setattr(statistics, "_BLOCK_ROWS", 1024)
     n = 16_000

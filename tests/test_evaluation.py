@@ -16,7 +16,9 @@ from typer.testing import CliRunner
 
 from lstdmu import DataError, exact
 from lstdmu.cli import app
-from lstdmu.evaluation import (
+from lstdmu.features import RBF, StateAction
+from lstdmu.features import grid as grid_points
+from lstdmu.interaction.evaluation import (
     Evaluation,
     check_policy,
     compare,
@@ -25,8 +27,6 @@ from lstdmu.evaluation import (
     load_results,
     save_results,
 )
-from lstdmu.features import RBF, StateAction
-from lstdmu.features import grid as grid_points
 from lstdmu.policies import (
     ConstantPolicy,
     GreedyBank,
@@ -35,7 +35,7 @@ from lstdmu.policies import (
     TabularPolicy,
     UniformPolicy,
 )
-from lstdmu.serialize import save_policy
+from lstdmu.policies.serialize import save_policy
 
 GRID_ID = "lstdmu/GridWorld-v0"
 H = 20  # the GridWorld's time limit
@@ -238,7 +238,7 @@ def test_json_and_csv_round_trip(tmp_path):
         np.testing.assert_array_equal([int(x["reset_seed"]) for x in mine], ev.reset_seeds)
     assert {row["component"] for row in rows if row["policy"] == "lean"} == {""}
     (tmp_path / "bad.json").write_text('{"format": "other"}')
-    with pytest.raises(DataError, match="expected format 'lstdmu.evaluation'"):
+    with pytest.raises(DataError, match="expected format 'lstdmu.interaction.evaluation'"):
         load_results(tmp_path / "bad.json")
 
 

@@ -10,9 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lstdmu import DataError
-from lstdmu.design import Blocks, Dense, OneHot, cross, matmul, to_dense
 from lstdmu.experiments import pendulum_features
 from lstdmu.features import RBF, StateAction, Tabular, as_feature_map, from_description, grid
+from lstdmu.features.design import Blocks, Dense, OneHot, cross, matmul, to_dense
 from lstdmu.policies import GreedyPolicy
 from tests.helpers import pendulum_data
 

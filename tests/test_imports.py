@@ -56,8 +56,8 @@ def test_every_public_name_resolves():
 
 def test_submodules_resolve_as_attributes():
     """``import lstdmu`` then ``lstdmu.errors.DataError``, as when ``__init__`` imported them."""
-    code = "import lstdmu\nprint(lstdmu.errors.DataError.__name__, lstdmu.statistics.__name__)"
-    assert _run(code).split() == ["DataError", "lstdmu.statistics"]
+    code = "import lstdmu\nprint(lstdmu.errors.DataError.__name__, lstdmu.td.statistics.__name__)"
+    assert _run(code).split() == ["DataError", "lstdmu.td.statistics"]
 
 
 def test_version_is_the_installed_metadata():

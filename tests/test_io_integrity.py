@@ -28,7 +28,7 @@ from lstdmu import io as lio
 from lstdmu._atomic import atomic_path, clean_temporary
 from lstdmu.features import RBF, StateAction, grid
 from lstdmu.policies import GreedyPolicy
-from lstdmu.serialize import load_policy, load_reward, save_policy, save_reward
+from lstdmu.policies.serialize import load_policy, load_reward, save_policy, save_reward
 from tests.helpers import assert_same_transitions, pendulum_data
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
@@ -439,7 +439,7 @@ _CHILD = textwrap.dedent(
             stall()
         lio.save(chunks(), target, row_group_size=1000)
     else:
-        from lstdmu.serialize import save_policy, save_reward
+        from lstdmu.policies.serialize import save_policy, save_reward
         real = Path.write_text
         def slow(self, text, *a, **k):
             real(self, text[: len(text) // 2], *a, **k)

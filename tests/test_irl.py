@@ -8,7 +8,6 @@ from hypothesis import strategies as st
 from scipy.optimize import minimize
 
 import lstdmu
-from lstdmu import exact
 from lstdmu.errors import DataError
 from lstdmu.features import StateAction, Tabular
 from lstdmu.irl import (
@@ -26,6 +25,7 @@ from lstdmu.irl import (
     trajectory_mu,
 )
 from lstdmu.policies import ConstantPolicy, TabularPolicy
+from lstdmu.td import exact
 
 
 @pytest.fixture(scope="module")
@@ -349,7 +349,7 @@ def test_unknown_method_is_rejected():
 def test_lstd_variant_on_grid_best_at_iteration_one(grid):
     """The LSTD variant (data only): mu_E by LSTD-mu, LSPI and LSTD-mu-q on D_E alone."""
     rng = np.random.default_rng(0)
-    d_e = lstdmu.rollouts.simulate(
+    d_e = lstdmu.interaction.rollouts.simulate(
         grid["env"], grid["expert"], n_episodes=100, horizon=20, seed=rng
     )
     phi = Tabular(25)
@@ -381,7 +381,7 @@ def test_mc_estimator_and_trajectory_mu(grid):
     )
     target = exact_h.policy(grid["expert"])
     assert np.linalg.norm(mc.expert(None, grid["expert"]) - target) < 0.05
-    d_e = lstdmu.rollouts.simulate(
+    d_e = lstdmu.interaction.rollouts.simulate(
         grid["env"], grid["expert"], n_episodes=3000, horizon=20, seed=rng
     )
     assert np.linalg.norm(trajectory_mu(d_e, phi, 0.9) - target) < 0.05
@@ -404,7 +404,7 @@ def test_trajectory_mu_by_hand():
 def test_mixture_policy_draws_once_per_episode(grid):
     left, right = ConstantPolicy(3), ConstantPolicy(2)  # W and E
     mix = MixturePolicy([left, right], np.array([0.3, 0.7]))
-    d = lstdmu.rollouts.simulate(
+    d = lstdmu.interaction.rollouts.simulate(
         grid["env"], mix, n_episodes=2000, horizon=5, seed=np.random.default_rng(0)
     )
     ep = np.cumsum(d.episode_starts) - 1

@@ -19,7 +19,7 @@ from lstdmu.irl.scirl import (
     structured_margin,
 )
 from lstdmu.policies import TabularPolicy, greedy_actions
-from lstdmu.rewards import LinearReward
+from lstdmu.policies.rewards import LinearReward
 
 
 def episodes(p, terminal, table, n_episodes, horizon, rng, start=0):

@@ -5,7 +5,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from lstdmu import exact
 from lstdmu.errors import DataError
 from lstdmu.features import Tabular
 from lstdmu.irl import (
@@ -17,6 +16,7 @@ from lstdmu.irl import (
 )
 from lstdmu.irl.abbeel_ng import stop_threshold
 from lstdmu.policies import ConstantPolicy, TabularPolicy
+from lstdmu.td import exact
 
 # a scale of mu: the features' scale c over 1 - gamma (mu's size grows as 1 / (1 - gamma))
 SCALES = [c / (1 - g) for c in (1e-2, 1.0, 1e2) for g in (0.5, 0.9, 0.99)]

@@ -16,7 +16,7 @@ from lstdmu import DataError, sweep
 from lstdmu._json import MAX_JSON_DEPTH, loads_limited, nesting_depth, read_json
 from lstdmu.cli import app
 from lstdmu.policies import TabularPolicy
-from lstdmu.serialize import load_policy, save_policy
+from lstdmu.policies.serialize import load_policy, save_policy
 from lstdmu.sweep import Task, run_path, run_sweep
 
 DEEP = "[" * 100_000 + "]" * 100_000  # valid JSON, far past Python's recursion limit
@@ -140,7 +140,7 @@ def test_deeply_nested_policy_and_results_files_are_refused(tmp_path):
     path.write_text(DEEP)
     with pytest.raises(DataError, match=r"p\.json: expected a JSON document .*nested"):
         load_policy(path)
-    from lstdmu.evaluation import load_results
+    from lstdmu.interaction.evaluation import load_results
 
     (tmp_path / "eval.json").write_text(DEEP)
     with pytest.raises(DataError, match=r"eval\.json: expected a JSON document.*nested"):

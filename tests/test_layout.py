@@ -99,3 +99,77 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str]:
 def test_the_circle_finder_finds_circles():
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b"}, "b": set(), "p": {"p.x"}, "p.x": set()}) == []
+
+
+# The layers, lowest first: a module imports (at module level or inside a function) only
+# from its own unit or from a lower layer. The old top-level paths are deprecated aliases
+# and ``lstdmu/__init__`` is the lazy facade of every layer; neither is checked.
+LAYERS: tuple[tuple[str, ...], ...] = (
+    (
+        "lstdmu.errors",
+        "lstdmu.data",
+        "lstdmu.threads",
+        "lstdmu.registry",
+        "lstdmu._atomic",
+        "lstdmu._json",
+        "lstdmu._limits",
+        "lstdmu._lazy",
+        "lstdmu._lock",
+        "lstdmu._moved",
+        "lstdmu._params",
+    ),
+    ("lstdmu.io", "lstdmu.envs"),
+    ("lstdmu.features",),
+    ("lstdmu.policies",),
+    ("lstdmu.td",),
+    ("lstdmu.interaction",),
+    ("lstdmu.irl",),
+    ("lstdmu.experiments",),
+    ("lstdmu.cli",),
+)
+FOUNDATION = LAYERS[0]
+
+
+def _unit(module: str) -> tuple[int, str] | None:
+    for level, units in enumerate(LAYERS):
+        for unit in units:
+            if module == unit or module.startswith(unit + "."):
+                return level, (module if level == 0 else unit)
+    return None
+
+
+def _is_alias(module: str) -> bool:
+    return "moved(__name__" in MODULES[module].read_text()
+
+
+def test_every_module_has_a_layer():
+    loose = [m for m in MODULES if m != "lstdmu" and not _is_alias(m) and _unit(m) is None]
+    assert not loose, f"modules in no layer of LAYERS: {loose}"
+
+
+def test_modules_import_only_their_own_unit_or_lower_layers():
+    bad = []
+    for module in MODULES:
+        if module == "lstdmu" or _is_alias(module):
+            continue
+        level, unit = _unit(module)
+        for node, target in _imports(module, top_level=False):
+            if not target.startswith("lstdmu"):
+                continue
+            names = [f"{target}.{a.name}" for a in node.names]
+            for full in names if target == "lstdmu" else [target]:
+                found = _unit(full)
+                if found is None:
+                    bad.append(f"{module} imports {full} (an old path or no layer)")
+                    continue
+                t_level, t_unit = found
+                if t_level > level or (t_level == level and level > 0 and t_unit != unit):
+                    bad.append(f"{module} (layer {level}) imports {full} (layer {t_level})")
+    assert not bad, "\n".join(bad)
+
+
+def test_the_layer_check_sees_an_upward_import():
+    assert _unit("lstdmu.td.lspi") == (4, "lstdmu.td")
+    assert _unit("lstdmu.irl.bc")[0] > _unit("lstdmu.policies.serialize")[0]
+    assert _unit("lstdmu.errors") == (0, "lstdmu.errors")
+    assert _unit("lstdmu.nowhere") is None

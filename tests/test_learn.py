@@ -15,10 +15,10 @@ import lstdmu
 from lstdmu import DataError, exact
 from lstdmu import io as lio
 from lstdmu.cli import app
-from lstdmu.feature_spec import parse_features
 from lstdmu.features import RBF, Fourier, Tabular
+from lstdmu.features.spec import parse_features
 from lstdmu.policies import TabularPolicy
-from lstdmu.serialize import load_policy, load_reward
+from lstdmu.policies.serialize import load_policy, load_reward
 
 runner = CliRunner()
 
@@ -256,14 +256,14 @@ def test_a_read_only_out_folder_is_refused_before_work(grid_files, tmp_path):
 def expert_file(tmp_path_factory):
     import gymnasium as gym
 
-    from lstdmu import exact
     from lstdmu.policies import TabularPolicy
+    from lstdmu.td import exact
 
     u = gym.make("lstdmu/GridWorld-v0").unwrapped
     _, _, best = exact.value_iteration(
         u.transition_matrix(), u.state_rewards(), 0.9, u.terminal_states()
     )
-    data = lstdmu.rollouts.simulate(
+    data = lstdmu.interaction.rollouts.simulate(
         u, TabularPolicy(best, 4), n_episodes=50, horizon=20, seed=np.random.default_rng(0)
     )
     path = tmp_path_factory.mktemp("expert") / "expert.npz"
@@ -383,7 +383,7 @@ def _no_digest(out, state):
 
 def _policy_replaced(out, state):
     from lstdmu.policies import ConstantPolicy
-    from lstdmu.serialize import save_policy
+    from lstdmu.policies.serialize import save_policy
 
     save_policy(ConstantPolicy(3, 4), out / "policies" / "iter-002")
 
@@ -458,7 +458,7 @@ def test_a_resumed_run_that_diverges_rewrites_the_iterations_after(
     import shutil
 
     from lstdmu.policies import ConstantPolicy
-    from lstdmu.serialize import save_policy
+    from lstdmu.policies.serialize import save_policy
 
     paths, _ = grid_files
     out = tmp_path / "out"
@@ -523,7 +523,7 @@ def test_a_second_run_on_a_held_folder_fails_fast(grid_files, tmp_path):
 def test_the_folder_is_held_for_the_whole_run(grid_files, tmp_path, monkeypatch):
     fcntl = pytest.importorskip("fcntl")
 
-    import lstdmu.serialize
+    import lstdmu.policies.serialize
     from lstdmu.irl import LSPISolver
 
     paths, _ = grid_files
@@ -543,7 +543,7 @@ def test_the_folder_is_held_for_the_whole_run(grid_files, tmp_path, monkeypatch)
             os.close(fd)
         return False
 
-    real_solve, real_save = LSPISolver.solve, lstdmu.serialize.save_reward
+    real_solve, real_save = LSPISolver.solve, lstdmu.policies.serialize.save_reward
 
     def solve(self, reward):
         seen.append(held())
@@ -554,7 +554,7 @@ def test_the_folder_is_held_for_the_whole_run(grid_files, tmp_path, monkeypatch)
         return real_save(*args, **kwargs)
 
     monkeypatch.setattr(LSPISolver, "solve", solve)
-    monkeypatch.setattr(lstdmu.serialize, "save_reward", save_reward)
+    monkeypatch.setattr(lstdmu.policies.serialize, "save_reward", save_reward)
     res = _grid_learn(paths, out)
     assert res.exit_code == 0, res.output
     assert len(seen) >= 2 and all(seen), seen

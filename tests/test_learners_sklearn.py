@@ -10,11 +10,11 @@ import pytest
 from sklearn.base import clone
 
 from lstdmu import concatenate
-from lstdmu.baselines import BehaviourCloning
 from lstdmu.data import Transitions
 from lstdmu.errors import DataError
 from lstdmu.features import StateAction, Tabular
 from lstdmu.irl import CSI, LPAL, MWAL, SCIRL, ApprenticeshipLearner, BatchProblem
+from lstdmu.irl.bc import BehaviourCloning
 
 from .helpers import grid_data
 
@@ -114,7 +114,7 @@ def test_repr_is_one_short_line(problem, fitted, name):
 def test_result_estimate_and_policy_reprs_are_one_line(problem, fitted):
     from lstdmu import lspi, lstd_mu, lstd_mu_q
     from lstdmu.policies import GreedyBank
-    from lstdmu.rewards import LinearReward
+    from lstdmu.policies.rewards import LinearReward
 
     result = lspi(problem.data, LinearReward(np.ones(25), Tabular(25)), problem.psi_sa,
                   gamma=0.9)  # fmt: skip

@@ -16,7 +16,7 @@ import lstdmu
 from lstdmu import DataError
 from lstdmu import io as lio
 from lstdmu._limits import FREE_BYTES, MAX_COMPRESSION_RATIO, decoded_limit
-from lstdmu.serialize import load_policy
+from lstdmu.policies.serialize import load_policy
 
 ROOT = Path(__file__).resolve().parents[1]
 # A load refused before allocating grows the peak RSS by a few MB (the file, zipfile,
@@ -28,7 +28,7 @@ _CHILD = textwrap.dedent(
     import json, resource, sys, warnings
     import lstdmu, pyarrow.parquet  # imported before the baseline is taken
     from lstdmu import io as lio
-    from lstdmu.serialize import load_policy
+    from lstdmu.policies.serialize import load_policy
     from lstdmu.data import concatenate
     path, how = sys.argv[1], sys.argv[2]
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

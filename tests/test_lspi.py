@@ -365,8 +365,8 @@ def test_linear_reward_targets_reuse_the_prepared_base_features():
     )
     phi = _CountingRBF(lstdmu.features.grid(*[np.linspace(-1, 1, 4)] * 2), sigma=0.5)
     sa = StateAction(phi, 3)
-    prepared = lstdmu.statistics.prepare(data, sa)
-    reward = lstdmu.rewards.LinearReward(rng.normal(size=phi.n_features), phi)
+    prepared = lstdmu.td.statistics.prepare(data, sa)
+    reward = lstdmu.policies.rewards.LinearReward(rng.normal(size=phi.n_features), phi)
     _CountingRBF.rows = 0
     fast = lspi(prepared, reward, sa, gamma=0.9, eps=1e-8, max_iter=3)
     # the alive next states (greedy actions, once) and the terminal ones (targets)

@@ -14,7 +14,7 @@ from lstdmu import io as lio
 from lstdmu._atomic import atomic_open, atomic_path
 from lstdmu.cli import app
 from lstdmu.policies import TabularPolicy
-from lstdmu.serialize import save_policy
+from lstdmu.policies.serialize import save_policy
 
 PRECIOUS = b"precious: must survive every write\n"
 

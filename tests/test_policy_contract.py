@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lstdmu.baselines import BehaviourCloning
 from lstdmu.data import Transitions
 from lstdmu.features import RBF, FeatureMap, StateAction, Tabular, grid
 from lstdmu.irl.abbeel_ng import _zero_policy
+from lstdmu.irl.bc import BehaviourCloning
 from lstdmu.irl.solvers import LSPISolver
 from lstdmu.policies import (
     ConstantPolicy,
@@ -19,7 +19,7 @@ from lstdmu.policies import (
     TabularStochasticPolicy,
     UniformPolicy,
 )
-from lstdmu.serialize import load_policy, save_policy
+from lstdmu.policies.serialize import load_policy, save_policy
 
 
 class ImageMean(FeatureMap):

@@ -13,9 +13,9 @@ import pytest
 from benchmarks.quality import TASKS, report
 from benchmarks.quality.methods import RULES, FastClone, abbeel_ng
 
-from lstdmu.baselines import BehaviourCloning
 from lstdmu.experiments.configs import PendulumExperiment
 from lstdmu.experiments.pendulum import pendulum_features, run_data
+from lstdmu.irl.bc import BehaviourCloning
 
 SMOKE = ("gridworld", "mountaincar")
 SMALLER = {"mountaincar": {"random_episodes": 10, "eval_episodes": 5}}

@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 import lstdmu
-from lstdmu import exact, montecarlo_mu, rollout
+from lstdmu import montecarlo_mu, rollout
 from lstdmu.experiments import pendulum_features
 from lstdmu.features import RBF, Tabular
 from lstdmu.policies import UniformPolicy
+from lstdmu.td import exact
 
 GRID_ID = "lstdmu/GridWorld-v0"
 PENDULUM_ID = "lstdmu/InvertedPendulum-v0"

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 import lstdmu
-from lstdmu import exact
 from lstdmu.data import Transitions
 from lstdmu.errors import DataError
 from lstdmu.features import StateAction, Tabular
@@ -28,6 +27,7 @@ from lstdmu.irl import (
     get_rule,
 )
 from lstdmu.policies import ConstantPolicy, MixturePolicy
+from lstdmu.td import exact
 
 from .conftest import GRID_ID
 from .helpers import grid_data

@@ -15,7 +15,7 @@ from lstdmu.experiments import pendulum_features
 from lstdmu.features import RBF, Fourier, StateAction, Tabular, from_description, grid
 from lstdmu.irl import MixturePolicy
 from lstdmu.policies import ConstantPolicy, GreedyPolicy, TabularPolicy, UniformPolicy
-from lstdmu.serialize import load_policy, load_reward, save_policy, save_reward
+from lstdmu.policies.serialize import load_policy, load_reward, save_policy, save_reward
 
 RNG = np.random.default_rng(0)
 BOX = RNG.uniform(-1.5, 1.5, size=(300, 2))
@@ -159,7 +159,7 @@ def test_interrupted_save_keeps_the_old_pair(tmp_path, monkeypatch, stage):
 # ------------------------------------------------ the description is covered too
 def _rewrite(json_path: Path, change) -> None:
     """Change the document, then give it a digest that matches (a consistent forgery)."""
-    from lstdmu.serialize import _DIGEST, _canonical
+    from lstdmu.policies.serialize import _DIGEST, _canonical
 
     doc = json.loads(json_path.read_text())
     change(doc)
@@ -213,7 +213,7 @@ def test_version_1_files_still_load(tmp_path):
 
 
 def test_sizes_are_checked_before_a_basis_is_built(tmp_path, monkeypatch):
-    import lstdmu.serialize as ser
+    import lstdmu.policies.serialize as ser
 
     json_path = _pendulum_policy(tmp_path)  # 10 features x 3 actions = 30 weights
     _rewrite(json_path, lambda d: d["policy"]["psi_sa"].__setitem__("n_actions", 4))
@@ -254,7 +254,7 @@ def test_a_description_over_the_caps_is_refused_by_name_before_allocating(tmp_pa
 
 
 def test_rbf_centres_over_the_cap_are_refused(tmp_path, monkeypatch):
-    import lstdmu.features as features
+    import lstdmu.features.maps as features
 
     path = save_reward(LinearReward(np.ones(10), bases()["rbf"]), tmp_path / "r")  # 9 centres
     monkeypatch.setattr(features, "MAX_RBF_CENTERS", 8)
@@ -279,8 +279,8 @@ def test_stochastic_tabular_policies_scaled_features_and_state_action_rewards_ro
 ):
     from lstdmu.features import RBF, ScaledFeatures, StateAction
     from lstdmu.policies import TabularStochasticPolicy
-    from lstdmu.rewards import LinearReward, LinearStateActionReward
-    from lstdmu.serialize import load_policy, load_reward, save_policy, save_reward
+    from lstdmu.policies.rewards import LinearReward, LinearStateActionReward
+    from lstdmu.policies.serialize import load_policy, load_reward, save_policy, save_reward
 
     rng = np.random.default_rng(0)
     probs = rng.dirichlet(np.ones(3), size=7)

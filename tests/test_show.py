@@ -16,8 +16,8 @@ from lstdmu.cli import app
 from lstdmu.cli.show import figure, panels, state_grid
 from lstdmu.envs.gridworld import gridworld_state_rewards
 from lstdmu.features import RBF, Fourier, ScaledFeatures, StateAction, Tabular, grid
-from lstdmu.rewards import LinearReward, LinearStateActionReward
-from lstdmu.serialize import save_reward
+from lstdmu.policies.rewards import LinearReward, LinearStateActionReward
+from lstdmu.policies.serialize import save_reward
 
 runner = CliRunner()
 GRID = "lstdmu/GridWorld-v0"

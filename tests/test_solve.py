@@ -22,11 +22,11 @@ from lstdmu.cli import app
 from lstdmu.data import Transitions, concatenate
 from lstdmu.envs.gridworld import gridworld_step_batch
 from lstdmu.features import StateAction, Tabular
+from lstdmu.interaction.wrappers import LearntReward
 from lstdmu.irl import ALGORITHMS
 from lstdmu.policies import TabularPolicy
-from lstdmu.rewards import LinearReward, LinearStateActionReward, transition_rewards
-from lstdmu.serialize import load_policy, load_reward, save_reward
-from lstdmu.wrappers import LearntReward
+from lstdmu.policies.rewards import LinearReward, LinearStateActionReward, transition_rewards
+from lstdmu.policies.serialize import load_policy, load_reward, save_reward
 
 runner = CliRunner()
 GRID = "lstdmu/GridWorld-v0"

@@ -28,7 +28,7 @@ from lstdmu import (
 from lstdmu.experiments import pendulum_features
 from lstdmu.features import RBF, StateAction, Tabular, grid
 from lstdmu.policies import GreedyPolicy, TabularPolicy, UniformPolicy
-from lstdmu.statistics import LSTDStatistics, lstd_statistics, row_blocks
+from lstdmu.td.statistics import LSTDStatistics, lstd_statistics, row_blocks
 from tests.helpers import (
     assert_close,
     assert_same_estimate,

@@ -8,8 +8,8 @@ import scipy.linalg
 from threadpoolctl import threadpool_info, threadpool_limits
 
 import lstdmu
-from lstdmu import statistics
 from lstdmu.features import StateAction, Tabular
+from lstdmu.td import statistics
 from lstdmu.threads import BLAS_PARALLEL_MIN_SIZE, blas_threads_for
 
 from .helpers import grid_data, grid_reward

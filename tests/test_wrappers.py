@@ -1,5 +1,5 @@
-"""``lstdmu.wrappers.LearntReward``: the learnt reward, computed directly, at every step of a
-rollout (GridWorld tabular, CartPole RBF; state and state-action; both terminal
+"""``lstdmu.wrappers.LearntReward``: the learnt reward, computed directly, at every step of
+a rollout (GridWorld tabular, CartPole RBF; state and state-action; both terminal
 conventions), the true reward kept in ``info``, Gymnasium's environment checker."""
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from gymnasium.utils.env_checker import check_env
 
 from lstdmu import DataError
 from lstdmu.features import RBF, StateAction, Tabular, grid
-from lstdmu.rewards import LinearReward, LinearStateActionReward
-from lstdmu.serialize import save_reward
-from lstdmu.wrappers import LearntReward
+from lstdmu.interaction.wrappers import LearntReward
+from lstdmu.policies.rewards import LinearReward, LinearStateActionReward
+from lstdmu.policies.serialize import save_reward
 
 GAMMA = 0.9
 ROOT = Path(__file__).resolve().parents[1]

@@ -220,7 +220,7 @@ def vector_env(settings: ControlSettings, n: int = 10, **attrs: float) -> Any:
 
 
 def features(settings: ControlSettings, observations: np.ndarray, env: Any) -> FeatureMap:
-    from lstdmu.feature_spec import parse_features
+    from lstdmu.features.spec import parse_features
 
     kind, _, k = settings.features.partition(":")
     if kind == "acrobot":

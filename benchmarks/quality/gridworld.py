@@ -22,9 +22,9 @@ from lstdmu.data import concatenate
 from lstdmu.envs.gridworld import GridWorldEnv
 from lstdmu.experiments.configs import derive_seed
 from lstdmu.features import StateAction, Tabular
+from lstdmu.interaction.rollouts import simulate
 from lstdmu.irl import BatchProblem, ExactEstimator, MonteCarloEstimator
 from lstdmu.policies import TabularPolicy, UniformPolicy
-from lstdmu.rollouts import simulate
 
 from .methods import Evaluator, learn_all, oracle_choices, rows_for, single
 

@@ -5,7 +5,7 @@ the expert's transitions ``D_E``, every transition ``data``, the features). On i
 
 - ``expert`` and ``random``: the task's expert policy and uniformly random actions
   (references; they learn nothing);
-- ``bc``: behaviour cloning (:class:`lstdmu.baselines.BehaviourCloning`, its defaults:
+- ``bc``: behaviour cloning (:class:`lstdmu.irl.bc.BehaviourCloning`, its defaults:
   logistic regression on the reward features, ``C`` by cross-validation on ``D_E``);
 - ``abbeel-ng:<estimator>:<rule>``: the batch LSTD variant of Abbeel & Ng's projection
   loop (Klein et al. 2011) with each batch estimator of ``lstdmu.irl.ESTIMATORS`` and
@@ -34,7 +34,6 @@ from typing import Any
 
 import numpy as np
 
-from lstdmu.baselines import BehaviourCloning, ClonedPolicy
 from lstdmu.errors import DataError
 from lstdmu.irl import (
     ALGORITHMS,
@@ -52,6 +51,7 @@ from lstdmu.irl import (
     make_estimator,
     resolve_estimator,
 )
+from lstdmu.irl.bc import BehaviourCloning, ClonedPolicy
 from lstdmu.policies import MixturePolicy, greedy_actions
 
 RULES = tuple(SELECTION_RULES)
@@ -85,7 +85,7 @@ def label(method: str) -> str:
 
 # ----------------------------------------------------------------------------- policies
 class FastClone:
-    """A :class:`lstdmu.baselines.ClonedPolicy` acting by numpy alone.
+    """A :class:`lstdmu.irl.bc.ClonedPolicy` acting by numpy alone.
 
     The same actions (``argmax_a log p(a | s)`` = argmax of the linear scores of the
     standardised features; binary: the sign of the one score), without scikit-learn's
@@ -94,7 +94,7 @@ class FastClone:
     """
 
     def __init__(self, clone: ClonedPolicy) -> None:
-        model = clone.model  # a lstdmu.baselines.LogisticModel: arrays
+        model = clone.model  # a lstdmu.irl.bc.LogisticModel: arrays
         self.clone, self.features, self.n_actions = clone, clone.features, clone.n_actions
         self.mean, self.scale = model.mean, model.scale
         coef, icpt = model.coef, model.intercept

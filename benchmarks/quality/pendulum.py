@@ -22,9 +22,9 @@ from lstdmu.data import concatenate
 from lstdmu.errors import DataError
 from lstdmu.experiments.configs import PendulumExperiment, derive_seed
 from lstdmu.experiments.pendulum import pendulum_expert, pendulum_features, run_data
+from lstdmu.interaction.rollouts import rollout
 from lstdmu.irl import BatchProblem, MonteCarloEstimator
 from lstdmu.policies import GreedyBank, GreedyPolicy, UniformPolicy
-from lstdmu.rollouts import rollout
 
 from .methods import Evaluator, behaviour_cloning, learn_all, oracle_choices, rows_for, single
 

@@ -3,7 +3,7 @@
 Learn from the expert's data on the *source* dynamics (with the source batch), then
 on changed *target* dynamics re-solve every learnt reward by LSPI
 (:func:`lstdmu.solve`; ``solver`` in each task's settings names another solver of
-:data:`lstdmu.solving.SOLVERS`) on a batch of target random transitions, with no new
+:data:`lstdmu.irl.solving.SOLVERS`) on a batch of target random transitions, with no new
 expert data: ``reward:<estimator>:<rule>`` (the reward ``theta . phi`` of that rule's
 pick of Abbeel & Ng's loop; the ``mixture`` rule has no single reward, so none) and
 ``reward:<algorithm>`` (SCIRL's, CSI's, MWAL's, LPAL's on a finite MDP, each fitted on
@@ -54,11 +54,11 @@ from lstdmu.errors import DataError
 from lstdmu.experiments.configs import derive_seed
 from lstdmu.experiments.pendulum import pendulum_expert, pendulum_features, run_data
 from lstdmu.features import StateAction, Tabular
+from lstdmu.interaction.rollouts import rollout, simulate
 from lstdmu.irl import ALGORITHMS, BatchProblem, ExactEstimator, make_estimator
 from lstdmu.policies import TabularPolicy, UniformPolicy
-from lstdmu.policy_iteration import lspi
-from lstdmu.rewards import LinearReward
-from lstdmu.rollouts import rollout, simulate
+from lstdmu.policies.rewards import LinearReward
+from lstdmu.td.lspi import lspi
 
 from . import control
 from .methods import (
@@ -95,7 +95,7 @@ def _theta(result: Any, iteration: int) -> np.ndarray:
 
 def resolve(reward: Any, target: BatchProblem, solver: str = "lspi") -> Any:
     """``reward``'s policy on the target batch by :func:`lstdmu.solve` (``solver``: the
-    hook for the solvers of :data:`lstdmu.solving.SOLVERS`)."""
+    hook for the solvers of :data:`lstdmu.irl.solving.SOLVERS`)."""
     return _quiet(lambda: lstdmu.solve(
         reward, target.data, psi_sa=target.psi_sa, gamma=target.gamma, ridge=target.ridge,
         eps=target.lspi_eps, max_iter=target.lspi_max_iter, solver=solver,

@@ -11,14 +11,15 @@ import sys
 # name -> the module that defines it, imported on first use (PEP 562): ``import lstdmu``
 # loads no numpy, scipy, gymnasium, cvxpy or matplotlib until a name asks for them
 _LAZY = {
-    "evaluation": ".evaluation",
-    "exact": ".exact",
+    "evaluation": ".interaction.evaluation",
+    "exact": ".td.exact",
     "features": ".features",
     "io": ".io",
     "irl": ".irl",
     "policies": ".policies",
-    "wrappers": ".wrappers",
-    "collect": ".collection",
+    "wrappers": ".interaction.wrappers",
+    "LearntReward": ".interaction.wrappers",
+    "collect": ".interaction.collection",
     "Transitions": ".data",
     "concatenate": ".data",
     "register_envs": ".envs",
@@ -28,31 +29,34 @@ _LAZY = {
     "LstdmuWarning": ".errors",
     "RidgeDominatesWarning": ".errors",
     "SingularSystemError": ".errors",
-    "FeatureExpectation": ".estimators",
-    "PreparedData": ".estimators",
-    "QEstimate": ".estimators",
-    "StateActionFeatureExpectation": ".estimators",
-    "ValueEstimate": ".estimators",
-    "lstd": ".estimators",
-    "lstd_mu": ".estimators",
-    "lstd_mu_q": ".estimators",
-    "lstd_q": ".estimators",
-    "lstd_statistics": ".estimators",
-    "prepare": ".estimators",
-    "Evaluation": ".evaluation",
-    "compare": ".evaluation",
-    "evaluate": ".evaluation",
+    "FeatureExpectation": ".td.lstd",
+    "PreparedData": ".td.lstd",
+    "QEstimate": ".td.lstd",
+    "StateActionFeatureExpectation": ".td.lstd",
+    "ValueEstimate": ".td.lstd",
+    "lstd": ".td.lstd",
+    "lstd_mu": ".td.lstd",
+    "lstd_mu_q": ".td.lstd",
+    "lstd_q": ".td.lstd",
+    "lstd_statistics": ".td.lstd",
+    "prepare": ".td.lstd",
+    "Evaluation": ".interaction.evaluation",
+    "compare": ".interaction.evaluation",
+    "evaluate": ".interaction.evaluation",
     "ApprenticeshipLearner": ".irl",
-    "LSPIResult": ".policy_iteration",
-    "lspi": ".policy_iteration",
-    "LinearReward": ".rewards",
-    "MonteCarloEstimate": ".rollouts",
-    "montecarlo_mu": ".rollouts",
-    "rollout": ".rollouts",
-    "simulate": ".rollouts",
-    "solve": ".solving",
-    "RelativeRidge": ".statistics",
+    "LSPIResult": ".td.lspi",
+    "lspi": ".td.lspi",
+    "LinearReward": ".policies.rewards",
+    "MonteCarloEstimate": ".interaction.rollouts",
+    "montecarlo_mu": ".interaction.rollouts",
+    "rollout": ".interaction.rollouts",
+    "simulate": ".interaction.rollouts",
+    "solve": ".irl.solving",
+    "RelativeRidge": ".td.statistics",
 }
+
+# the names of _LAZY that are modules (the rest are attributes of theirs)
+_MODULES = frozenset({"evaluation", "exact", "features", "io", "irl", "policies", "wrappers"})
 
 
 def __getattr__(name: str) -> object:
@@ -76,7 +80,7 @@ def __getattr__(name: str) -> object:
                 raise
             raise AttributeError(f"module 'lstdmu' has no attribute {name!r}") from None
     module = importlib.import_module(target, __name__)
-    value = module if target.lstrip(".") == name else getattr(module, name)
+    value = module if name in _MODULES else getattr(module, name)
     globals()[name] = value
     return value
 

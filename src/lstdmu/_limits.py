@@ -4,7 +4,7 @@ A compressed ``.npz`` member or a Parquet column declares how large it is once
 decoded (the zip directory's ``file_size`` and the ``.npy`` header's shape; the
 footer's ``num_rows`` and column types). Those declarations are free to lie: a
 587-byte archive can declare a 1 GiB member. Every loader (:func:`lstdmu.io.load`,
-:func:`lstdmu.io.read_chunks`, :func:`lstdmu.serialize.load_policy` and
+:func:`lstdmu.io.read_chunks`, :func:`lstdmu.policies.serialize.load_policy` and
 ``load_reward``) compares the declared decoded size with two caps before it
 allocates anything, and refuses a file over either with a
 :class:`~lstdmu.errors.DataError`:

@@ -83,7 +83,7 @@ Failures
     and shuts joblib's worker processes down before it propagates. A killed calling
     process (SIGKILL) cannot do that: joblib's workers notice that their parent is gone
     and exit within a second. A Dask worker lost while running tasks (killed, out of
-    memory) stops the sweep with :class:`~lstdmu.distributed.WorkerLostError`.
+    memory) stops the sweep with :class:`~lstdmu.td.distributed.WorkerLostError`.
 
 Warnings
     A warning raised by a task in a worker process (joblib or Dask) is sent back with
@@ -770,7 +770,7 @@ def _dask(
     """Tasks on a ``distributed.Client`` (closed at the end when ``own``)."""
     from distributed import as_completed
 
-    from .distributed import WorkerLostError, _is_worker_loss
+    from .td.distributed import WorkerLostError, _is_worker_loss
 
     token = uuid.uuid4().hex[:8]
     futures = {}

@@ -11,7 +11,7 @@ on one thread; from it on the threads are left as the process has them (the defa
 count, and one thread is what :func:`lstdmu.sweep.run_sweep` gives each run anyway.
 
 Every LSTD system (its sums, its solve) and so every LSPI iteration, estimator and
-apprenticeship step goes through it (:mod:`lstdmu.statistics`). Results agree across
+apprenticeship step goes through it (:mod:`lstdmu.td.statistics`). Results agree across
 thread counts to rounding (BLAS may sum in another order), not bit for bit.
 """
 

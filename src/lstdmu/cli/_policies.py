@@ -39,7 +39,7 @@ def import_policy(spec: str) -> Any:
     Raises :class:`DataError` (one line) when the module cannot be imported, has no such
     attribute, or the attribute is neither a policy nor a factory of one.
     """
-    from ..feature_spec import takes_no_argument
+    from ..features.spec import takes_no_argument
 
     module_name, _, attr = spec.partition(":")
     cwd = str(Path.cwd())

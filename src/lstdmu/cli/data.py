@@ -86,7 +86,7 @@ def _policy(spec: str) -> Any:
     if spec == "random":
         return "random"
     from ..errors import LstdmuError
-    from ..serialize import load_policy
+    from ..policies.serialize import load_policy
     from ._policies import import_policy, is_entry_point
 
     if is_entry_point(spec):
@@ -128,7 +128,7 @@ def _check_policy_fits(policy: Any, env: Any, env_id: str, spec: str) -> None:
     import gymnasium as gym
 
     from ..errors import LstdmuError
-    from ..policies import Actor, act
+    from ..policies.base import Actor, act
 
     obs_space, action_space = _spaces(env)
     if not isinstance(action_space, gym.spaces.Discrete):
@@ -229,7 +229,7 @@ def collect(
         TimeRemainingColumn,
     )
 
-    from .. import collect as run
+    from ..interaction.collection import collect as run
     from .. import io as lio
     from ..errors import LstdmuError
 

@@ -212,8 +212,8 @@ def evaluate_command(
     import gymnasium as gym
 
     from ..errors import LstdmuError
-    from ..evaluation import check_policy, resolve_policy, save_results
-    from ..evaluation import compare as run_compare
+    from ..interaction.evaluation import check_policy, resolve_policy, save_results
+    from ..interaction.evaluation import compare as run_compare
     from ._policies import import_policy, is_entry_point
 
     # every check before any work: output paths, numbers, environment, policies

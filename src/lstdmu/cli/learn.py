@@ -3,7 +3,7 @@
 Reads the expert's file and any ``--other`` files (every format :func:`lstdmu.io.load`
 reads), builds the features from ``--features``, says what the run will cost and
 whether the discount suits the data, runs the chosen algorithm with a progress bar,
-and writes with :mod:`lstdmu.serialize` what ``lstdmu evaluate`` and ``lstdmu collect
+and writes with :mod:`lstdmu.policies.serialize` what ``lstdmu evaluate`` and ``lstdmu collect
 --policy`` read. Every finished iteration is saved at once (``checkpoint.json`` and
 ``policies/``): a run stopped by Ctrl-C resumes when the same command is run again.
 The checkpoint is verified before it is used (:class:`Checkpoint`), the output folder
@@ -25,7 +25,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from ..feature_spec import SPEC_HELP
+from ..features.spec import SPEC_HELP
 from . import app
 from ._common import check_output_dir, console, describe_os_error, fail, make_env, warn
 
@@ -116,8 +116,8 @@ def load_batch(
 ) -> Batch:
     """Load the files, check them against ``--env`` and build the feature maps (none for
     ``features=None``: ``--auto`` chooses them, with :attr:`Batch.obs_space`)."""
-    from ..feature_spec import parse_features
-    from ..features import StateAction
+    from ..features.maps import StateAction
+    from ..features.spec import parse_features
 
     loaded, pool, n_actions, obs_space = load_files([expert, *others], env_id, n_actions)
     obs = np.concatenate([pool.observations, pool.next_observations])
@@ -266,7 +266,7 @@ class Checkpoint:
 
     def _verify(self, state: Any) -> list[dict[str, Any]] | None:
         from .._atomic import read_regular
-        from ..serialize import load_policy
+        from ..policies.serialize import load_policy
 
         if not isinstance(state, dict):
             raise CheckpointError(f"a JSON {type(state).__name__}, not an object")
@@ -322,7 +322,7 @@ class Checkpoint:
                     path.unlink()
 
     def add(self, record: Any) -> None:
-        from ..serialize import save_policy
+        from ..policies.serialize import save_policy
 
         name = f"iter-{record.iteration:03d}"
         written = save_policy(record.policy, self.folder / name)
@@ -511,9 +511,9 @@ def learn(
     settings, and of every policy file it names (plain names in OUT/policies/): one
     changed after lstdmu wrote it is refused, and --fresh discards it and starts over.
     """
-    from ..baselines import BASELINES
     from ..errors import LstdmuError
     from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES, SOLVERS
+    from ..irl.bc import BASELINES
     from ..sweep import folder_lock
 
     _check_numbers(
@@ -643,7 +643,7 @@ def _learn(
     )
     algorithm = settings["algorithm"]
     if algorithm == "bc":
-        from ..baselines import BehaviourCloning
+        from ..irl.bc import BehaviourCloning
 
         learner = BehaviourCloning(batch.phi, n_actions=batch.n_actions)
         with console.status("behaviour cloning: choosing C by cross-validation"):
@@ -690,7 +690,7 @@ def auto_features(spec: str, batch: Batch) -> dict[str, Any]:
     """--auto's candidate feature maps: tabular for integer states; Gaussian grids of
     two sizes at two widths (:func:`lstdmu.irl.tuning.rbf_candidates`) for vector states
     when ``spec`` is tabular (the default) or ``rbf:K``; otherwise the user's map only."""
-    from ..feature_spec import feature_bounds, parse_features
+    from ..features.spec import feature_bounds, parse_features
     from ..irl.tuning import rbf_candidates
 
     pool = batch.pool
@@ -714,7 +714,7 @@ def _auto(batch: Batch, spec: str, settings: dict[str, Any], progress: bool) -> 
     from rich.progress import Progress
     from rich.table import Table
 
-    from ..features import StateAction
+    from ..features.maps import StateAction
     from ..irl.tuning import tune
 
     candidates = auto_features(spec, batch)
@@ -859,7 +859,7 @@ def _write_outputs(
     out: Path,
     warnings: list[str],
 ) -> None:
-    from ..serialize import save_policy, save_reward
+    from ..policies.serialize import save_policy, save_reward
 
     save_policy(learner.policy_, out / "policy")
     reward = getattr(learner, "reward_", None)

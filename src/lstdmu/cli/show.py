@@ -286,7 +286,7 @@ def show_command(
     """Draw a learnt reward over the state space (beside the true one) into OUT."""
     from .._atomic import atomic_path
     from ..errors import LstdmuError
-    from ..serialize import load_policy, load_reward
+    from ..policies.serialize import load_policy, load_reward
     from .evaluate import FIGURE_SUFFIXES
     from .learn import _make_env
 
@@ -310,7 +310,7 @@ def show_command(
         gym_env = _make_env(env)
         batch = greedy = None
         if data:
-            from ..solving import solve
+            from ..irl.solving import solve
             from .solve import load_data
 
             batch, n_act, _ = load_data(list(data), env, None)

@@ -15,7 +15,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from ..feature_spec import SPEC_HELP
+from ..features.spec import SPEC_HELP
 from . import app
 from ._common import check_output_dir, console, fail
 
@@ -30,9 +30,9 @@ def load_data(paths: list[str], env_id: str | None, n_actions: int | None) -> tu
 
 def basis_from(features: str | None, reward: Any, data: Any, n_actions: int, obs_space: Any):
     """LSPI's state-action basis: ``--features`` over the data, else the reward's own."""
-    from ..feature_spec import parse_features
-    from ..features import StateAction
-    from ..solving import default_basis
+    from ..features.maps import StateAction
+    from ..features.spec import parse_features
+    from ..irl.solving import default_basis
 
     if features is None:
         return default_basis(reward, n_actions)
@@ -77,8 +77,8 @@ def solve_command(
     changed. lstdmu evaluate and lstdmu collect --policy read OUT/policy.json.
     """
     from ..errors import LstdmuError
-    from ..serialize import load_reward, save_policy
-    from ..solving import SOLVERS, reward_gamma, solve
+    from ..irl.solving import SOLVERS, reward_gamma, solve
+    from ..policies.serialize import load_reward, save_policy
     from .learn import _write_json
 
     check_output_dir(out)

@@ -53,7 +53,7 @@ class MountainCarEnv(gym.Env):
     benchmark of SCIRL (Klein et al. 2012) and CSI (Klein et al. 2013).
 
     Vectorised rollouts are available via `reset_batch` and `step_batch` (the interface of
-    `lstdmu.rollouts`), and the goal test via `is_goal(obs)`.
+    `lstdmu.interaction.rollouts`), and the goal test via `is_goal(obs)`.
 
     ## Observation Space
 

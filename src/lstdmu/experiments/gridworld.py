@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import exact
 from ..envs.gridworld import GridWorldEnv
-from ..features import StateAction, Tabular
+from ..features.maps import StateAction, Tabular
+from ..interaction.rollouts import simulate
 from ..irl import (
     ApprenticeshipLearner,
     ApprenticeshipResult,
@@ -25,9 +25,9 @@ from ..irl import (
     LSTDEstimator,
     MonteCarloEstimator,
 )
-from ..policies import TabularPolicy, UniformPolicy
-from ..rollouts import simulate
+from ..policies.base import TabularPolicy, UniformPolicy
 from ..sweep import Task
+from ..td import exact
 from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import GridWorldExperiment, derive_seed
 from .report import COLORS, LABELS, Summary, band, metric_table, parts_text, save_figure, verdict

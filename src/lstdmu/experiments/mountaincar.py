@@ -36,10 +36,10 @@ import numpy as np
 from ..data import Transitions, concatenate
 from ..envs.mountaincar import HIGH, LOW, MountainCarEnv
 from ..errors import DataError
-from ..features import RBF, StateAction
+from ..features.maps import RBF, StateAction
+from ..interaction.rollouts import simulate
 from ..irl import CSI, SCIRL, ApprenticeshipLearner, BatchProblem
-from ..policies import ConstantPolicy, GreedyBank, GreedyPolicy, UniformPolicy
-from ..rollouts import simulate
+from ..policies.base import ConstantPolicy, GreedyBank, GreedyPolicy, UniformPolicy
 from ..sweep import Task
 from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import ExperimentConfig, _report, derive_seed

@@ -20,7 +20,8 @@ import numpy as np
 from ..data import concatenate
 from ..envs.pendulum import InvertedPendulumEnv
 from ..errors import DataError
-from ..features import RBF, StateAction, grid
+from ..features.bases import pendulum_features
+from ..interaction.rollouts import montecarlo_mu, rollout, simulate
 from ..irl import (
     ApprenticeshipLearner,
     ApprenticeshipResult,
@@ -29,10 +30,9 @@ from ..irl import (
     MonteCarloEstimator,
     run_apprenticeship_batch,
 )
-from ..policies import ConstantPolicy, GreedyBank, UniformPolicy
-from ..policy_iteration import lspi
-from ..rollouts import montecarlo_mu, rollout, simulate
+from ..policies.base import ConstantPolicy, GreedyBank, UniformPolicy
 from ..sweep import Task
+from ..td.lspi import lspi
 from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import PendulumExperiment, derive_seed
 from .report import (
@@ -52,13 +52,6 @@ __all__ = ["Pendulum", "pendulum_expert", "pendulum_features", "pendulum_run"]
 PENDULUM_FN = "lstdmu.experiments.pendulum:pendulum_run"
 
 VARIANTS = ("lstd", "mc", "lstd_expert_only")
-
-
-@lru_cache(maxsize=1)
-def pendulum_features() -> tuple[RBF, StateAction]:
-    """Lagoudakis & Parr's basis: [1, 9 Gaussians] per action (SPEC 3)."""
-    phi = RBF(grid([-np.pi / 4, 0.0, np.pi / 4], [-1.0, 0.0, 1.0]), sigma=1.0)
-    return phi, StateAction(phi, 3)
 
 
 def pendulum_expert(cfg: PendulumExperiment, base_seed: int):

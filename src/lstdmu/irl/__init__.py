@@ -21,7 +21,7 @@ it) to its class.
 
 from __future__ import annotations
 
-from ..policies import MixturePolicy
+from ..policies.base import MixturePolicy
 from .abbeel_ng import (
     DEFAULT_SELECT,
     ApprenticeshipLearner,

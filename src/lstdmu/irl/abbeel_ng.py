@@ -32,14 +32,15 @@ from typing import Any
 
 import numpy as np
 
-from .._params import LearnerMixin, progress, short_repr
+from .._params import progress, short_repr
 from ..data import Transitions
 from ..errors import DataError
-from ..features import FeatureMap, Tabular, as_feature_map, known_n_features
-from ..policies import ConstantPolicy, MixturePolicy, feature_observation_shape
-from ..rewards import LinearReward
+from ..features.maps import FeatureMap, Tabular, as_feature_map, known_n_features
+from ..policies.base import ConstantPolicy, MixturePolicy, feature_observation_shape
+from ..policies.rewards import LinearReward
 from ..threads import blas_threads_for
 from .base import BatchProblem
+from .learner import LearnerMixin
 
 __all__ = [
     "ApprenticeshipLearner",

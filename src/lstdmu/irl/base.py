@@ -24,8 +24,8 @@ import numpy as np
 
 from .._params import short_repr
 from ..data import Transitions
-from ..features import FeatureMap, StateAction
-from ..rewards import LinearReward
+from ..features.maps import FeatureMap, StateAction
+from ..policies.rewards import LinearReward
 
 __all__ = ["Algorithm", "BatchProblem", "FeatureExpectationEstimator", "MDPSolver"]
 
@@ -116,7 +116,7 @@ class BatchProblem:
         ``self.data``): :meth:`lspi_solver` for ``"lspi"`` (a prepared copy is shared);
         the others need the transitions themselves, so a prepared copy stands for
         ``self.data``."""
-        from ..statistics import PreparedData
+        from ..td.statistics import PreparedData
         from .solvers import make_solver
 
         options = dict(self.solver_options or {})
@@ -137,9 +137,9 @@ class BatchProblem:
         )
 
     def prepared(self) -> Any:
-        """``data`` prepared for the state-action systems (:func:`lstdmu.statistics.prepare`);
+        """``data`` prepared for the state-action systems (:func:`lstdmu.td.statistics.prepare`);
         prepare it once and pass it to both :meth:`lspi_solver` and :meth:`lstd_estimator`."""
-        from ..statistics import prepare
+        from ..td.statistics import prepare
 
         return prepare(self.data, self.psi_sa, truncation_as_terminal=self.truncation_as_terminal)
 

@@ -41,13 +41,14 @@ from typing import Any
 
 import numpy as np
 
-from .._params import LearnerMixin, progress
+from .._params import progress
 from ..data import Transitions
 from ..errors import DataError
-from ..features import FeatureMap, StateAction, as_feature_map
-from ..policies import TabularPolicy, greedy_actions
-from ..policy_iteration import lspi
-from ..statistics import check_params
+from ..features.maps import FeatureMap, StateAction, as_feature_map
+from ..policies.base import TabularPolicy, greedy_actions
+from ..td.lspi import lspi
+from ..td.statistics import check_params
+from .learner import LearnerMixin
 from .solvers import LSPISolver, ValueIterationSolver
 
 __all__ = [

@@ -6,7 +6,7 @@ Each satisfies :class:`lstdmu.irl.base.FeatureExpectationEstimator`:
   no model; Klein et al. 2011). It warns (:class:`UnboundedEstimateWarning`) when an
   estimate leaves the interval every feature expectation lies in.
 - :class:`AveragerEstimator`: kNN fitted-Q evaluation of the vector reward ``phi`` on a
-  batch (:mod:`lstdmu.averagers`): bounded off-policy, exact on tabular data.
+  batch (:mod:`lstdmu.td.averagers`): bounded off-policy, exact on tabular data.
 - :class:`MonteCarloEstimator`: rollouts in a simulator (Abbeel & Ng 2004).
 - :class:`ExactEstimator`: a finite MDP's exact values by linear algebra.
 """
@@ -20,15 +20,15 @@ from typing import Any
 
 import numpy as np
 
-from .. import averagers, exact
 from .._params import short_repr
 from ..data import Transitions
-from ..design import matmul
 from ..errors import DataError, LstdmuWarning
-from ..estimators import PreparedData, lstd_mu, lstd_mu_q, prepare
-from ..features import FeatureMap, StateAction, Tabular, as_feature_map
-from ..policies import GreedyPolicy, MixturePolicy, check_actions, greedy_actions
-from ..rollouts import montecarlo_mu, montecarlo_mu_many
+from ..features.design import matmul
+from ..features.maps import FeatureMap, StateAction, Tabular, as_feature_map
+from ..interaction.rollouts import montecarlo_mu, montecarlo_mu_many
+from ..policies.base import GreedyPolicy, MixturePolicy, check_actions, greedy_actions
+from ..td import averagers, exact
+from ..td.lstd import PreparedData, lstd_mu, lstd_mu_q, prepare
 
 __all__ = [
     "DEFAULT_ESTIMATOR",
@@ -45,7 +45,7 @@ __all__ = [
 
 class UnboundedEstimateWarning(LstdmuWarning):
     """An estimated feature expectation lies outside the interval every true one lies in
-    (:func:`lstdmu.averagers.feature_bounds`): the estimate is biased (typically
+    (:func:`lstdmu.td.averagers.feature_bounds`): the estimate is biased (typically
     off-policy LSTD-mu, whose projected operator is no contraction)."""
 
 
@@ -150,7 +150,7 @@ class LSTDEstimator:
 
     @cached_property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The interval of :func:`lstdmu.averagers.feature_bounds` over ``data``'s
+        """The interval of :func:`lstdmu.td.averagers.feature_bounds` over ``data``'s
         observations and next observations (cached on first use)."""
         parts = [qc.chunk for qc in self.prepared.chunks]
         return averagers.feature_bounds(
@@ -237,7 +237,7 @@ class _AveragerBatch:
 class AveragerEstimator:
     """Bounded off-policy feature expectations: kNN fitted-Q evaluation of ``phi``.
 
-    ``policy(pi)``: Eq. (1) of :mod:`lstdmu.averagers` on ``data``: each transition's
+    ``policy(pi)``: Eq. (1) of :mod:`lstdmu.td.averagers` on ``data``: each transition's
     bootstrap ``mu(s', pi(s'))`` is the (weighted) mean of ``mu`` over the ``k`` nearest
     neighbours of ``s'`` among the batch's transitions with that action, on standardised
     states; the fixed point is solved by one sparse LU (iterated on large batches). A
@@ -265,7 +265,7 @@ class AveragerEstimator:
         for exact same-state neighbours (the empirical model: exact on tabular data), any
         other map for kNN on its standardised outputs.
     start_observations, truncation_as_terminal : as :class:`LSTDEstimator`
-    solver : "auto", "lu" or "iterate" (see :func:`lstdmu.averagers.averager_fixed_point`)
+    solver : "auto", "lu" or "iterate" (see :func:`lstdmu.td.averagers.averager_fixed_point`)
 
     Notes
     -----

@@ -12,7 +12,7 @@ in a finite MDP (the paper's LP (7)-(9), with the library's terminal convention)
 
 ``d`` is the discounted state occupancy from the start distribution ``alpha``: a
 terminal state is entered and counted once, nothing after it, so
-``mu(pi) = Phi^T d`` is exactly :func:`lstdmu.exact.feature_expectations` at
+``mu(pi) = Phi^T d`` is exactly :func:`lstdmu.td.exact.feature_expectations` at
 ``alpha``. The policy is stationary: ``pi(a | s) = x(s, a) / sum_a x(s, a)`` (uniform
 over the allowed actions where ``d(s) = 0``). The LP's optimum is ``v*`` and the
 dual variables ``w`` of the feature constraints lie on the simplex; by duality
@@ -33,14 +33,15 @@ from typing import Any
 
 import numpy as np
 
-from .. import exact
-from .._params import LearnerMixin, progress, short_repr
+from .._params import progress, short_repr
 from ..data import Transitions
 from ..errors import DataError
-from ..estimators import lstd_mu
-from ..features import Tabular, as_feature_map
-from ..policies import TabularStochasticPolicy
-from ..rewards import LinearReward
+from ..features.maps import Tabular, as_feature_map
+from ..policies.base import TabularStochasticPolicy
+from ..policies.rewards import LinearReward
+from ..td import exact
+from ..td.lstd import lstd_mu
+from .learner import LearnerMixin
 
 __all__ = ["LPAL", "LPResult", "TabularStochasticPolicy", "count_model", "lpal_lp"]
 

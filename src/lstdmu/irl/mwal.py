@@ -71,13 +71,14 @@ from typing import Any
 
 import numpy as np
 
-from .._params import CountedSolver, LearnerMixin, progress, short_repr
+from .._params import CountedSolver, progress, short_repr
 from ..data import Transitions
 from ..errors import DataError
-from ..features import FeatureMap, ScaledFeatures, as_feature_map
-from ..policies import MixturePolicy
-from ..rewards import LinearReward
+from ..features.maps import FeatureMap, ScaledFeatures, as_feature_map
+from ..policies.base import MixturePolicy
+from ..policies.rewards import LinearReward
 from .abbeel_ng import resolve_estimator
+from .learner import LearnerMixin
 
 __all__ = [
     "MWAL",

@@ -97,17 +97,18 @@ from typing import Any
 
 import numpy as np
 
-from .. import exact
-from .._params import LearnerMixin, progress, short_repr
+from .._params import progress, short_repr
 from ..data import Transitions
-from ..design import cross, matmul
 from ..errors import DataError
-from ..estimators import StateActionFeatureExpectation
-from ..features import FeatureMap, StateAction, as_feature_map
-from ..policies import TabularPolicy, greedy_actions
-from ..policy_iteration import lspi
-from ..rewards import LinearReward
-from ..statistics import check_params, next_design, solve_system
+from ..features.design import cross, matmul
+from ..features.maps import FeatureMap, StateAction, as_feature_map
+from ..policies.base import TabularPolicy, greedy_actions
+from ..policies.rewards import LinearReward
+from ..td import exact
+from ..td.lspi import lspi
+from ..td.lstd import StateActionFeatureExpectation
+from ..td.statistics import check_params, next_design, solve_system
+from .learner import LearnerMixin
 
 __all__ = [
     "SCIRL",

@@ -33,7 +33,7 @@ import numpy as np
 from .._params import short_repr
 from ..data import Transitions
 from ..errors import DataError
-from ..policies import MixturePolicy, check_actions
+from ..policies.base import MixturePolicy, check_actions
 
 __all__ = [
     "SELECTION_RULES",

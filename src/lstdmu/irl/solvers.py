@@ -27,23 +27,23 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .. import exact
 from .._params import short_repr
-from ..averagers import (
+from ..data import Transitions
+from ..errors import DataError
+from ..features.maps import StateAction
+from ..policies.base import TabularPolicy, greedy_actions
+from ..policies.nonparametric import KernelQPolicy, TreeQPolicy, kernel_cells
+from ..policies.rewards import LinearReward
+from ..td import exact
+from ..td.averagers import (
     LU_MAX_ROWS,
     Averages,
     averager_fixed_point,
     exact_averages,
     policy_operator,
 )
-from ..data import Transitions
-from ..errors import DataError
-from ..estimators import PreparedData, prepare
-from ..features import StateAction
-from ..policies import TabularPolicy, greedy_actions
-from ..policy_iteration import lspi
-from ..qpolicies import KernelQPolicy, TreeQPolicy, kernel_cells
-from ..rewards import LinearReward
+from ..td.lspi import lspi
+from ..td.lstd import PreparedData, prepare
 
 __all__ = [
     "SOLVERS",
@@ -411,12 +411,12 @@ class KernelSolver(_BatchSolver):
     cells' weights are non-negative and sum to one). Cells:
 
     - integer states of shape ``(n,)`` (``tabular="auto"``): every ``j`` with ``s_j = x``,
-      ``a_j = a`` (:func:`lstdmu.averagers.exact_averages`), so the answer is the exact
+      ``a_j = a`` (:func:`lstdmu.td.averagers.exact_averages`), so the answer is the exact
       optimal policy of the batch's empirical MDP (finished by policy iteration, each
       policy evaluated by one sparse solve); a :class:`~lstdmu.policies.TabularPolicy`;
     - otherwise the ``k`` nearest transitions with ``a_j = a`` on standardised states,
       weighted ``exp(-(d / (bandwidth d_k))^2 / 2)`` (``d_k`` the k-th distance; ``None``
-      = the plain average); a :class:`~lstdmu.qpolicies.KernelQPolicy`.
+      = the plain average); a :class:`~lstdmu.policies.nonparametric.KernelQPolicy`.
 
     ``k`` and ``bandwidth`` may be lists of candidates: each is solved on a random
     ``1 - validation`` of the transitions and scored by its mean squared Bellman residual

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..data import Transitions, concatenate
 from ..errors import DataError
-from ..features import RBF, FeatureMap, StateAction, Tabular
+from ..features.maps import RBF, FeatureMap, StateAction, Tabular
 
 __all__ = [
     "RULES",

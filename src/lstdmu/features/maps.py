@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import DataError
 from .design import Blocks, Dense, OneHot, to_dense
-from .errors import DataError
 
 __all__ = [
     "RBF",

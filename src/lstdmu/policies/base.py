@@ -43,9 +43,9 @@ from typing import Any
 
 import numpy as np
 
-from .design import matmul
-from .errors import DataError
-from .features import RBF, Fourier, Tabular
+from ..errors import DataError
+from ..features.design import matmul
+from ..features.maps import RBF, Fourier, Tabular
 
 __all__ = [
     "Actor",
