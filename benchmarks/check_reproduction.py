@@ -184,10 +184,10 @@ def check(
     exact: bool = False,
 ) -> Outcome:
     """Rerun the reference's tasks (``sample`` of them, the named ``keys``, or all when
-    ``sample`` is None) through :func:`lstdmu.sweep.run_sweep` and compare, within
+    ``sample`` is None) through :func:`lstdmu.experiments.sweep.run_sweep` and compare, within
     :data:`TOLERANCE` or (``exact``) bit for bit."""
     from lstdmu.experiments.base import ROW_COLUMNS
-    from lstdmu.sweep import run_sweep, write_table
+    from lstdmu.experiments.sweep import run_sweep, write_table
 
     start = time.perf_counter()
     ref_rows, meta = load_reference(Path(reference))

@@ -10,7 +10,7 @@ reward (JSON and arrays, each mutated on its own), a sweep's run file, and
 JSON files, one number changed to another value) and reads it in a child process with a timeout:
 transitions with :func:`lstdmu.io.load` and :func:`lstdmu.io.read_chunks`, a
 policy / reward with ``load_policy`` / ``load_reward``, a run file by rerunning the
-sweep (:func:`lstdmu.sweep.run_sweep`), a checkpoint by rerunning ``lstdmu learn``
+sweep (:func:`lstdmu.experiments.sweep.run_sweep`), a checkpoint by rerunning ``lstdmu learn``
 on its folder. Every read is counted:
 
 - ``identical``: loaded to exactly the original content (a byte that carries no
@@ -88,11 +88,11 @@ def _policy_and_reward() -> tuple[Any, Any]:
 
 
 def _sweep_tasks() -> list[Any]:
-    from lstdmu.sweep import Task
+    from lstdmu.experiments.sweep import Task
 
     params = {"figure": "demo", "variant": "v", "x": 1, "n": 25}
     return [
-        Task(key=f"demo/v/x=1/run={r:03d}", fn="lstdmu.sweep:_demo_task",
+        Task(key=f"demo/v/x=1/run={r:03d}", fn="lstdmu.experiments.sweep.demo:demo_task",
              params={**params, "run": r}, seed=r)
         for r in range(2)
     ]  # fmt: skip
@@ -102,8 +102,8 @@ def write_valid(folder: Path) -> dict[str, tuple[Path, Path]]:
     """Per kind: (template folder, the file in it that the cases mutate)."""
     import lstdmu
     from lstdmu import io as lio
+    from lstdmu.experiments.sweep import run_path, run_sweep
     from lstdmu.serialize import save_policy, save_reward
-    from lstdmu.sweep import run_path, run_sweep
 
     out: dict[str, tuple[Path, Path]] = {}
 
@@ -214,7 +214,7 @@ def _reads(kind: str, d: Path, reference: str) -> list[Any]:
         path = next(d.glob("*.json"))
         return [lambda: _saved_text(load(path), d / "resaved", save)]
     if kind == "run_file":
-        from lstdmu.sweep import run_sweep
+        from lstdmu.experiments.sweep import run_sweep
 
         def rerun() -> str:
             notes: list[str] = []
@@ -301,7 +301,7 @@ def _child_warm() -> float:
     import pyarrow.parquet  # noqa: F401
 
     import lstdmu.cli  # noqa: F401
-    import lstdmu.sweep  # noqa: F401
+    import lstdmu.experiments.sweep  # noqa: F401
 
     valid_transitions()
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -41,7 +41,7 @@ def _tasks(n: int) -> list:
 
 def child(n: int) -> dict:
     """Time ``n`` grid tasks in this process (after one warm-up task)."""
-    from lstdmu.sweep import _resolve
+    from lstdmu.experiments.sweep.tasks import _resolve
 
     tasks = _tasks(n + 1)
     t0 = time.perf_counter()

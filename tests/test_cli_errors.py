@@ -23,8 +23,8 @@ from lstdmu import DataError
 from lstdmu import io as lio
 from lstdmu.cli import app
 from lstdmu.errors import LstdmuWarning
+from lstdmu.experiments.sweep import Task, read_table, run_sweep
 from lstdmu.feature_spec import parse_features
-from lstdmu.sweep import Task, read_table, run_sweep
 
 runner = CliRunner()
 GRID = "lstdmu/GridWorld-v0"
@@ -190,7 +190,12 @@ def test_os_errors_name_their_file():
 def test_a_workers_warnings_are_shown_by_the_caller(tmp_path):
     message = "low=[nan, 0.0]: read with care"
     tasks = [
-        Task(key=f"w/{i}", fn="lstdmu.sweep:_demo_task", params={"n": 4, "warn": message}, seed=i)
+        Task(
+            key=f"w/{i}",
+            fn="lstdmu.experiments.sweep.demo:demo_task",
+            params={"n": 4, "warn": message},
+            seed=i,
+        )
         for i in range(4)
     ]
     with warnings.catch_warnings(record=True) as caught:
@@ -203,8 +208,9 @@ def test_a_workers_warnings_are_shown_by_the_caller(tmp_path):
 def test_a_workers_warning_on_the_command_line_is_one_warning_line(tmp_path):
     code = (
         "import warnings; from lstdmu.cli._common import print_warnings; print_warnings()\n"
-        "from lstdmu.sweep import Task, run_sweep\n"
-        "t = [Task(key=f'w/{i}', fn='lstdmu.sweep:_demo_task', params={'n': 4, 'warn': "
+        "from lstdmu.experiments.sweep import Task, run_sweep\n"
+        "t = [Task(key=f'w/{i}', fn='lstdmu.experiments.sweep.demo:demo_task',\n"
+        "          params={'n': 4, 'warn': "
         f"'low=[nan, 0.0]'}}, seed=i) for i in range(4)]\n"
         f"run_sweep(t, {str(tmp_path / 's')!r}, jobs=2, progress=False)\n"
     )
@@ -254,7 +260,9 @@ def test_a_sweep_task_that_kills_its_dask_worker_is_a_worker_lost_error(tmp_path
 
     from lstdmu.distributed import WorkerLostError
 
-    tasks = [Task(key="k/0", fn="lstdmu.sweep:_demo_task", params={"exit": True}, seed=0)]
+    tasks = [
+        Task(key="k/0", fn="lstdmu.experiments.sweep.demo:demo_task", params={"exit": True}, seed=0)
+    ]
     with distributed.LocalCluster(
         n_workers=1,
         threads_per_worker=1,

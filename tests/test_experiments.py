@@ -15,14 +15,14 @@ from typer.testing import CliRunner
 
 import lstdmu
 from lstdmu import experiments as ex
-from lstdmu import sweep
 from lstdmu.cli import app
+from lstdmu.experiments import sweep
 from lstdmu.experiments.configs import GridWorldExperiment, PendulumExperiment, derive_seed
 from lstdmu.experiments.gridworld import grid_run
 from lstdmu.experiments.mountaincar import MountainCarExperiment
 from lstdmu.experiments.report import claims
 from lstdmu.experiments.reproduce import build_tasks, rebuild_report, reproduce
-from lstdmu.sweep import read_table
+from lstdmu.experiments.sweep import read_table
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {
@@ -381,7 +381,7 @@ class DemoExperiment(ex.Experiment):
         return [
             sweep.Task(
                 f"demo/run={r:03d}",
-                "lstdmu.sweep:_demo_task",
+                "lstdmu.experiments.sweep.demo:demo_task",
                 {"figure": "figdemo", "run": r, "n": config.n},
                 derive_seed(seed, "demo", r),
             )

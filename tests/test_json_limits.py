@@ -12,12 +12,13 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 import lstdmu
-from lstdmu import DataError, sweep
+from lstdmu import DataError
 from lstdmu._json import MAX_JSON_DEPTH, loads_limited, nesting_depth, read_json
 from lstdmu.cli import app
+from lstdmu.experiments import sweep
+from lstdmu.experiments.sweep import Task, run_path, run_sweep
 from lstdmu.policies import TabularPolicy
 from lstdmu.serialize import load_policy, save_policy
-from lstdmu.sweep import Task, run_path, run_sweep
 
 DEEP = "[" * 100_000 + "]" * 100_000  # valid JSON, far past Python's recursion limit
 
@@ -92,7 +93,7 @@ def test_size_cap_bad_utf8_and_bad_json(tmp_path, monkeypatch):
 # ------------------------------------------------------------------ every place wired
 def test_a_deeply_nested_run_file_is_set_aside_and_recomputed(tmp_path):
     tasks = [
-        Task(key=f"demo/v/x=1/run={r:03d}", fn="lstdmu.sweep:_demo_task",
+        Task(key=f"demo/v/x=1/run={r:03d}", fn="lstdmu.experiments.sweep.demo:demo_task",
              params={"figure": "demo", "variant": "v", "x": 1, "run": r, "n": 25}, seed=r)
         for r in range(2)
     ]  # fmt: skip

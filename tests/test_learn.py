@@ -496,7 +496,7 @@ def test_a_second_run_on_a_held_folder_fails_fast(grid_files, tmp_path):
         [
             sys.executable,
             "-c",
-            "import sys; from lstdmu.sweep import folder_lock\n"
+            "import sys; from lstdmu._lock import folder_lock\n"
             f"with folder_lock({str(out)!r}):\n print('held', flush=True); sys.stdin.read()",
         ],
         stdin=subprocess.PIPE,

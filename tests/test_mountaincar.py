@@ -32,8 +32,8 @@ from lstdmu.experiments.mountaincar import (
 )
 from lstdmu.experiments.report import Summary, claims
 from lstdmu.experiments.reproduce import build_tasks, rebuild_report, reproduce
+from lstdmu.experiments.sweep import read_table
 from lstdmu.policies import ConstantPolicy, GreedyPolicy
-from lstdmu.sweep import read_table
 
 SMALL = MountainCarExperiment(
     expert_samples=(10, 100),

@@ -9,10 +9,11 @@ import pytest
 from typer.testing import CliRunner
 
 import lstdmu
-from lstdmu import DataError, sweep
+from lstdmu import DataError
 from lstdmu import io as lio
 from lstdmu._atomic import atomic_open, atomic_path
 from lstdmu.cli import app
+from lstdmu.experiments import sweep
 from lstdmu.policies import TabularPolicy
 from lstdmu.serialize import save_policy
 

@@ -1,7 +1,8 @@
-"""Tests of lstdmu.sweep: backends, resuming after a kill, failures, validation, tables.
+"""Tests of lstdmu.experiments.sweep: backends, resuming after a kill, failures, validation,
+tables.
 
-The task function is ``lstdmu.sweep:_demo_task``: it lives in the installed package, so
-joblib's and Dask's worker processes import it whatever their ``sys.path``.
+The task function is ``lstdmu.experiments.sweep.demo:demo_task``: it lives in the installed
+package, so joblib's and Dask's worker processes import it whatever their ``sys.path``.
 """
 
 from __future__ import annotations
@@ -21,19 +22,21 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from lstdmu import sweep
 from lstdmu.errors import DataError
-from lstdmu.sweep import (
+from lstdmu.experiments import sweep
+from lstdmu.experiments.sweep import (
     Task,
     TaskError,
+    driver,
     read_table,
     run_path,
     run_sweep,
+    store,
     validate_tasks,
     write_table,
 )
 
-DEMO = "lstdmu.sweep:_demo_task"
+DEMO = "lstdmu.experiments.sweep.demo:demo_task"
 RUN_FIELDS = {
     "key",
     "fn",
@@ -164,7 +167,7 @@ def test_interrupted_write_leaves_no_run_file(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         real_replace(src, dst)
 
-    monkeypatch.setattr(sweep.os, "replace", interrupted_replace)
+    monkeypatch.setattr(os, "replace", interrupted_replace)
     with pytest.raises(KeyboardInterrupt):
         run_sweep(tasks, tmp_path, progress=False)
     monkeypatch.undo()
@@ -178,7 +181,7 @@ def test_interrupted_write_leaves_no_run_file(tmp_path, monkeypatch):
 # ----------------------------------------------------------------------------- resuming
 KILLED_SWEEP = """
 import json, sys
-from lstdmu.sweep import Task, run_sweep
+from lstdmu.experiments.sweep import Task, run_sweep
 tasks = [Task(**d) for d in json.load(open(sys.argv[1]))]
 run_sweep(tasks, sys.argv[2], progress=False)
 """
@@ -251,7 +254,7 @@ def test_rerun_of_a_done_sweep_runs_nothing(tmp_path):
         ({"params": {"x": 10.0}}, "params.x: stored 10, task 10.0"),
         ({"params": {"extra": 1}}, "params.extra"),
         ({"seed": 12345}, "seed: stored"),
-        ({"fn": f"{__name__}:other_task"}, "fn: stored 'lstdmu.sweep:_demo_task'"),
+        ({"fn": f"{__name__}:other_task"}, "fn: stored 'lstdmu.experiments.sweep.demo:demo_task'"),
     ],
 )
 def test_changed_config_in_the_same_folder_raises(tmp_path, change, named):
@@ -322,7 +325,7 @@ def _resign(fn):
     def edit(path: Path) -> None:
         record = json.loads(path.read_text())
         fn(record)
-        record["digest"] = sweep._digest(record)
+        record["digest"] = store._digest(record)
         path.write_text(json.dumps(record, indent=1))
 
     return edit
@@ -443,7 +446,7 @@ def test_task_row_missing_a_required_column_fails(tmp_path):
 # ----------------------------------------------------------------------------- lock
 HOLD_LOCK = """
 import sys, time
-from lstdmu.sweep import folder_lock
+from lstdmu.experiments.sweep import folder_lock
 with folder_lock(sys.argv[1], {"who": "holder"}):
     print("locked", flush=True)
     time.sleep(60)
@@ -535,10 +538,13 @@ def test_task_returning_bad_rows_raises_with_its_key(tmp_path):
         (Task("a//b", DEMO, {}, 0), "not filesystem-safe"),
         (Task(".hidden", DEMO, {}, 0), "not filesystem-safe"),
         (Task("with space", DEMO, {}, 0), "not filesystem-safe"),
-        (Task("ok", "lstdmu.sweep._demo_task", {}, 0), "unknown fn"),
+        (Task("ok", "lstdmu.experiments.sweep.demo.demo_task", {}, 0), "unknown fn"),
         (Task("ok", "lstdmu.no_such_module:f", {}, 0), "cannot import module"),
-        (Task("ok", "lstdmu.sweep:no_such_function", {}, 0), "has no 'no_such_function'"),
-        (Task("ok", "lstdmu.sweep:TABLE_COLUMNS", {}, 0), "expected a function"),
+        (
+            Task("ok", "lstdmu.experiments.sweep:no_such_function", {}, 0),
+            "has no 'no_such_function'",
+        ),
+        (Task("ok", "lstdmu.experiments.sweep:TABLE_COLUMNS", {}, 0), "expected a function"),
         (Task("ok", DEMO, {"s": {1, 2}}, 0), "not JSON-serialisable.*set"),
         (Task("ok", DEMO, {"n": np.int64(3)}, 0), "not JSON-serialisable.*int64"),
         (Task("ok", DEMO, {"d": {1: "a"}}, 0), "str keys"),
@@ -627,7 +633,7 @@ def test_progress_bar_counts_skipped_runs_as_done(tmp_path, capsys, monkeypatch)
     assert capsys.readouterr().err == ""
 
     bars, seen = [], []
-    real = sweep._progress_bar
+    real = driver._progress_bar
 
     def spy(enabled):
         bar = real(enabled)
@@ -641,7 +647,7 @@ def test_progress_bar_counts_skipped_runs_as_done(tmp_path, capsys, monkeypatch)
         bars.append(bar)
         return bar
 
-    monkeypatch.setattr(sweep, "_progress_bar", spy)
+    monkeypatch.setattr(driver, "_progress_bar", spy)
     run_sweep(tasks, tmp_path, progress=True, description="demo runs")
     assert seen == list(range(3, len(tasks)))  # skipped runs count as done from the start
     (task,) = bars[0].tasks

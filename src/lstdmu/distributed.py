@@ -215,7 +215,7 @@ class WorkerLostError(LstdmuError):
 _ADVICE = "Pass file paths or dask.delayed loads as partitions: the cluster can recompute those"
 
 
-def _is_worker_loss(exc: BaseException) -> bool:
+def is_worker_loss(exc: BaseException) -> bool:
     """distributed's errors for a worker gone: a closed connection, a task whose workers
     kept dying, a future cancelled or forgotten with its data."""
     from distributed import KilledWorker
@@ -234,7 +234,7 @@ def _worker_loss(when: str) -> Iterator[None]:
     try:
         yield
     except Exception as exc:
-        if not _is_worker_loss(exc):
+        if not is_worker_loss(exc):
             raise
         raise WorkerLostError(
             f"Dask: a worker died or its connection closed {when} ({type(exc).__name__}: "

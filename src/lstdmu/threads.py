@@ -8,7 +8,7 @@ slower and a 300-column Gram product 7.6x, and still lost 1.05-1.7x on LU up to
 small against what a busy one costs, so :func:`blas_threads_for` runs smaller problems
 on one thread; from it on the threads are left as the process has them (the default,
 ``OPENBLAS_NUM_THREADS``, or a caller's ``threadpoolctl`` limit). It never raises the
-count, and one thread is what :func:`lstdmu.sweep.run_sweep` gives each run anyway.
+count, and one thread is what :func:`lstdmu.experiments.sweep.run_sweep` gives each run anyway.
 
 Every LSTD system (its sums, its solve) and so every LSPI iteration, estimator and
 apprenticeship step goes through it (:mod:`lstdmu.statistics`). Results agree across

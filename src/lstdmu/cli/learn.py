@@ -7,7 +7,7 @@ and writes with :mod:`lstdmu.serialize` what ``lstdmu evaluate`` and ``lstdmu co
 --policy`` read. Every finished iteration is saved at once (``checkpoint.json`` and
 ``policies/``): a run stopped by Ctrl-C resumes when the same command is run again.
 The checkpoint is verified before it is used (:class:`Checkpoint`), the output folder
-is held for the whole run (:func:`lstdmu.sweep.folder_lock`), and every option is
+is held for the whole run (:func:`lstdmu._lock.folder_lock`), and every option is
 checked before any work.
 """
 
@@ -511,10 +511,10 @@ def learn(
     settings, and of every policy file it names (plain names in OUT/policies/): one
     changed after lstdmu wrote it is refused, and --fresh discards it and starts over.
     """
+    from .._lock import folder_lock
     from ..baselines import BASELINES
     from ..errors import LstdmuError
     from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES, SOLVERS
-    from ..sweep import folder_lock
 
     _check_numbers(
         gamma=gamma,

@@ -4,16 +4,35 @@ Each experiment is one module that registers itself (:func:`register`); ``reprod
 ``report`` and the command line read the registry. See :mod:`lstdmu.experiments.base`.
 """
 
+from importlib import import_module
+from typing import Any
+
 from .base import Claim, Experiment, experiment_of, figures, register, registered
 from .configs import ExperimentConfig, GridWorldExperiment, PendulumExperiment, derive_seed
 
-# the built-in experiments register on import, in this order (the order of the table)
-from .gridworld import GridWorld  # noqa: E402
-from .pendulum import Pendulum, pendulum_features  # noqa: E402
+# The built-in experiments load on first use (they register then, in the order of
+# base.BUILTIN), so that importing this package, or its sweep, stays light.
+_LAZY = {
+    "GridWorld": "gridworld",
+    "Pendulum": "pendulum",
+    "pendulum_features": "pendulum",
+    "MountainCar": "mountaincar",
+    "MountainCarExperiment": "mountaincar",
+}
+_SUBMODULES = ("gridworld", "mountaincar", "pendulum", "report", "reproduce", "sweep")
 
-# isort: split
-# then the SCIRL / CSI papers' mountain car (fig6)
-from .mountaincar import MountainCar, MountainCarExperiment  # noqa: E402
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    if name in _SUBMODULES:
+        return import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY) | set(_SUBMODULES))
+
 
 __all__ = [
     "Claim",

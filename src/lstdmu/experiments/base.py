@@ -15,13 +15,16 @@ instance::
         def tasks(self, figures, config, seed): ...   # the sweep's Task list
         def plot(self, figure, summary, out, config): ...  # save_figure(fig, out, figure)
 
-Importing :mod:`lstdmu.experiments` imports (and so registers) the built-in
-experiments; a module of your own registers when you import it.
+The built-in experiments (:data:`BUILTIN`) are imported, and so registered, the first time
+the registry is used, and come first in it, in that order; importing
+:mod:`lstdmu.experiments` (or its :mod:`~lstdmu.experiments.sweep`) stays light. A module of
+your own registers when you import it.
 """
 
 from __future__ import annotations
 
 import abc
+import importlib
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -31,11 +34,12 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from ..errors import DataError
 
 if TYPE_CHECKING:
-    from ..sweep import Task
     from .configs import ExperimentConfig
     from .report import Summary
+    from .sweep import Task
 
 __all__ = [
+    "BUILTIN",
     "IRL_STOP",
     "LSPI_STOP",
     "Claim",
@@ -120,12 +124,26 @@ class Experiment(abc.ABC):
 
 _REGISTRY: dict[str, Experiment] = {}
 
+#: The built-in experiments' modules, in the order of the report's table.
+BUILTIN = ("gridworld", "pendulum", "mountaincar")
+_loading = False
+
+
+def _load_builtins() -> None:
+    """Import (and so register) the built-in experiments, once."""
+    global _loading
+    if not _loading:
+        _loading = True  # first: their own register() calls come back here
+        for name in BUILTIN:
+            importlib.import_module(f"{__package__}.{name}")
+
 
 def register(experiment: Experiment | type[Experiment]) -> Any:
     """Register an experiment (an instance, or a class: then used as a class decorator).
 
     Raises :class:`~lstdmu.errors.DataError` when its name or one of its figures is taken.
     """
+    _load_builtins()  # a clash with a built-in figure is found here, not when it loads
     inst = experiment() if isinstance(experiment, type) else experiment
     if not isinstance(inst, Experiment):
         raise DataError(f"register: expected an Experiment, got {type(inst).__name__}")
@@ -143,8 +161,11 @@ def register(experiment: Experiment | type[Experiment]) -> Any:
 
 
 def registered() -> dict[str, Experiment]:
-    """The registered experiments by name, in registration order."""
-    return dict(_REGISTRY)
+    """The registered experiments by name: the built-in ones, then the others in registration
+    order."""
+    _load_builtins()
+    first = {name: i for i, name in enumerate(BUILTIN)}
+    return dict(sorted(_REGISTRY.items(), key=lambda item: first.get(item[0], len(first))))
 
 
 def _natural(name: str) -> list[Any]:
@@ -153,12 +174,12 @@ def _natural(name: str) -> list[Any]:
 
 def figures() -> tuple[str, ...]:
     """Every registered figure, in natural order (``fig2`` before ``fig10``)."""
-    return tuple(sorted((f for e in _REGISTRY.values() for f in e.figures), key=_natural))
+    return tuple(sorted((f for e in registered().values() for f in e.figures), key=_natural))
 
 
 def experiment_of(figure: str) -> Experiment:
     """The experiment that draws ``figure``."""
-    for e in _REGISTRY.values():
+    for e in registered().values():
         if figure in e.figures:
             return e
     raise DataError(f"figures: expected among {list(figures())} or 'all', got {figure!r}")

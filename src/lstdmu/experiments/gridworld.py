@@ -27,10 +27,10 @@ from ..irl import (
 )
 from ..policies import TabularPolicy, UniformPolicy
 from ..rollouts import simulate
-from ..sweep import Task
 from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import GridWorldExperiment, derive_seed
 from .report import COLORS, LABELS, Summary, band, metric_table, parts_text, save_figure, verdict
+from .sweep import Task
 
 __all__ = ["GridWorld", "grid_run", "grid_setup", "run_grid_variant"]
 

@@ -40,10 +40,10 @@ from ..features import RBF, StateAction
 from ..irl import CSI, SCIRL, ApprenticeshipLearner, BatchProblem
 from ..policies import ConstantPolicy, GreedyBank, GreedyPolicy, UniformPolicy
 from ..rollouts import simulate
-from ..sweep import Task
 from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import ExperimentConfig, _report, derive_seed
 from .report import Summary, bootstrap_ci, save_figure
+from .sweep import Task
 
 __all__ = [
     "PUBLISHED",

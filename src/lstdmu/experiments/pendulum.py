@@ -32,7 +32,6 @@ from ..irl import (
 from ..policies import ConstantPolicy, GreedyBank, UniformPolicy
 from ..policy_iteration import lspi
 from ..rollouts import montecarlo_mu, rollout, simulate
-from ..sweep import Task
 from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import PendulumExperiment, derive_seed
 from .report import (
@@ -46,6 +45,7 @@ from .report import (
     save_figure,
     verdict,
 )
+from .sweep import Task
 
 __all__ = ["Pendulum", "pendulum_expert", "pendulum_features", "pendulum_run"]
 

@@ -1,11 +1,11 @@
 """The reproduction driver: the registered experiments' tasks, the sweep, table, figures, report.
 
 Output folder (all written atomically): ``runs/`` (one verified file per task, see
-:mod:`lstdmu.sweep`), ``results.csv`` and ``results.parquet``, ``config.json`` (every
+:mod:`lstdmu.experiments.sweep`), ``results.csv`` and ``results.parquet``, ``config.json`` (every
 setting, the versions, the backend and the wall time), ``figN.png`` / ``figN.pdf`` and
 ``report.md``. The table, the figures and the report depend only on the configs and the
 seed: they are the same bytes whatever the number of jobs or the backend. The folder is
-held by one process at a time (``.lstdmu.lock``, see :func:`lstdmu.sweep.folder_lock`).
+held by one process at a time (``.lstdmu.lock``, see :func:`lstdmu.experiments.sweep.folder_lock`).
 """
 
 from __future__ import annotations
@@ -22,11 +22,11 @@ from typing import Any
 from .._atomic import atomic_open
 from .._json import read_json
 from ..errors import DataError
-from ..sweep import Task, folder_lock, run_sweep, write_table
 from .base import ROW_COLUMNS, registered
 from .base import figures as registered_figures
 from .configs import GridWorldExperiment, PendulumExperiment
 from .report import plot_all, write_report
+from .sweep import Task, folder_lock, run_sweep, write_table
 
 __all__ = ["build_tasks", "rebuild_report", "reproduce", "resolve_configs"]
 
@@ -212,7 +212,7 @@ def reproduce(
 
 def rebuild_report(out_dir: str | Path, *, notify: Callable[[str], None] | None = None) -> Path:
     """Figures and ``report.md`` again from ``results.csv`` and ``config.json`` alone."""
-    from ..sweep import read_table
+    from .sweep import read_table
 
     out = _check_out(out_dir)
     table, conf = out / "results.csv", out / "config.json"
