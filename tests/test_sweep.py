@@ -654,3 +654,68 @@ def test_progress_bar_counts_skipped_runs_as_done(tmp_path, capsys, monkeypatch)
     assert (task.description, task.total, task.completed) == ("demo runs", len(tasks), len(tasks))
     err = capsys.readouterr().err
     assert "demo runs" in err and f"{len(tasks)}/{len(tasks)}" in err
+
+
+# ----------------------------------------------------------------------------- import paths
+def _python(code: str) -> str:
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_old_import_path_warns_and_gives_the_same_objects():
+    import importlib
+
+    import lstdmu.experiments.sweep as new
+
+    saved = sys.modules.pop("lstdmu.sweep", None)
+    try:
+        with pytest.warns(DeprecationWarning, match="sweep moved to lstdmu.experiments.sweep"):
+            old = importlib.import_module("lstdmu.sweep")
+        assert old is new
+        assert old.run_sweep is new.run_sweep and old.Task is Task
+        assert set(new.__all__) <= set(dir(old))
+    finally:
+        if saved is not None:
+            sys.modules["lstdmu.sweep"] = saved
+    # and in a fresh process, where the warning names the importing line
+    err = subprocess.run(
+        [sys.executable, "-W", "error::DeprecationWarning", "-c", "import lstdmu.sweep"],
+        capture_output=True,
+        text=True,
+    ).stderr
+    assert "DeprecationWarning: lstdmu.sweep moved to lstdmu.experiments.sweep" in err
+
+
+def test_the_learn_lock_is_the_sweep_lock():
+    from lstdmu import _lock
+
+    assert sweep.folder_lock is _lock.folder_lock and sweep.LOCK_NAME == _lock.LOCK_NAME
+    assert sweep.SweepWarning is _lock.SweepWarning
+
+
+def test_importing_the_sweep_loads_no_experiment_and_no_environment():
+    code = (
+        "import sys, lstdmu.experiments.sweep\n"
+        "print(' '.join(m for m in sys.modules if m.startswith('lstdmu.experiments.')\n"
+        "               and not m.startswith('lstdmu.experiments.sweep')))\n"
+        "heavy = ('gymnasium', 'scipy', 'pyarrow', 'rich', 'joblib', 'distributed')\n"
+        "print(' '.join(m for m in heavy if m in sys.modules))"
+    )
+    experiments, heavy = _python(code).split("\n")[:2]
+    assert experiments.split() == ["lstdmu.experiments.base", "lstdmu.experiments.configs"]
+    assert heavy.split() == []
+
+
+@pytest.mark.parametrize(
+    "first",
+    [
+        "import lstdmu.experiments.pendulum",
+        "import lstdmu.experiments.mountaincar",
+        "from lstdmu.experiments import registered",
+        "from lstdmu.experiments import MountainCar",
+    ],
+)
+def test_built_in_experiments_register_in_table_order_whatever_is_imported_first(first):
+    code = f"{first}\nfrom lstdmu.experiments import registered\nprint(*registered())"
+    assert _python(code).split() == ["gridworld", "pendulum", "mountaincar"]

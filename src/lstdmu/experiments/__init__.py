@@ -5,10 +5,15 @@ Each experiment is one module that registers itself (:func:`register`); ``reprod
 """
 
 from importlib import import_module
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .base import Claim, Experiment, experiment_of, figures, register, registered
 from .configs import ExperimentConfig, GridWorldExperiment, PendulumExperiment, derive_seed
+
+if TYPE_CHECKING:  # for type checkers and the API reference; loaded on first use below
+    from .gridworld import GridWorld
+    from .mountaincar import MountainCar, MountainCarExperiment
+    from .pendulum import Pendulum, pendulum_features
 
 # The built-in experiments load on first use (they register then, in the order of
 # base.BUILTIN), so that importing this package, or its sweep, stays light.
