@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+__all__ = ["demo_task"]
+
 
 def demo_task(params: dict[str, Any], seed: int) -> list[dict[str, Any]]:
     """A small seeded NumPy run, for the tests and for smoke checks of a cluster.

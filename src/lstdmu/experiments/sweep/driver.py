@@ -52,8 +52,9 @@ def run_sweep(
     leaves them alone). ``columns``: columns every row must have (a task that returns a
     row without one fails; a run file without one is corrupt). ``notify``: receives one
     message per run file set aside as corrupt (default: a :class:`SweepWarning`). The
-    folder is held with :func:`folder_lock` while the sweep runs. See the module
-    docstring for the layout of ``out_dir``, integrity checks, resuming and failures.
+    folder is held with :func:`folder_lock` while the sweep runs. See
+    :mod:`lstdmu.experiments.sweep` for the layout of ``out_dir``, integrity checks, resuming
+    and failures.
 
     Raises :class:`~lstdmu.errors.DataError` for invalid tasks, an output folder that
     holds results of another config or is used by another process (before running
