@@ -1,5 +1,5 @@
-"""``lstdmu.wrappers.LearntReward``: the learnt reward, computed directly, at every step of
-a rollout (GridWorld tabular, CartPole RBF; state and state-action; both terminal
+"""``lstdmu.interaction.wrappers.LearntReward``: the learnt reward, computed directly, at
+every step of a rollout (GridWorld tabular, CartPole RBF; state and state-action; both terminal
 conventions), the true reward kept in ``info``, Gymnasium's environment checker."""
 
 from __future__ import annotations

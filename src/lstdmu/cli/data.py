@@ -229,9 +229,9 @@ def collect(
         TimeRemainingColumn,
     )
 
-    from ..interaction.collection import collect as run
     from .. import io as lio
     from ..errors import LstdmuError
+    from ..interaction.collection import collect as run
 
     if episodes is not None and transitions is not None:
         fail(f"expected one of --episodes and --transitions, got both ({episodes}, {transitions})")

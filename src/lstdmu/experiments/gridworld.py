@@ -26,11 +26,11 @@ from ..irl import (
     MonteCarloEstimator,
 )
 from ..policies.base import TabularPolicy, UniformPolicy
-from ..sweep import Task
 from ..td import exact
 from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import GridWorldExperiment, derive_seed
 from .report import COLORS, LABELS, Summary, band, metric_table, parts_text, save_figure, verdict
+from .sweep import Task
 
 __all__ = ["GridWorld", "grid_run", "grid_setup", "run_grid_variant"]
 

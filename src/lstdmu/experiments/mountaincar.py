@@ -40,10 +40,10 @@ from ..features.maps import RBF, StateAction
 from ..interaction.rollouts import simulate
 from ..irl import CSI, SCIRL, ApprenticeshipLearner, BatchProblem
 from ..policies.base import ConstantPolicy, GreedyBank, GreedyPolicy, UniformPolicy
-from ..sweep import Task
 from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import ExperimentConfig, _report, derive_seed
 from .report import Summary, bootstrap_ci, save_figure
+from .sweep import Task
 
 __all__ = [
     "PUBLISHED",

@@ -31,7 +31,6 @@ from ..irl import (
     run_apprenticeship_batch,
 )
 from ..policies.base import ConstantPolicy, GreedyBank, UniformPolicy
-from ..sweep import Task
 from ..td.lspi import lspi
 from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import PendulumExperiment, derive_seed
@@ -46,6 +45,7 @@ from .report import (
     save_figure,
     verdict,
 )
+from .sweep import Task
 
 __all__ = ["Pendulum", "pendulum_expert", "pendulum_features", "pendulum_run"]
 
