@@ -98,7 +98,7 @@ def test_episode_starts_survive_chunk_boundaries_without_a_starts_field(tmp_path
             truncations=t.truncations,
         )
     else:
-        table = lio.files._parquet_table(t).drop_columns(["episode_start"])
+        table = lio.parquet._parquet_table(t).drop_columns(["episode_start"])
         pq.write_table(table, path)
     for chunk in (1, 2, 3, 5):
         starts = np.concatenate([c.episode_starts for c in lio.read_chunks(path, chunk)])

@@ -120,12 +120,12 @@ def test_a_member_hidden_by_a_damaged_directory_is_caught(tmp_path, data):
 
 
 def test_memory_mapped_chunks_check_the_crc_once_per_change(tmp_path, data, monkeypatch):
-    from lstdmu.io import files
+    from lstdmu.io import npz
 
     path = lio.save(data, tmp_path / "d.npz")
     calls = []
-    real = files._verify_npz
-    monkeypatch.setattr(files, "_verify_npz", lambda *a: calls.append(1) or real(*a))
+    real = npz._verify_npz
+    monkeypatch.setattr(npz, "_verify_npz", lambda *a: calls.append(1) or real(*a))
     reader = lio.read_chunks(path, 9)
     for _ in range(3):
         assert_same_transitions(reader.read_all(), data)

@@ -1,6 +1,8 @@
 """Data in and out: files (``.npz``, Parquet), Minari datasets, other libraries' types.
 
-- :func:`load` / :func:`save`: by extension, ``.npz`` or ``.parquet`` (or ``"minari:ID"``).
+- :func:`load` / :func:`save`: by extension, ``.npz`` or ``.parquet`` (or ``"minari:ID"``):
+  every format is a :class:`Reader` registered by its module (``npz``, ``parquet``,
+  ``minari``); a new format is one module that registers one (see :mod:`lstdmu.io.reader`).
 - :func:`read_chunks`: a re-iterable source of chunks for data larger than memory.
 - :func:`from_minari` / :func:`to_minari`: local Minari datasets (extra ``lstd-mu[minari]``).
 - :func:`from_imitation`, :func:`from_d3rlpy`, :func:`to_imitation_trajectories`:
@@ -15,6 +17,7 @@ a Minari dataset never builds the environment its metadata names.
 
 from __future__ import annotations
 
+from . import npz, parquet  # noqa: F401  (each registers its reader)
 from ._common import NoTerminalInfoWarning, atomic_path, check_transitions
 from .adapters import (
     ImitationTrajectory,
@@ -24,12 +27,14 @@ from .adapters import (
 )
 from .files import ChunkReader, load, read_chunks, save, save_npz, save_parquet
 from .minari import from_minari, to_minari
+from .reader import Reader
 from .summary import summarize
 
 __all__ = [
     "ChunkReader",
     "ImitationTrajectory",
     "NoTerminalInfoWarning",
+    "Reader",
     "atomic_path",
     "check_transitions",
     "from_d3rlpy",

@@ -4,17 +4,74 @@ from __future__ import annotations
 
 import sys
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .._atomic import atomic_path
-from ..data import Transitions
+from ..data import Transitions, concatenate
 from ..errors import DataError
 
-__all__ = ["NoTerminalInfoWarning", "atomic_path", "check_transitions", "expected_n_actions"]
+__all__ = [
+    "FIELD_ALIASES",
+    "NoTerminalInfoWarning",
+    "atomic_path",
+    "canonical_field",
+    "check_transitions",
+    "expected_n_actions",
+]
+
+REQUIRED = ("observations", "actions", "next_observations")
+TERMINAL = ("terminations", "truncations")
+OPTIONAL = ("episode_starts", "rewards", "weights")
+FILE_FIELDS = REQUIRED + TERMINAL + OPTIONAL
+# The names other libraries give the same arrays (Gymnasium's step, d3rlpy, Minari,
+# imitation, Stable-Baselines3 buffers): read as lstdmu's own.
+FIELD_ALIASES = {
+    "obs": "observations",
+    "observation": "observations",
+    "states": "observations",
+    "next_obs": "next_observations",
+    "next_observation": "next_observations",
+    "next_states": "next_observations",
+    "acts": "actions",
+    "action": "actions",
+    "terminals": "terminations",
+    "terminated": "terminations",
+    "timeouts": "truncations",
+    "truncated": "truncations",
+    "rews": "rewards",
+    "reward": "rewards",
+}
+# A name whose meaning lstdmu cannot guess: refused with what to do instead.
+_AMBIGUOUS = {
+    "dones": "'dones' mixes episodes ended in the MDP with episodes cut by a time limit: "
+    "rename it 'terminations' if the episodes ended in the MDP (a goal, a fall), "
+    "'truncations' if a time limit cut them, or give both",
+}
+
+
+def canonical_field(key: str, source: str) -> str:
+    """lstdmu's name for an array called ``key`` (itself, or the field it is an alias of)."""
+    if key in FILE_FIELDS:
+        return key
+    if key in FIELD_ALIASES:
+        return FIELD_ALIASES[key]
+    if key in _AMBIGUOUS:
+        raise DataError(f"{source}: {_AMBIGUOUS[key]}")
+    raise DataError(
+        f"{source}: expected only the fields {list(FILE_FIELDS)} (or their common aliases "
+        f"{sorted(FIELD_ALIASES)}), got also {key!r}: rename it, e.g. "
+        "np.savez(path, observations=..., actions=..., next_observations=..., "
+        "terminations=..., truncations=...)"
+    )
+
+
+def joined(data: Transitions | Iterable[Transitions]) -> Transitions:
+    """``data``, its chunks joined in memory if it is an iterable of them."""
+    return data if isinstance(data, Transitions) else concatenate(data)
 
 
 class NoTerminalInfoWarning(UserWarning):

@@ -32,9 +32,11 @@ import numpy as np
 from .._json import loads_limited, read_json
 from ..data import Transitions
 from ..errors import DataError
-from ._common import build, check_continuous, episode_bounds
+from ..registry import register
+from ._common import build, check_continuous, episode_bounds, joined
+from .reader import Reader
 
-__all__ = ["from_minari", "to_minari"]
+__all__ = ["MinariReader", "from_minari", "to_minari"]
 
 _WEIGHT_INFO = "lstdmu_weight"
 _META_KEY = "lstdmu"
@@ -355,3 +357,17 @@ def to_minari(
         shutil.rmtree(get_dataset_path(dataset_id), ignore_errors=True)
         raise
     return dataset
+
+
+@register("reader", "minari")
+class MinariReader(Reader):
+    """``minari:DATASET_ID``: a local Minari dataset, read whole (:func:`from_minari`)."""
+
+    prefix = "minari:"
+    what = "a local Minari dataset"
+
+    def load(self) -> Transitions:
+        return from_minari(self.source[len(self.prefix) :])
+
+    def save(self, data: Any, **options: Any) -> Any:
+        return to_minari(joined(data), self.source[len(self.prefix) :], **options)
