@@ -22,11 +22,10 @@ from tests.helpers import assert_same_transitions
 
 def transitions(n: int, shape: tuple[int, ...], dtype=np.float64, seed: int = 0) -> Transitions:
     rng = np.random.default_rng(seed)
-    obs = (
-        rng.normal(size=(n + 1, *shape)).astype(dtype)
-        if dtype != np.int64
-        else (rng.integers(-5, 5, size=(n + 1, *shape)))
-    )
+    if dtype == np.int64:
+        obs = rng.integers(-5, 5, size=(n + 1, *shape))
+    else:
+        obs = rng.normal(size=(n + 1, *shape)).astype(dtype)
     ends = rng.random(n) < 0.2
     cut = ~ends & (rng.random(n) < 0.1)
     starts = np.concatenate([[True], (ends | cut)[:-1]])
@@ -46,11 +45,9 @@ def list_column(x: np.ndarray, kind: str) -> pa.Array:
     flat = x.reshape(len(x), -1)
     if kind == "fixed":
         return pa.FixedSizeListArray.from_arrays(pa.array(flat.ravel()), flat.shape[1])
-    return (
-        pa.array(list(flat), type=pa.large_list(pa.from_numpy_dtype(x.dtype)))
-        if (kind == "large")
-        else pa.array(list(flat))
-    )
+    if kind == "large":
+        return pa.array(list(flat), type=pa.large_list(pa.from_numpy_dtype(x.dtype)))
+    return pa.array(list(flat))  # list<item: ...>, as pa.table({"obs": list(obs)}) makes
 
 
 def list_table(t: Transitions, kind: str = "list", starts: bool = False) -> pa.Table:

@@ -88,7 +88,7 @@ def file_format(path: str | os.PathLike) -> str:
             if cls.prefix and path.startswith(cls.prefix):
                 return name
     suffix = Path(path).suffix.lower()
-    claims = [name for name, cls in readers.items() if suffix and suffix in cls.suffixes]
+    claims = [name for name, cls in readers.items() if suffix in {s.lower() for s in cls.suffixes}]
     if len(claims) > 1:
         raise DataError(
             f"{path}: expected one reader for the extension {suffix!r}, got {claims}: "
@@ -96,7 +96,7 @@ def file_format(path: str | os.PathLike) -> str:
         )
     if claims:
         return claims[0]
-    suffixes = sorted({s for cls in readers.values() for s in cls.suffixes})
+    suffixes = sorted({s.lower() for cls in readers.values() for s in cls.suffixes})
     listed = suffixes[0] if len(suffixes) == 1 else f"{', '.join(suffixes[:-1])} or {suffixes[-1]}"
     prefixes = [f"'{cls.prefix}DATASET_ID'" for cls in readers.values() if cls.prefix]
     also = f" (or {', '.join(prefixes)})" if prefixes else ""
@@ -202,7 +202,7 @@ class ChunkReader:
         self.path = Path(path)
         self.chunk_size = int(chunk_size)
         self.kind = file_format(path)
-        self._reader = reader_for(path)
+        self._reader = registry.get("reader", self.kind)(path)
         if not self._reader.streams():
             chunked = [n for n, cls in _readers().items() if cls.streams()]
             raise DataError(
