@@ -173,3 +173,39 @@ def test_the_layer_check_sees_an_upward_import():
     assert _unit("lstdmu.irl.bc")[0] > _unit("lstdmu.policies.serialize")[0]
     assert _unit("lstdmu.errors") == (0, "lstdmu.errors")
     assert _unit("lstdmu.nowhere") is None
+
+
+ROOT = SRC.parent
+OLD_PATHS = sorted(m for m in MODULES if _is_alias(m))
+
+
+def test_the_aliases_are_the_moved_modules():
+    import importlib
+    import warnings
+
+    assert OLD_PATHS, "no deprecated alias found"
+    for old in OLD_PATHS:
+        new = MODULES[old].read_text().split('moved(__name__, "')[1].split('"')[0]
+        with warnings.catch_warnings(record=True):
+            warnings.simplefilter("always")
+            assert importlib.import_module(old) is importlib.import_module(new)
+
+
+def test_nothing_of_ours_uses_an_old_path():
+    import re
+
+    pattern = re.compile(r"(?<![\w.])(" + "|".join(map(re.escape, OLD_PATHS)) + r")(?!\w)")
+    bad = []
+    for folder in ("src", "tests", "benchmarks", "examples", "docs"):
+        for path in (ROOT / folder).rglob("*"):
+            if path.suffix not in (".py", ".md") or "__pycache__" in path.parts:
+                continue
+            if path.name in ("changelog.md", "test_layout.py", "test_sweep.py"):
+                continue  # the list of moved names; the aliases' own tests
+            text = path.read_text()
+            if path.suffix == ".py" and "moved(__name__" in text:
+                continue
+            for n, line in enumerate(text.splitlines(), 1):
+                if pattern.search(line):
+                    bad.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
+    assert not bad, "\n".join(bad)
