@@ -1,12 +1,8 @@
-"""Shared pieces of the benchmarks: timing, synthetic data, feature maps, the machine.
+"""Shared pieces of the benchmarks: timing, the machine; and the synthetic data.
 
-Synthetic data have the shapes of the paper's two benchmarks. Pendulum: states
-uniform in ``[-1.5, 1.5] x [-3, 3]``, uniformly random actions, the next state from
-the real dynamics (``InvertedPendulumEnv.step_batch``), terminated where the pole
-falls (about 3 % of the transitions), truncations sprinkled at 0.5 %. GridWorld:
-uniformly random non-goal cells and actions, the real slippery moves, terminated on
-entering the goal, truncations at 5 %. Episode starts follow the ends (carried across
-chunks), given explicitly so that a chunked source and its concatenation agree.
+The synthetic data, their feature maps and rewards are :mod:`lstdmu.testing`'s (the
+tests use the same makers), at its default truncation rates: pendulum 0.5 %, GridWorld
+5 %; see that module's docstring for their shapes.
 """
 
 from __future__ import annotations
@@ -16,102 +12,23 @@ import os
 import platform
 import subprocess
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from collections.abc import Callable
 
 import numpy as np
 
-from lstdmu import Transitions
-from lstdmu.envs.gridworld import gridworld_step_batch
-from lstdmu.envs.pendulum import InvertedPendulumEnv
-from lstdmu.experiments import pendulum_features  # noqa: F401  (re-exported: one definition)
-from lstdmu.features import StateAction, Tabular
+# re-exported (one definition), the data makers under the benchmarks' names
+from lstdmu.features import pendulum_features  # noqa: F401
+from lstdmu.testing import (  # noqa: F401
+    SyntheticChunks,
+    gridworld_features,
+    gridworld_reward,
+    pendulum_reward,
+)
+from lstdmu.testing import gridworld_transitions as gridworld_chunk  # noqa: F401
+from lstdmu.testing import pendulum_transitions as pendulum_chunk  # noqa: F401
 
 GAMMA = 0.9
 RIDGE = 0.1
-PENDULUM_TRUNC_FRACTION = 0.5 / 100
-GRID_TRUNC_FRACTION = 5 / 100
-
-
-def gridworld_features() -> tuple[Tabular, StateAction]:
-    t = Tabular(25)
-    return t, StateAction(t, 4)
-
-
-def pendulum_reward(obs: np.ndarray) -> np.ndarray:
-    return InvertedPendulumEnv.state_rewards(obs)
-
-
-def gridworld_reward(obs: np.ndarray) -> np.ndarray:
-    return (np.asarray(obs) == 24).astype(np.float64)
-
-
-_PENDULUM = InvertedPendulumEnv()
-
-
-def _starts(ends: np.ndarray, first: bool) -> np.ndarray:
-    starts = np.empty(len(ends), dtype=bool)
-    starts[0] = first
-    starts[1:] = ends[:-1]
-    return starts
-
-
-def pendulum_chunk(n: int, seed: int | tuple, first: bool = True) -> Transitions:
-    """``n`` synthetic pendulum transitions (see the module docstring)."""
-    rng = np.random.default_rng(seed)
-    obs = np.column_stack([rng.uniform(-1.5, 1.5, n), rng.uniform(-3.0, 3.0, n)])
-    act = rng.integers(3, size=n)
-    nxt, rew, term = _PENDULUM.step_batch(obs, act, rng)
-    trunc = (rng.random(n) < PENDULUM_TRUNC_FRACTION) & ~term
-    return Transitions(
-        observations=obs,
-        actions=act,
-        next_observations=nxt,
-        terminations=term,
-        truncations=trunc,
-        episode_starts=_starts(term | trunc, first),
-        rewards=rew,
-    )
-
-
-def gridworld_chunk(n: int, seed: int | tuple, first: bool = True) -> Transitions:
-    """``n`` synthetic GridWorld transitions (see the module docstring)."""
-    rng = np.random.default_rng(seed)
-    s = rng.integers(24, size=n)
-    a = rng.integers(4, size=n)
-    s2, rew, term = gridworld_step_batch(s, a, rng)
-    trunc = (rng.random(n) < GRID_TRUNC_FRACTION) & ~term
-    return Transitions(
-        observations=s,
-        actions=a,
-        next_observations=s2,
-        terminations=term,
-        truncations=trunc,
-        episode_starts=_starts(term | trunc, first),
-        rewards=rew,
-    )
-
-
-@dataclass(frozen=True)
-class SyntheticChunks:
-    """A re-iterable source of ``n`` transitions in chunks, generated chunk by chunk.
-
-    Never holds more than one chunk; iterating again yields the same chunks (chunk
-    ``i`` is seeded by ``(seed, i)``), so LSPI can read it once per iteration.
-    """
-
-    n: int
-    chunk_size: int
-    seed: int = 0
-    kind: str = "pendulum"
-
-    def __iter__(self) -> Iterator[Transitions]:
-        make = pendulum_chunk if self.kind == "pendulum" else gridworld_chunk
-        first = True
-        for i, lo in enumerate(range(0, self.n, self.chunk_size)):
-            chunk = make(min(self.chunk_size, self.n - lo), (self.seed, i), first)
-            first = bool(chunk.terminations[-1] or chunk.truncations[-1])
-            yield chunk
 
 
 def median_time(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:

@@ -124,7 +124,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("lstdmu.td",),
     ("lstdmu.interaction",),
     ("lstdmu.irl",),
-    ("lstdmu.experiments",),
+    ("lstdmu.experiments", "lstdmu.testing"),
     ("lstdmu.cli",),
 )
 FOUNDATION = LAYERS[0]

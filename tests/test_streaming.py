@@ -83,7 +83,7 @@ DATA = {
 def case(request):
     kind, weighted = request.param
     make, phi, sa, reward, n_actions = DATA[kind]
-    t = make(40_000, 11, weighted)
+    t = make(40_000, 11, weighted=weighted)
     return t, Slices(t, uneven(len(t))), phi, sa, reward, n_actions
 
 
