@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from lstdmu.data import Transitions
-from lstdmu.features import RBF, StateAction, grid
+from lstdmu.features import RBF, StateAction, grid, pendulum_features
 from lstdmu.irl import AveragerEstimator
 from lstdmu.policies import GreedyPolicy
 from lstdmu.td.averagers import LU_MAX_ROWS
@@ -41,7 +41,7 @@ def _four_d(n: int, seed: int) -> Transitions:
 
 
 def run(sizes: list[int], repeats: int) -> list[dict]:
-    rbf = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), sigma=1.0)
+    rbf = pendulum_features()[0]
     rows = []
     for kind in ("pendulum 2-d", "cartpole-like 4-d"):
         for n in sizes:
@@ -100,7 +100,7 @@ def greedy_reuse(n: int, per_dim: int, repeats: int) -> dict:
     data = pendulum_chunk(n, 0)
     basis = RBF(grid(np.linspace(-1.5, 1.5, per_dim), np.linspace(-3, 3, per_dim)), sigma=0.5)
     sa = StateAction(basis, 3)
-    phi = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), sigma=1.0)
+    phi = pendulum_features()[0]
     est = AveragerEstimator(phi, gamma=0.9, data=data, start_observations=data.observations[:100])
     t0 = time.perf_counter()
     _ = est.prepared

@@ -27,7 +27,7 @@ import numpy as np
 
 from lstdmu import concatenate, lspi
 from lstdmu.envs.pendulum import InvertedPendulumEnv
-from lstdmu.features import RBF, StateAction, grid
+from lstdmu.features import pendulum_features
 from lstdmu.interaction.rollouts import simulate
 from lstdmu.irl import CSI, SCIRL, ApprenticeshipLearner, LSPISolver, LSTDEstimator
 from lstdmu.policies import UniformPolicy
@@ -38,8 +38,7 @@ GAMMA, RIDGE = 0.9, 0.1
 def pendulum_problem(seed: int = 0):
     """``(phi, psi_sa, expert data, batch)`` of the module docstring."""
     env = InvertedPendulumEnv()
-    phi = RBF(grid([-np.pi / 4, 0.0, np.pi / 4], [-1.0, 0.0, 1.0]), sigma=1.0)
-    sa = StateAction(phi, 3)
+    phi, sa = pendulum_features()
     rng = np.random.default_rng(seed)
     train = simulate(env, UniformPolicy(3), n_episodes=300, horizon=3000, seed=rng)
     expert = lspi(

@@ -11,12 +11,14 @@ import numpy as np
 import pytest
 
 from lstdmu.data import Transitions
+from lstdmu.features import RBF
 from lstdmu.testing import assert_same_transitions, pendulum_reward, pendulum_transitions
 from lstdmu.testing import gridworld_reward as grid_reward
 from lstdmu.testing import gridworld_transitions as grid_data
 
 __all__ = [
     "RTOL",
+    "CountingRBF",
     "assert_close",
     "assert_same_estimate",
     "assert_same_transitions",
@@ -46,3 +48,14 @@ def assert_same_estimate(got, want) -> None:
 def pendulum_data(n: int, seed: int, weighted: bool = False) -> Transitions:
     """Synthetic pendulum transitions (``lstdmu.testing``) at the tests' truncation rate, 1 %."""
     return pendulum_transitions(n, seed, truncation_rate=0.01, weighted=weighted)
+
+
+class CountingRBF(RBF):
+    """An RBF that counts the observations it evaluates in ``CountingRBF.rows`` (reset it to
+    0 before counting)."""
+
+    rows = 0
+
+    def _dense(self, observations):
+        type(self).rows += len(observations)
+        return super()._dense(observations)

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from lstdmu.data import Transitions
 from lstdmu.errors import DataError
-from lstdmu.features import RBF, StateAction, Tabular, grid
+from lstdmu.features import RBF, StateAction, Tabular, grid, pendulum_features
 from lstdmu.irl import (
     ESTIMATORS,
     AveragerEstimator,
@@ -31,7 +31,7 @@ from lstdmu.td.averagers import (
     standardise,
 )
 
-from .helpers import assert_close, pendulum_data
+from .helpers import CountingRBF, assert_close, grid_data, pendulum_data
 
 
 class _Stochastic:
@@ -91,19 +91,8 @@ def test_state_form_is_exact_for_the_behaviour(draw_mdp, data):
 
 def test_gridworld_random_walks_match_the_empirical_model(grid):
     """Sampled grid data: the averager equals the exact mu of the maximum-likelihood model."""
-    rng = np.random.default_rng(0)
-    s = rng.integers(24, size=4000)
-    a = rng.integers(4, size=4000)
-    from lstdmu.envs.gridworld import gridworld_step_batch
-
-    s2, _, term = gridworld_step_batch(s, a, rng)
-    data = Transitions(
-        observations=s,
-        actions=a,
-        next_observations=s2,
-        terminations=term,
-        truncations=np.zeros(len(s), bool),
-    )
+    data = grid_data(4000, 0, truncation_rate=0.0)
+    s, a, s2 = data.observations, data.actions, data.next_observations
     counts = np.zeros((25, 4, 25))
     np.add.at(counts, (s, a, s2), 1.0)
     p_hat = counts / np.maximum(counts.sum(axis=2, keepdims=True), 1)
@@ -137,7 +126,7 @@ def _loop_fqe(obs, act, nxt, term, alive, phi, policy, gamma, k, n_actions, star
 
 def test_knn_equals_a_plain_loop():
     data = pendulum_data(150, seed=3)
-    phi = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), sigma=1.0)
+    phi = pendulum_features()[0]
     starts = np.random.default_rng(1).uniform(-0.1, 0.1, size=(7, 2))
     w = np.random.default_rng(2).normal(size=30)
     policy = _Greedy(StateAction(phi, 3), w)
@@ -327,7 +316,7 @@ def test_unseen_state_action_pair_is_an_error():
 
 def test_mixture_and_stochastic_policies():
     data = pendulum_data(300, seed=1)
-    phi = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), sigma=1.0)
+    phi = pendulum_features()[0]
     est = AveragerEstimator(phi, gamma=0.9, data=data, start_observations=data.observations[:5])
     from lstdmu.policies import MixturePolicy
 
@@ -340,8 +329,7 @@ def test_mixture_and_stochastic_policies():
 
 def test_registry_and_names():
     data = pendulum_data(200, seed=2)
-    phi = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), sigma=1.0)
-    sa = StateAction(phi, 3)
+    phi, sa = pendulum_features()
     assert set(ESTIMATORS) == {"lstd", "averager"}
     avg = make_estimator("averager", phi=phi, psi_sa=sa, gamma=0.9, data=data, k=3)
     assert isinstance(avg, AveragerEstimator) and avg.k == 3 and avg.n_actions == 3
@@ -357,7 +345,6 @@ def pendulum_case():
     from lstdmu import lspi
     from lstdmu.data import concatenate
     from lstdmu.envs.pendulum import InvertedPendulumEnv
-    from lstdmu.experiments.pendulum import pendulum_features
     from lstdmu.interaction.rollouts import simulate
 
     env = InvertedPendulumEnv()
@@ -391,30 +378,21 @@ def test_bound_check_fires_off_policy_not_on_policy(pendulum_case):
     assert avg[0] <= 10.0 + 1e-9
 
 
-class _CountingRBF(RBF):
-    rows = 0
-
-    def _dense(self, observations):
-        type(self).rows += len(observations)
-        return super()._dense(observations)
-
-
 def test_greedy_policies_reuse_the_query_states_features():
     """Many greedy policies on one basis (the loop's): the basis is evaluated at the next
     and start states once, and each estimate equals, bit for bit, that of the same policy
     called as a plain callable (features evaluated at every call)."""
     data = pendulum_data(300, seed=5)
-    centres = grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1])
-    phi = RBF(centres, sigma=1.0)
-    base = _CountingRBF(centres, sigma=1.0)
+    phi = pendulum_features()[0]
+    base = CountingRBF(phi.centers, sigma=1.0)
     sa = StateAction(base, 3)
     starts = np.random.default_rng(1).uniform(-0.1, 0.1, size=(7, 2))
     est = AveragerEstimator(phi, gamma=0.9, data=data, k=4, start_observations=starts)
     rng = np.random.default_rng(4)
     policies = [GreedyPolicy(rng.normal(size=30), sa) for _ in range(4)]
-    _CountingRBF.rows = 0
+    CountingRBF.rows = 0
     fast = [est.policy(p) for p in policies]
-    assert _CountingRBF.rows == len(data) + len(starts)  # once, for all four
+    assert CountingRBF.rows == len(data) + len(starts)  # once, for all four
     plain = [est.policy(lambda o, p=p: p(o)) for p in policies]
     for a, b in zip(fast, plain, strict=True):
         np.testing.assert_array_equal(a, b)

@@ -5,7 +5,7 @@ import pytest
 
 from lstdmu.data import Transitions
 from lstdmu.errors import DataError
-from lstdmu.features import RBF, Tabular, grid
+from lstdmu.features import RBF, Tabular, grid, pendulum_features
 from lstdmu.features import grid as points
 from lstdmu.irl import action_agreement
 from lstdmu.irl.bc import BASELINES, BehaviourCloning, ClonedPolicy
@@ -65,7 +65,7 @@ def test_held_out_by_episode_needs_two_episodes(grid):
 def test_pendulum_controller_and_stochastic_clone():
     """A linear controller in the RBF features is cloned; same seed, same clone."""
     data = pendulum_data(400, seed=4)
-    phi = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), sigma=1.0)
+    phi = pendulum_features()[0]
     w = np.random.default_rng(0).normal(size=(3, 10))
     actions = np.argmax(phi(data.observations) @ w.T, axis=1)
     data = data.replace(actions=actions)

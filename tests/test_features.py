@@ -58,6 +58,7 @@ def test_rbf_pendulum_basis_values():
     row = f(np.array([[0.0, 0.0]]))[0]
     assert f.n_features == 10 and row[0] == 1.0
     assert row[5] == 1.0  # the centre (0, 0)
+    # the basis against SPEC 3 by hand: the centre (-pi/4, -1) seen from (0, 0)
     assert row[1] == pytest.approx(np.exp(-((np.pi / 4) ** 2 + 1) / 2))
     one_d = RBF(np.array([0.0, 1.0]), 1.0)
     np.testing.assert_allclose(one_d(np.array([0.5])), [[1.0, np.exp(-0.125), np.exp(-0.125)]])

@@ -13,26 +13,11 @@ from lstdmu import Transitions, exact, lspi, lstd_q
 from lstdmu.experiments import pendulum_features
 from lstdmu.features import RBF, ScaledFeatures, StateAction, Tabular
 from lstdmu.policies import ConstantPolicy, GreedyPolicy
+from tests.helpers import CountingRBF, grid_data
 
 PENDULUM_ID = "lstdmu/InvertedPendulum-v0"
 
 PENDULUM_CENTERS = pendulum_features()[0].centers
-
-
-def uniform_grid_transitions(env, n: int, seed: int) -> Transitions:
-    """``n`` transitions from uniformly random non-goal cells with uniformly random actions."""
-    rng = np.random.default_rng(seed)
-    s = rng.integers(0, 24, size=n)
-    a = rng.integers(0, 4, size=n)
-    s2, r, term = env.step_batch(s, a, rng)
-    return Transitions(
-        observations=s,
-        actions=a,
-        next_observations=s2,
-        terminations=term,
-        truncations=np.zeros(n, dtype=bool),
-        rewards=r,
-    )
 
 
 def random_pendulum_episodes(sim, n_episodes: int, rng: np.random.Generator) -> Transitions:
@@ -88,7 +73,7 @@ def test_lspi_on_model_weighted_gridworld_is_value_iteration(grid):
 
 
 def test_lspi_on_sampled_uniform_gridworld_is_near_optimal(grid):
-    d = uniform_grid_transitions(grid.env, 30_000, seed=0)
+    d = grid_data(30_000, 0, truncation_rate=0.0)  # uniform non-goal cells and actions
     psi_sa = StateAction(Tabular(25), 4)
     res = lspi(d, grid.reward, psi_sa, gamma=0.9, ridge=1e-3, eps=1e-6, max_iter=30)
     assert res.converged
@@ -338,16 +323,6 @@ def test_solvers_default_to_the_scale_free_rule_and_experiments_to_spec():
         lspi(d, None, StateAction(Tabular(25), 4), gamma=0.9, stop="policy")
 
 
-class _CountingRBF(RBF):
-    """An RBF that counts the observations it evaluates."""
-
-    rows = 0
-
-    def _dense(self, observations):
-        type(self).rows += len(observations)
-        return super()._dense(observations)
-
-
 def test_linear_reward_targets_reuse_the_prepared_base_features():
     """LSPI's reward ``theta . phi`` on the state-action basis's own ``phi``: the targets come
     from the prepared data's base features (phi is evaluated only at the terminal next
@@ -363,17 +338,17 @@ def test_linear_reward_targets_reuse_the_prepared_base_features():
         terminations=term,
         truncations=np.zeros(n, dtype=bool),
     )
-    phi = _CountingRBF(lstdmu.features.grid(*[np.linspace(-1, 1, 4)] * 2), sigma=0.5)
+    phi = CountingRBF(lstdmu.features.grid(*[np.linspace(-1, 1, 4)] * 2), sigma=0.5)
     sa = StateAction(phi, 3)
     prepared = lstdmu.td.statistics.prepare(data, sa)
     reward = lstdmu.policies.rewards.LinearReward(rng.normal(size=phi.n_features), phi)
-    _CountingRBF.rows = 0
+    CountingRBF.rows = 0
     fast = lspi(prepared, reward, sa, gamma=0.9, eps=1e-8, max_iter=3)
     # the alive next states (greedy actions, once) and the terminal ones (targets)
-    assert _CountingRBF.rows == (n - term.sum()) + term.sum()
-    _CountingRBF.rows = 0
+    assert CountingRBF.rows == (n - term.sum()) + term.sum()
+    CountingRBF.rows = 0
     plain = lspi(prepared, lambda o: reward(o), sa, gamma=0.9, eps=1e-8, max_iter=3)
     # the next states' features are kept in the prepared data; every observation again
-    assert _CountingRBF.rows == n + term.sum()
+    assert CountingRBF.rows == n + term.sum()
     np.testing.assert_array_equal(fast.weights, plain.weights)
     assert fast.history == plain.history

@@ -15,7 +15,15 @@ from lstdmu import io as lio
 from lstdmu.cli import app
 from lstdmu.cli.show import figure, panels, state_grid
 from lstdmu.envs.gridworld import gridworld_state_rewards
-from lstdmu.features import RBF, Fourier, ScaledFeatures, StateAction, Tabular, grid
+from lstdmu.features import (
+    RBF,
+    Fourier,
+    ScaledFeatures,
+    StateAction,
+    Tabular,
+    grid,
+    pendulum_features,
+)
 from lstdmu.policies.rewards import LinearReward, LinearStateActionReward
 from lstdmu.policies.serialize import save_reward
 
@@ -131,7 +139,7 @@ def test_every_continuous_reward_type_is_drawn_as_computed(tmp_path, kind):
 
 
 def test_pendulum_shows_its_true_reward_and_the_re_solved_value(tmp_path):
-    phi = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), sigma=1.0)
+    phi = pendulum_features()[0]
     reward = LinearReward(np.random.default_rng(3).normal(size=10), phi, gamma=0.95)
     env = gym.make("lstdmu/InvertedPendulum-v0")
     data = lstdmu.collect(env, "random", n_episodes=20, seed=0)
