@@ -7,7 +7,10 @@ and writes ``results.csv``, ``report.md`` and ``quality.png`` into ``--out``.
 ``--seeds 3`` for a quick look; ``--quick`` uses each task's smallest settings;
 ``--tasks a,b --merge`` re-runs those tasks and keeps ``--out``'s rows of the others
 (one ``results.csv`` and one report for all: e.g. the transfer tasks alone,
-``--tasks transfer-pendulum-reversed,transfer-grid --merge``).
+``--tasks transfer-pendulum-reversed,transfer-grid --merge``). ``--peers FILE`` adds the
+rows of ``python -m benchmarks.peers run`` (other libraries' methods, ``peer:...``) to
+the report's tables and its peers section, not to ``results.csv``: e.g.
+``--report-only --peers out/peers/peers.csv``.
 """
 
 from __future__ import annotations
@@ -47,11 +50,15 @@ def _job(name: str, seed: int, quick: bool) -> tuple[str, int, list[dict[str, An
     return name, seed, rows, time.perf_counter() - t0
 
 
-def _write(rows: list[dict[str, Any]], run: dict[str, Any], out: Path) -> Path:
+def _write(
+    rows: list[dict[str, Any]], run: dict[str, Any], out: Path,
+    peers: list[dict[str, Any]] | None = None,
+) -> Path:  # fmt: skip
     from benchmarks.quality import TASKS
 
     from . import report
 
+    rows = rows + (peers or [])
     tasks = {n: TASKS[n] for n in run["tasks"]}
     report.figures(report.Table(rows), tasks, out)
     return report.write_report(rows, tasks, out, seeds=run["seeds"], seconds=run["seconds"],
@@ -59,7 +66,7 @@ def _write(rows: list[dict[str, Any]], run: dict[str, Any], out: Path) -> Path:
                                timing=run["timing"])  # fmt: skip
 
 
-def _report_only(out: Path) -> int:
+def _report_only(out: Path, peers: list[dict[str, Any]] | None = None) -> int:
     from . import report
 
     for f in ("results.csv", "run.json"):
@@ -68,7 +75,7 @@ def _report_only(out: Path) -> int:
                   file=sys.stderr)  # fmt: skip
             return 2
     run = json.loads((out / "run.json").read_text())
-    path = _write(report.read_csv(out / "results.csv"), run, out)
+    path = _write(report.read_csv(out / "results.csv"), run, out, peers)
     print(f"wrote {path}")
     return 0
 
@@ -101,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--report-only", action="store_true",
                    help="rewrite report.md and the figure from --out's results.csv and "
                         "run.json (no run)")  # fmt: skip
+    p.add_argument("--peers", type=Path, default=None,
+                   help="a CSV of python -m benchmarks.peers run: the peers' rows in the "
+                        "report (not in results.csv)")  # fmt: skip
     args = p.parse_args(argv)
     names = list(TASKS) if args.tasks == "all" else [t.strip() for t in args.tasks.split(",")]
     unknown = [n for n in names if n not in TASKS]
@@ -108,13 +118,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: expected tasks among {', '.join(TASKS)}, seeds >= 1 and jobs >= 1; got "
               f"{unknown or ''} seeds={args.seeds} jobs={args.jobs}", file=sys.stderr)  # fmt: skip
         return 2
+    peers = None
+    if args.peers is not None:
+        from . import report as _report
+
+        peers = _report.read_peers(args.peers)
+        if isinstance(peers, str):
+            print(f"error: --peers: {peers}", file=sys.stderr)
+            return 2
     args.out.mkdir(parents=True, exist_ok=True)
     previous = _previous(args.out, args.seeds) if args.merge and not args.report_only else None
     if isinstance(previous, str):
         print(f"error: --merge: {previous}", file=sys.stderr)
         return 2
     if args.report_only:
-        return _report_only(args.out)
+        return _report_only(args.out, peers)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -159,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     run = {"command": cmd, "seeds": args.seeds, "seconds": seconds, "timing": timing,
            "tasks": names}  # fmt: skip
     (args.out / "run.json").write_text(json.dumps(run, indent=1, sort_keys=True) + "\n")
-    path = _write(rows, run, args.out)
+    path = _write(rows, run, args.out, peers)
     console.print(f"wrote {path}, {args.out / 'results.csv'} ({len(rows)} rows) in {seconds:.0f} s")
     for name, sec in sorted(timing.items(), key=lambda kv: -kv[1]):
         console.print(f"  {name}: {sec:.0f} s of job time")

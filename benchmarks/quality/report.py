@@ -257,6 +257,7 @@ def when_to_use(tab: Table, tasks: dict[str, Any]) -> list[str]:
                 if not needs_simulator(m)
                 and m not in ("random", "reward:true", bc)
                 and not m.startswith("bc")
+                and not is_peer(m)
             ]
             vals = {m: tab.mean(name, s, m, task.metric) for m in cands}
             vals = {m: v for m, v in vals.items() if np.isfinite(v)}
@@ -278,6 +279,64 @@ def when_to_use(tab: Table, tasks: dict[str, Any]) -> list[str]:
            f"{len(ties)}. BC wins: " + ("; ".join(bc_wins) or "nowhere") + ". lstdmu wins: "
            + ("; ".join(lstdmu_wins) or "nowhere") + "."]  # fmt: skip
     return out
+
+
+# ----------------------------------------------------------------------------- peers
+PEER_PREFIX = "peer:"
+# the peers' rows of benchmarks/peers, and lstdmu's methods they are compared with
+PEER_BASELINES = (DEFAULT_METHOD, "bc")
+
+
+def is_peer(method: str) -> bool:
+    """A method of another library (``benchmarks/peers``), not lstdmu's."""
+    return method.startswith(PEER_PREFIX)
+
+
+def read_peers(path: Path) -> list[dict[str, Any]] | str:
+    """The rows of a peers' CSV (``python -m benchmarks.peers run``), or what is wrong."""
+    if not path.is_file():
+        return f"expected a CSV of python -m benchmarks.peers run, got no file at {path}"
+    with open(path, newline="") as fh:
+        head = next(csv.reader(fh), [])
+    if tuple(head) != COLUMNS:
+        return f"{path}: expected the columns {','.join(COLUMNS)}, got {','.join(head)}"
+    try:
+        rows = read_csv(path)
+    except (ValueError, KeyError) as exc:
+        return f"{path}: expected integer seeds and numeric values, got {exc}"
+    bad = sorted({r["method"] for r in rows if not is_peer(r["method"])})
+    if bad:
+        return f"{path}: expected methods named {PEER_PREFIX}..., got {', '.join(bad)}"
+    return rows
+
+
+def peers_section(rows: Sequence[dict[str, Any]], tasks: dict[str, Any]) -> list[str]:
+    """Per task with peer rows: the peers beside lstdmu's default and BC, each cell over
+    the seeds the peers were run on (the same batches and evaluation seeds)."""
+    lines: list[str] = []
+    for name, task in tasks.items():
+        seeds = {r["seed"] for r in rows if r["task"] == name and is_peer(r["method"])}
+        if not seeds:
+            continue
+        sub = [r for r in rows if r["task"] == name and r["seed"] in seeds]
+        tab = Table(sub)
+        methods = [m for m in PEER_BASELINES if m in tab.methods[name]]
+        methods += [m for m in tab.methods[name] if is_peer(m)]
+        if not lines:
+            lines = ["## Peers: other libraries' behaviour cloning on the same data (issue 21)",
+                     "", "Rows of `python -m benchmarks.peers run` (imitation and d3rlpy, from "
+                     "their own venv): the same batches and evaluation seeds as lstdmu's "
+                     "methods; each cell over the seeds the peers were run on. CQL is offline "
+                     "RL and sees the environment's rewards; the others do not.", ""]  # fmt: skip
+        pct = _is_share(task.metric)
+        lines += [f"### peers: {name} ({task.metric}, {len(seeds)} seeds)", "",
+                  "| setting | " + " | ".join(label(m) for m in methods) + " |",
+                  "|---|" + "---:|" * len(methods)]  # fmt: skip
+        for s in tab.order[name]:
+            cells = [tab.cell(name, s, m, task.metric, pct) or "-" for m in methods]
+            lines.append(f"| {s} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
 
 
 # ----------------------------------------------------------------------------- transfer
@@ -526,6 +585,7 @@ def write_report(
     lines += ["", "## Which estimator and rule (ranks over the standard tasks)", ""]
     lines += best_defaults(tab, present) + [""]
     lines += transfer_section(tab, present)
+    lines += peers_section(rows, present)
     lines += ["## Tables", ""]
     for t in present.values():
         lines += task_table(tab, t)
