@@ -53,6 +53,18 @@ def _counts(text: str | None) -> dict[str, tuple[int, ...]] | str:
     return out
 
 
+def _files(data: Path, tasks: list[str], counts: dict[str, tuple[int, ...]]) -> list[Path]:
+    """The exported files of ``tasks`` in ``data`` (``counts``: only those expert-episode
+    counts of a task), the largest expert batches first (CQL runs there: the longest)."""
+    out = []
+    for f in data.glob("*.npz") if data.is_dir() else []:
+        task, _, rest = f.stem.partition("-seed")
+        n = rest.partition("-expert")[2]
+        if task in tasks and n.isdigit() and int(n) in counts.get(task, (int(n),)):
+            out.append((-int(n), f.name, f))
+    return [f for *_, f in sorted(out)]
+
+
 def _writable(path: Path) -> str | None:
     parent = path.parent if path.parent != Path("") else Path(".")
     if path.is_dir():
@@ -86,12 +98,27 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--venv", type=Path, default=build_mod.DEFAULT_VENV)
     r.add_argument("--methods", default=",".join(PEER_METHODS))
     r.add_argument("--tasks", default="all")
+    r.add_argument(
+        "--episodes",
+        default=None,
+        help="only these expert-episode counts of a task, e.g. acrobot=5",
+    )
     r.add_argument("--bc-steps", type=int, default=None, help="gradient steps of both BCs")
     r.add_argument("--cql-steps", type=int, default=None, help="gradient steps of CQL")
+    r.add_argument(
+        "--cql-episodes",
+        default=None,
+        help="CQL on the batches of these expert-episode counts (default 10; 'all')",
+    )
     r.add_argument("--jobs", type=int, default=1, help="files trained at once (processes)")
     m = sub.add_parser("lstdmu", help="lstdmu's BC and default method on the exported files")
     m.add_argument("--data", type=Path, default=DATA)
     m.add_argument("--tasks", default="all")
+    m.add_argument(
+        "--episodes",
+        default=None,
+        help="only these expert-episode counts of a task, e.g. acrobot=5",
+    )
     m.add_argument("--out", type=Path, default=build_mod.ROOT / "out" / "peers" / "lstdmu.csv")
     t = sub.add_parser("table", help="the comparison table (markdown) of the CSVs")
     t.add_argument("csv", type=Path, nargs="+")
@@ -127,8 +154,10 @@ def main(argv: list[str] | None = None) -> int:
         paths = export(tasks, args.seeds, args.out, counts)
         print(f"wrote {len(paths)} files to {args.out}")
         return 0
-    files = sorted(f for f in args.data.glob("*.npz") if f.name.split("-seed")[0] in tasks) \
-        if args.data.is_dir() else []  # fmt: skip
+    counts = _counts(args.episodes)
+    if isinstance(counts, str):
+        return _fail(counts)
+    files = _files(args.data, tasks, counts)
     if not files:
         return _fail(f"--data: expected exported .npz files of {','.join(tasks)} in {args.data} "
                      "(python -m benchmarks.peers export), got none")  # fmt: skip
@@ -149,6 +178,9 @@ def main(argv: list[str] | None = None) -> int:
     methods = [x.strip() for x in args.methods.split(",")]
     if bad := [x for x in methods if x not in PEER_METHODS]:
         return _fail(f"--methods: expected names among {', '.join(PEER_METHODS)}, got {bad}")
+    numbers = {"--jobs": args.jobs, "--bc-steps": args.bc_steps, "--cql-steps": args.cql_steps}
+    if bad := {k: v for k, v in numbers.items() if v is not None and v < 1}:
+        return _fail(f"expected {', '.join(bad)} >= 1, got {bad}")
     py = build_mod.venv_python(args.venv)
     if not py.is_file():
         return _fail(f"--venv: expected the peers' venv at {args.venv} (python -m "
@@ -159,8 +191,14 @@ def main(argv: list[str] | None = None) -> int:
         cmd += ["--bc-steps", str(args.bc_steps)]
     if args.cql_steps is not None:
         cmd += ["--cql-steps", str(args.cql_steps)]
+    if args.cql_episodes is not None:
+        cmd += ["--cql-episodes", args.cql_episodes]
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    return subprocess.run(cmd, env=env).returncode
+    log = args.out.with_suffix(".log")
+    with open(log, "w") as fh:  # the peers' own logging (d3rlpy's per epoch) goes there
+        code = subprocess.run(cmd, env=env, stdout=fh).returncode
+    print(f"the peers' output in {log}")
+    return code
 
 
 if __name__ == "__main__":

@@ -13,8 +13,9 @@ Methods, each seeded from (seed, task, expert episodes, method):
   batch 100, lr 1e-3) for ``--bc-steps`` gradient steps;
 - ``peer:d3rlpy-cql``: ``d3rlpy.algos.DiscreteCQL`` on ``D_E`` + the random batch with
   the environment's rewards (offline RL: it sees rewards, which no lstdmu method nor
-  BC does), its defaults but the target network's update interval (8000 steps by
-  default: more than the budget), for ``--cql-steps`` steps.
+  BC does), its defaults but the learning rate and the target network's update
+  interval (see ``CQL_LEARNING_RATE``), for ``--cql-steps`` steps, on the batches of
+  ``--cql-episodes`` expert episodes (default 10: the budget).
 
 Each policy is run greedily on the exported evaluation seeds, one episode per seed
 (the start observation checked against the exported one); rows ``return``
@@ -28,19 +29,28 @@ import argparse
 import csv
 import sys
 import time
+import warnings
 import zlib
 from pathlib import Path
 
 import numpy as np
+
+warnings.simplefilter("ignore")  # the peers' deprecation notes, on every file
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import convert  # noqa: E402
 
 COLUMNS = ("task", "setting", "method", "seed", "metric", "value", "note")
 METHODS = ("imitation-bc", "d3rlpy-bc", "d3rlpy-cql")
-BC_STEPS = 5000
-CQL_STEPS = 10000
-CQL_TARGET_UPDATE = 1000
+# the budget (see RESULTS.md): both BCs reach 500 on CartPole's 10 episodes in 1000 steps,
+# and a d3rlpy step costs 8 ms on an idle core, 45 ms on this shared machine under load
+BC_STEPS = 1000
+CQL_STEPS = 3000
+# d3rlpy's CQL defaults are Atari's (lr 6.25e-5, target network every 8000 steps): too
+# slow for 3000 steps, so Adam's usual lr and a target update every 500 steps
+CQL_LEARNING_RATE = 3e-4
+CQL_TARGET_UPDATE = 500
+CQL_EPISODES = (10,)  # CQL only on the batches with this many expert episodes
 
 
 def method_seed(batch: dict, method: str) -> int:
@@ -109,9 +119,9 @@ def train_d3rlpy_cql(batch: dict, env, seed: int, steps: int):
 
     d3rlpy.seed(seed)
     _seed_all(seed)
-    algo = d3rlpy.algos.DiscreteCQLConfig(target_update_interval=CQL_TARGET_UPDATE).create(
-        device="cpu:0"
-    )
+    algo = d3rlpy.algos.DiscreteCQLConfig(
+        learning_rate=CQL_LEARNING_RATE, target_update_interval=CQL_TARGET_UPDATE
+    ).create(device="cpu:0")
     _fit(algo, _d3rlpy_dataset(batch, env, expert_only=False), steps)
     return lambda obs: algo.predict(np.asarray(obs, dtype=np.float32))
 
@@ -141,7 +151,9 @@ def evaluate(act, batch: dict) -> dict[str, float]:
     return {"return": float(np.mean(returns)), "success": float(np.mean(ok))}
 
 
-def run_file(path: str, methods: list[str], bc_steps: int, cql_steps: int) -> list[dict]:
+def run_file(
+    path: str, methods: list[str], bc_steps: int, cql_steps: int, cql_episodes: tuple[int, ...]
+) -> list[dict]:
     import gymnasium as gym
     import torch
 
@@ -152,6 +164,8 @@ def run_file(path: str, methods: list[str], bc_steps: int, cql_steps: int) -> li
                 seed=batch["seed"])  # fmt: skip
     rows = []
     for m in methods:
+        if m == "d3rlpy-cql" and cql_episodes and batch["expert_episodes"] not in cql_episodes:
+            continue
         steps = cql_steps if m == "d3rlpy-cql" else bc_steps
         note = f"{steps} gradient steps"
         t0 = time.perf_counter()
@@ -175,10 +189,16 @@ def main() -> int:
     p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--bc-steps", type=int, default=BC_STEPS)
     p.add_argument("--cql-steps", type=int, default=CQL_STEPS)
+    p.add_argument(
+        "--cql-episodes",
+        default=",".join(map(str, CQL_EPISODES)),
+        help="CQL only on the batches of these expert-episode counts ('all': every)",
+    )
     p.add_argument("--jobs", type=int, default=1)
     a = p.parse_args()
     methods = a.methods.split(",")
-    args = [(f, methods, a.bc_steps, a.cql_steps) for f in a.files]
+    cql_eps = () if a.cql_episodes == "all" else tuple(int(x) for x in a.cql_episodes.split(","))
+    args = [(f, methods, a.bc_steps, a.cql_steps, cql_eps) for f in a.files]
     rows: list[dict] = []
     t0 = time.perf_counter()
     if a.jobs > 1:
@@ -196,7 +216,7 @@ def main() -> int:
         w = csv.DictWriter(fh, fieldnames=COLUMNS)
         w.writeheader()
         w.writerows(rows)
-    print(f"wrote {a.out} ({len(rows)} rows)")
+    print(f"wrote {a.out} ({len(rows)} rows)", file=sys.stderr)
     return 0
 
 
