@@ -192,3 +192,14 @@ def test_quality_report_only_merges_peers(tmp_path, capsys):
     text = (tmp_path / "report.md").read_text()
     assert "## Peers" in text and "| peer:imitation-bc |" in text
     assert len(report.read_csv(tmp_path / "results.csv")) == len(ours)  # not merged into it
+
+
+def test_files_filter_and_order(tmp_path):
+    from benchmarks.peers.__main__ import _files
+
+    for task, seed, n in [("acrobot", 0, 1), ("acrobot", 0, 5), ("cartpole", 1, 10),
+                          ("cartpole", 0, 1), ("pong", 0, 1)]:  # fmt: skip
+        (tmp_path / convert.file_name(task, seed, n)).write_bytes(b"")
+    names = [f.name for f in _files(tmp_path, ["acrobot", "cartpole"], {"acrobot": (5,)})]
+    assert names == ["cartpole-seed1-expert10.npz", "acrobot-seed0-expert5.npz",
+                     "cartpole-seed0-expert1.npz"]  # fmt: skip

@@ -65,6 +65,24 @@ def _files(data: Path, tasks: list[str], counts: dict[str, tuple[int, ...]]) -> 
     return [f for *_, f in sorted(out)]
 
 
+def _seed_of(path: Path) -> int:
+    return int(path.stem.partition("-seed")[2].partition("-")[0])
+
+
+def _seed_list(text: str | None) -> set[int] | None | str:
+    """``"5-9"`` or ``"0,3"`` -> the seeds (None: all)."""
+    if text is None:
+        return None
+    out: set[int] = set()
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.partition("-")
+            out |= set(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        return f"--only-seeds: expected seeds like 5-9 or 0,3, got {text!r}"
+    return out
+
+
 def _writable(path: Path) -> str | None:
     parent = path.parent if path.parent != Path("") else Path(".")
     if path.is_dir():
@@ -120,6 +138,9 @@ def main(argv: list[str] | None = None) -> int:
         help="only these expert-episode counts of a task, e.g. acrobot=5",
     )
     m.add_argument("--out", type=Path, default=build_mod.ROOT / "out" / "peers" / "lstdmu.csv")
+    for x in (r, m):
+        x.add_argument("--only-seeds", default=None,
+                       help="only these seeds' files, e.g. 5-9 or 0,3 (default: all)")  # fmt: skip
     t = sub.add_parser("table", help="the comparison table (markdown) of the CSVs")
     t.add_argument("csv", type=Path, nargs="+")
     args = p.parse_args(argv)
@@ -157,7 +178,11 @@ def main(argv: list[str] | None = None) -> int:
     counts = _counts(args.episodes)
     if isinstance(counts, str):
         return _fail(counts)
-    files = _files(args.data, tasks, counts)
+    seeds = _seed_list(args.only_seeds)
+    if isinstance(seeds, str):
+        return _fail(seeds)
+    files = [f for f in _files(args.data, tasks, counts)
+             if seeds is None or _seed_of(f) in seeds]  # fmt: skip
     if not files:
         return _fail(f"--data: expected exported .npz files of {','.join(tasks)} in {args.data} "
                      "(python -m benchmarks.peers export), got none")  # fmt: skip
