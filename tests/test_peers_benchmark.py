@@ -121,7 +121,7 @@ def test_export_of_a_control_task(tmp_path):
     "argv",
     [["export", "--tasks", "pong"], ["lstdmu", "--tasks", "cartpole,pong"],
      ["run", "--tasks", "pong"], ["train"], ["export", "--episodes", "cartpole=0"],
-     ["run", "--data", "/nonexistent"]],
+     ["run", "--data", "/nonexistent"], ["lstdmu", "--only-seeds", "5-x"]],
 )  # fmt: skip
 def test_cli_refuses_with_one_error_line(argv, capsys, tmp_path):
     with pytest.raises(SystemExit) as exc:

@@ -36,6 +36,10 @@ from pathlib import Path
 import numpy as np
 
 warnings.simplefilter("ignore")  # the peers' deprecation notes, on every file
+if not hasattr(np, "float_"):
+    # imitation pins gymnasium 0.29.1, whose Acrobot integrates with np.float_ (float64's
+    # alias, gone in numpy 2), and pip resolves numpy 2 beside it: the alias restored
+    np.float_ = np.float64  # noqa: NPY201 - the alias itself, for the peers
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import convert  # noqa: E402
