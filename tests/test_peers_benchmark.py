@@ -103,7 +103,7 @@ def test_export_of_a_control_task(tmp_path):
     from benchmarks.peers.export import export
     from benchmarks.quality.control import mountaincar_expert
 
-    from lstdmu.evaluation import episode_seeds
+    from lstdmu.interaction.evaluation import episode_seeds
 
     (path,) = export(["mountaincar"], 1, tmp_path, {"mountaincar": (1,)})
     b = convert.load_batch(path)

@@ -29,7 +29,7 @@ def batches(task: str, seed: int, expert_episodes: tuple[int, ...] | None = None
     """One exported batch per expert-episode count, as ``control.run`` builds them."""
     import lstdmu
     from benchmarks.quality import control
-    from lstdmu.evaluation import episode_seeds
+    from lstdmu.interaction.evaluation import episode_seeds
     from lstdmu.experiments.configs import derive_seed
 
     s = settings_of(task)
