@@ -1,6 +1,6 @@
 """Size bombs: small data files that declare (or decompress to) far more than they hold.
 
-Used by ``tests/test_limits.py`` and ``benchmarks/fuzz_io.py``; each builder writes one
+Used by ``tests/io/test_limits.py`` and ``benchmarks/fuzz_io.py``; each builder writes one
 file and returns its path. Loading any of them must raise ``DataError`` before the
 memory is allocated.
 """

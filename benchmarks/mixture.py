@@ -41,15 +41,15 @@ def _tasks(n: int) -> list:
 
 def child(n: int) -> dict:
     """Time ``n`` grid tasks in this process (after one warm-up task)."""
-    from lstdmu.experiments.sweep.tasks import _resolve
+    from lstdmu.experiments.sweep.tasks import resolve_fn
 
     tasks = _tasks(n + 1)
     t0 = time.perf_counter()
-    _resolve(tasks[0].fn)(tasks[0].params, tasks[0].seed)  # warm-up: the imports
+    resolve_fn(tasks[0].fn)(tasks[0].params, tasks[0].seed)  # warm-up: the imports
     warm = time.perf_counter() - t0
     times = []
     for t in tasks[1:]:
-        fn = _resolve(t.fn)
+        fn = resolve_fn(t.fn)
         t0 = time.perf_counter()
         fn(t.params, t.seed)
         times.append(time.perf_counter() - t0)

@@ -209,3 +209,23 @@ def test_nothing_of_ours_uses_an_old_path():
                 if pattern.search(line):
                     bad.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
     assert not bad, "\n".join(bad)
+
+
+# Tests mirror the layout: a test module sits in the folder of the unit it tests (its
+# layer's subpackage name, or docs/benchmarks); only the cross-cutting ones stay on top.
+TEST_FOLDERS = {"features", "td", "policies", "interaction", "irl", "io", "envs", "experiments",
+                "cli", "docs", "benchmarks"}  # fmt: skip
+TOP_TESTS = {"test_layout.py", "test_registry.py", "test_errors.py", "test_imports.py",
+             "test_testing.py"}  # fmt: skip
+
+
+def test_tests_mirror_the_layout():
+    tests = ROOT / "tests"
+    loose = sorted(p.name for p in tests.glob("test_*.py") if p.name not in TOP_TESTS)
+    assert not loose, f"test modules outside a folder of {sorted(TEST_FOLDERS)}: {loose}"
+    folders = {p.parent.name for p in tests.rglob("test_*.py") if p.parent != tests}
+    assert folders <= TEST_FOLDERS, f"unknown test folders: {sorted(folders - TEST_FOLDERS)}"
+    src_units = {p.name for p in (SRC / "lstdmu").iterdir() if (p / "__init__.py").exists()}
+    assert TEST_FOLDERS - {"docs", "benchmarks"} <= src_units
+    for folder in folders:
+        assert (tests / folder / "__init__.py").exists(), f"tests/{folder} is not a package"

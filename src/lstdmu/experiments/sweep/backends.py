@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import DataError
-from .tasks import Task, _resolve
+from .tasks import Task, resolve_fn
 
 try:  # optional: limits BLAS threads inside a process that already loaded them
     from threadpoolctl import threadpool_limits as _threadpool_limits
@@ -73,7 +73,7 @@ def _execute(
     error. ``portable`` (another process): the task's warnings are returned, not shown."""
     start = time.perf_counter()
     try:
-        func = _resolve(fn)
+        func = resolve_fn(fn)
         limits = (
             _threadpool_limits(limits=blas_threads)
             if _threadpool_limits is not None and blas_threads is not None

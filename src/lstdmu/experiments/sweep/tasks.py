@@ -13,7 +13,7 @@ from typing import Any
 
 from ...errors import DataError, LstdmuError
 
-__all__ = ["Task", "TaskError", "config_hash", "validate_tasks"]
+__all__ = ["Task", "TaskError", "config_hash", "resolve_fn", "validate_tasks"]
 
 _SEGMENT = re.compile(r"[A-Za-z0-9_=+,@-](?:[A-Za-z0-9._=+,@-]{0,198}[A-Za-z0-9_=+,@-])?")
 _FN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*")
@@ -68,7 +68,7 @@ def _check_json(value: Any, where: str) -> None:
 
 
 @functools.cache
-def _resolve(fn: str) -> Callable[..., Any]:
+def resolve_fn(fn: str) -> Callable[..., Any]:
     """The function named by ``"module:function"`` (``function`` may be dotted)."""
     module_name, sep, attr = fn.partition(":")
     if not sep or not _FN.fullmatch(module_name) or not _FN.fullmatch(attr):
@@ -121,7 +121,7 @@ def validate_tasks(tasks: Sequence[Task]) -> None:
         if not isinstance(task.fn, str):
             raise DataError(f"{name}: expected fn as a 'module:function' str, got {task.fn!r}")
         try:
-            _resolve(task.fn)
+            resolve_fn(task.fn)
         except DataError as exc:
             raise DataError(f"{name}: unknown fn: {exc}") from exc
         if not isinstance(task.params, Mapping):

@@ -31,7 +31,7 @@ from lstdmu.policies import GreedyPolicy
 from lstdmu.policies.serialize import load_policy, load_reward, save_policy, save_reward
 from tests.helpers import assert_same_transitions, pendulum_data
 
-SRC = str(Path(__file__).resolve().parents[1] / "src")
+SRC = str(Path(__file__).resolve().parents[2] / "src")
 
 
 @pytest.fixture(scope="module")
@@ -419,7 +419,7 @@ _CHILD = textwrap.dedent(
 
     from lstdmu import io as lio
     from tests.helpers import pendulum_data
-    from tests.test_io_integrity import _policy_and_reward
+    from tests.io.test_io_integrity import _policy_and_reward
 
     if kind == "npz":
         import numpy.lib.format as fmt
@@ -455,7 +455,7 @@ _CHILD = textwrap.dedent(
 
 @pytest.mark.parametrize("kind", ["npz", "parquet", "policy", "reward"])
 def test_a_writer_killed_mid_write_leaves_the_old_file(tmp_path, kind):
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     if kind in ("npz", "parquet"):
         old = pendulum_data(50, seed=1)
         target = tmp_path / f"d.{kind}"

@@ -28,7 +28,7 @@ from lstdmu.features.spec import parse_features
 
 runner = CliRunner()
 GRID = "lstdmu/GridWorld-v0"
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # child processes run the lstdmu under test (this worktree's, or an installed one)
 PATH = f"{Path(lstdmu.__file__).resolve().parents[1]}{os.pathsep}{ROOT}"
 

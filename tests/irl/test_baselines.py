@@ -9,8 +9,7 @@ from lstdmu.features import RBF, Tabular, grid, pendulum_features
 from lstdmu.features import grid as points
 from lstdmu.irl import action_agreement
 from lstdmu.irl.bc import BASELINES, BehaviourCloning, ClonedPolicy
-
-from .helpers import pendulum_data
+from tests.helpers import pendulum_data
 
 
 def _expert_table_data(pi_star: np.ndarray, repeats: int, episode_length: int) -> Transitions:

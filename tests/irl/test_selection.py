@@ -28,9 +28,8 @@ from lstdmu.irl import (
 )
 from lstdmu.policies import ConstantPolicy, MixturePolicy
 from lstdmu.td import exact
-
-from .conftest import GRID_ID
-from .helpers import grid_data
+from tests.conftest import GRID_ID
+from tests.helpers import grid_data
 
 
 def _expert_data(grid, n_episodes=20, seed=0):

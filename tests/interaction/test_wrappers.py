@@ -20,7 +20,7 @@ from lstdmu.policies.rewards import LinearReward, LinearStateActionReward
 from lstdmu.policies.serialize import save_reward
 
 GAMMA = 0.9
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def cartpole_rbf() -> RBF:

@@ -11,8 +11,7 @@ import lstdmu
 from lstdmu.features import StateAction, Tabular
 from lstdmu.td import statistics
 from lstdmu.threads import BLAS_PARALLEL_MIN_SIZE, blas_threads_for
-
-from .helpers import grid_data, grid_reward
+from tests.helpers import grid_data, grid_reward
 
 _WATCHED: set[str] = set()  # the BLAS libraries the fixture could set to 2 threads
 

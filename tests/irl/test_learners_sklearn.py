@@ -15,8 +15,7 @@ from lstdmu.errors import DataError
 from lstdmu.features import StateAction, Tabular
 from lstdmu.irl import CSI, LPAL, MWAL, SCIRL, ApprenticeshipLearner, BatchProblem
 from lstdmu.irl.bc import BehaviourCloning
-
-from .helpers import grid_data
+from tests.helpers import grid_data
 
 LEARNERS = ["abbeel-ng", "scirl", "csi", "mwal", "lpal", "bc"]
 

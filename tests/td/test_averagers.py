@@ -30,8 +30,7 @@ from lstdmu.td.averagers import (
     policy_operator,
     standardise,
 )
-
-from .helpers import CountingRBF, assert_close, grid_data, pendulum_data
+from tests.helpers import CountingRBF, assert_close, grid_data, pendulum_data
 
 
 class _Stochastic:

@@ -24,7 +24,7 @@ from lstdmu.experiments.report import claims
 from lstdmu.experiments.reproduce import build_tasks, rebuild_report, reproduce
 from lstdmu.experiments.sweep import read_table
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ENV = {
     **os.environ,
     "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(ROOT)]),
@@ -165,7 +165,8 @@ def test_same_table_serial_joblib_dask(tmp_path, grid_folder):
 def test_killed_sweep_resumes_to_the_same_table(tmp_path, grid_folder):
     out = tmp_path / "killed"
     script = (
-        f"from tests.test_experiments import GRID_FIGS, _small; _small({str(out)!r}, GRID_FIGS)"
+        "from tests.experiments.test_experiments import GRID_FIGS, _small; "
+        f"_small({str(out)!r}, GRID_FIGS)"
     )
     proc = subprocess.Popen([sys.executable, "-c", script], env=ENV)
     deadline = time.time() + 120
@@ -463,7 +464,7 @@ import json, os, signal, sys
 from pathlib import Path
 import lstdmu._atomic as atomic
 import matplotlib.pyplot, pyarrow.parquet  # imported once, before the forks
-from tests.test_experiments import _small
+from tests.experiments.test_experiments import _small
 real_fsync = os.fsync
 
 def write_killed(out, target):  # SIGKILL halfway through writing target
@@ -664,7 +665,7 @@ def slow(*a, **k):
     print("sweeping", flush=True)
     time.sleep(60)
 r.run_sweep = slow
-from tests.test_experiments import _small
+from tests.experiments.test_experiments import _small
 _small(sys.argv[1], ["fig4"], seed=7)
 """
 

@@ -179,12 +179,12 @@ def test_feature_specs(tmp_path):
     assert isinstance(four, Fourier) and four.n_features == 9
     tab = parse_features("tabular", np.arange(7), observation_space=gym.spaces.Discrete(9))
     assert isinstance(tab, Tabular) and tab.n_states == 9
-    user = parse_features("tests.test_learn:user_features", box_obs)
+    user = parse_features("tests.cli.test_learn:user_features", box_obs)
     assert user.n_features == 3
 
 
 def user_features(obs):
-    """A user's own map, loaded by ``--features tests.test_learn:user_features``."""
+    """A user's own map, loaded by ``--features tests.cli.test_learn:user_features``."""
     return np.c_[np.ones(len(obs)), obs]
 
 

@@ -21,7 +21,7 @@ from lstdmu.data import FIELDS
 from lstdmu.experiments import pendulum_features
 from lstdmu.features import StateAction, Tabular
 from tests.helpers import assert_same_transitions
-from tests.test_data import GOOD, NAN_OBS, N, make, transitions
+from tests.io.test_data import GOOD, NAN_OBS, N, make, transitions
 
 
 @pytest.fixture(scope="module")

@@ -10,15 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from benchmarks import bombs
 
 import lstdmu
+from benchmarks import bombs
 from lstdmu import DataError
 from lstdmu import io as lio
 from lstdmu._limits import FREE_BYTES, MAX_COMPRESSION_RATIO, decoded_limit
 from lstdmu.policies.serialize import load_policy
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # A load refused before allocating grows the peak RSS by a few MB (the file, zipfile,
 # pyarrow's footer); any of these bombs, decoded, would add 256 MiB or more.
 GROWTH_BOUND_MB = 48
