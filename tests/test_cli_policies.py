@@ -126,7 +126,7 @@ def test_a_policy_file_never_imports_a_module(user_module, tmp_path):
         doc["policy"]["type"] = kind
         doc[serialize._DIGEST] = hashlib.sha256(serialize._canonical(doc)).hexdigest()
         path.write_text(json.dumps(doc))
-        with pytest.raises(DataError, match="expected a policy type among"):
+        with pytest.raises(DataError, match="expected a policy type in"):
             load_policy(path)
         r = runner.invoke(app, ["evaluate", str(path), "CartPole-v1", "--episodes", "1"])
         assert r.exit_code == 2

@@ -101,18 +101,17 @@ def test_files_are_json_and_plain_arrays(tmp_path):
     save_policy(GreedyPolicy(RNG.normal(size=psi.n_features), psi), tmp_path / "p")
     doc = json.loads((tmp_path / "p.json").read_text())
     assert doc["format"] == "lstdmu.policy" and doc["policy"]["type"] == "GreedyPolicy"
-    assert doc["policy"]["psi_sa"]["base"] == {
+    assert doc["version"] == 3
+    assert doc["policy"]["params"]["psi_sa"]["params"]["base"] == {
         "type": "Fourier",
-        "low": [0.0, 0.0],
-        "high": [1.0, 1.0],
-        "order": 2,
+        "params": {"low": [0.0, 0.0], "high": [1.0, 1.0], "order": 2},
     }
     with np.load(tmp_path / doc["arrays"], allow_pickle=False) as npz:  # would raise on objects
         assert npz["weights"].dtype == np.float64
 
 
 def test_refusals(tmp_path):
-    with pytest.raises(DataError, match="expected a GreedyPolicy.*got function"):
+    with pytest.raises(DataError, match="save_policy: .*registered policy type.*got function"):
         save_policy(lambda obs: np.zeros(len(obs), int), tmp_path / "f")
     with pytest.raises(DataError, match="cannot be described"):
         save_reward(LinearReward(np.ones(2), lambda s: np.ones((len(s), 2))), tmp_path / "r")
@@ -172,13 +171,21 @@ def _pendulum_policy(tmp_path: Path) -> Path:
     return save_policy(GreedyPolicy(RNG.normal(size=psi.n_features), psi), tmp_path / "pol")
 
 
+def _psi(doc):
+    return doc["policy"]["params"]["psi_sa"]["params"]
+
+
+def _base(doc):
+    return _psi(doc)["base"]["params"]
+
+
 @pytest.mark.parametrize(
     "edit",
     [
-        lambda d: d["policy"]["psi_sa"]["base"]["sigma"].__setitem__(0, 2.0),
-        lambda d: d["policy"]["psi_sa"]["base"]["centers"][0].__setitem__(0, 0.5),
-        lambda d: d["policy"]["psi_sa"].__setitem__("n_actions", 2),
-        lambda d: d["policy"]["weights"].__setitem__("array", "other"),
+        lambda d: _base(d)["sigma"].__setitem__(0, 2.0),
+        lambda d: _base(d)["centers"][0].__setitem__(0, 0.5),
+        lambda d: _psi(d).__setitem__("n_actions", 2),
+        lambda d: d["policy"]["params"]["weights"].__setitem__("array", "other"),
         lambda d: d.__setitem__("arrays", "pol.0000000000000000.npz"),
         lambda d: d.__setitem__("sha256", "0" * 64),
         lambda d: d.pop("description_sha256"),
@@ -213,26 +220,27 @@ def test_version_1_files_still_load(tmp_path):
 
 
 def test_sizes_are_checked_before_a_basis_is_built(tmp_path, monkeypatch):
-    import lstdmu.policies.serialize as ser
+    import lstdmu.features.maps
 
     json_path = _pendulum_policy(tmp_path)  # 10 features x 3 actions = 30 weights
-    _rewrite(json_path, lambda d: d["policy"]["psi_sa"].__setitem__("n_actions", 4))
+    _rewrite(json_path, lambda d: _psi(d).__setitem__("n_actions", 4))
 
-    def never(desc):
+    def never(*args):
         raise AssertionError("a basis was built before the sizes were checked")
 
-    monkeypatch.setattr(ser, "from_description", never)
+    monkeypatch.setattr(lstdmu.features.maps, "from_description", never)
     with pytest.raises(DataError, match=r"weights: expected shape \(40,\).*got \(30,\)"):
         load_policy(json_path)
     r = save_reward(LinearReward(np.ones(25), Tabular(25)), tmp_path / "r")
-    _rewrite(r, lambda d: d["reward"]["phi"].__setitem__("n_states", 24))
+    _rewrite(r, lambda d: d["reward"]["params"]["phi"]["params"].__setitem__("n_states", 24))
     with pytest.raises(DataError, match=r"theta: expected shape \(24,\)"):
         load_reward(r)
     mix = save_policy(
         MixturePolicy([ConstantPolicy(0, 2), ConstantPolicy(1, 2)], np.array([0.5, 0.5])),
         tmp_path / "mix",
     )
-    _rewrite(mix, lambda d: d["policy"]["components"].append(d["policy"]["components"][0]))
+    parts = lambda d: d["policy"]["params"]["components"]  # noqa: E731
+    _rewrite(mix, lambda d: parts(d).append(parts(d)[0]))
     with pytest.raises(DataError, match="one per component"):
         load_policy(mix)
 
@@ -242,7 +250,7 @@ def test_a_description_over_the_caps_is_refused_by_name_before_allocating(tmp_pa
     r = save_reward(LinearReward(np.ones(16), Fourier([0, 0], [1, 1], 3)), tmp_path / "r")
 
     def huge(d):
-        d["reward"]["phi"].update(low=[0.0] * 12, high=[1.0] * 12, order=9)
+        d["reward"]["params"]["phi"]["params"].update(low=[0.0] * 12, high=[1.0] * 12, order=9)
 
     _rewrite(r, huge)
     with pytest.raises(DataError, match=r"MAX_FOURIER_FEATURES = 1048576 .* = 1000000000000"):
@@ -299,3 +307,71 @@ def test_stochastic_tabular_policies_scaled_features_and_state_action_rewards_ro
     np.testing.assert_allclose(back_sa(obs, acts), sa(obs, acts) @ theta, rtol=1e-14)
     each = [sa(obs, np.full(6, a)) @ theta for a in range(2)]
     np.testing.assert_allclose(back_sa.all_actions(obs), np.c_[each[0], each[1]], rtol=1e-14)
+
+
+# ------------------------------------------- files written before the registry
+V1 = Path(__file__).parent / "data" / "v1"
+
+
+def _described(obj, kind):
+    """An object's description and arrays, as save_policy / save_reward write them."""
+    from lstdmu.policies._data import encode
+
+    arrays: dict = {}
+    return encode(kind, obj, arrays, ""), arrays
+
+
+def _v1_cases():
+    from tests.data.v1 import objects
+
+    return [(n, "policy", o) for n, o in objects.policies().items()] + [
+        (n, "reward", o) for n, o in objects.rewards().items()
+    ]
+
+
+@pytest.mark.parametrize(
+    "name, kind, fresh", _v1_cases(), ids=lambda c: c if isinstance(c, str) else ""
+)
+def test_files_of_format_2_load_as_the_objects_they_were_written_from(name, kind, fresh):
+    from tests.data.v1 import objects
+
+    doc = json.loads((V1 / f"{name}.json").read_text())
+    assert doc["version"] == 2 and "params" not in doc[kind]  # the flat form of main then
+    loaded = (load_policy if kind == "policy" else load_reward)(V1 / name)
+    assert type(loaded) is type(fresh)
+    (got, got_arrays), (want, want_arrays) = _described(loaded, kind), _described(fresh, kind)
+    assert got == want
+    assert got_arrays.keys() == want_arrays.keys()
+    for key in got_arrays:
+        np.testing.assert_array_equal(got_arrays[key], want_arrays[key])
+    expected = json.loads((V1 / "expected.json").read_text())[name]
+    np.testing.assert_array_equal(objects.probe(loaded), np.asarray(expected))
+
+
+def test_a_learn_folder_and_a_saved_learner_of_format_2_load():
+    from lstdmu.features import RBF, StateAction, Tabular
+    from lstdmu.irl.bc import BehaviourCloning
+    from lstdmu.policies.cloned import ClonedPolicy
+    from tests.data.v1.objects import PROBE_BOX
+
+    expected = json.loads((V1 / "learn_expected.json").read_text())
+    policy = load_policy(V1 / "learn" / "policy.json")
+    assert isinstance(policy, GreedyPolicy)
+    assert policy.psi_sa.describe() == StateAction(Tabular(25), 4).describe()
+    np.testing.assert_array_equal(policy(np.arange(25)), expected["learn/policy"])
+    reward = load_reward(V1 / "learn" / "reward.json")
+    assert reward.phi.describe() == Tabular(25).describe() and reward.gamma == 0.9
+    np.testing.assert_array_equal(reward(np.arange(25)), expected["learn/reward"])
+    mixture = load_policy(V1 / "learn" / "mixture.json")
+    draws = mixture.draw(20, np.random.default_rng(5))
+    np.testing.assert_array_equal(draws, expected["learn/mixture"])
+    clone = load_policy(V1 / "learn_bc" / "policy.json")
+    assert isinstance(clone, ClonedPolicy) and isinstance(clone.features, RBF)
+    np.testing.assert_array_equal(clone(PROBE_BOX), expected["learn_bc/policy"])
+    learner = BehaviourCloning.load(V1 / "learner_bc")
+    want = RBF.from_bounds([-1, -1], [1, 1], 2)
+    assert learner.features.describe() == want.describe() and learner.Cs == (1.0,)
+    np.testing.assert_array_equal(
+        learner.policy_(PROBE_BOX),
+        clone.__class__(learner.policy_.model, want, learner.policy_.classes, 3)(PROBE_BOX),
+    )

@@ -12,11 +12,23 @@ beside ``"type"`` (``{"type": "RBF", "centers": ...}``); :func:`params_of` reads
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from types import MappingProxyType
 from typing import Any, TypeVar
 
 from .errors import DataError
 
-__all__ = ["KINDS", "describe", "get", "name_of", "names", "params_of", "register"]
+__all__ = [
+    "KINDS",
+    "describe",
+    "get",
+    "flat_form",
+    "is_registered",
+    "name_of",
+    "names",
+    "params_of",
+    "register",
+    "table",
+]
 
 # feature maps, policies, rewards, feature-expectation estimators, MDP solvers, selection
 # rules, IRL algorithms, batch file readers
@@ -70,13 +82,34 @@ def names(kind: str) -> tuple[str, ...]:
     return tuple(sorted(_TABLE[_kind(kind)]))
 
 
+def table(kind: str) -> Mapping[str, Any]:
+    """A read-only live view of ``kind``'s names -> classes (what registers later shows)."""
+    return MappingProxyType(_TABLE[_kind(kind)])
+
+
 def get(kind: str, name: Any, where: str | None = None) -> Any:
-    """The class registered as ``name``; an unknown name is refused with the known ones."""
-    table = _TABLE[_kind(kind)]
-    if isinstance(name, str) and name in table:
-        return table[name]
+    """The class registered as ``name``; an unknown name is refused with the known ones
+    (a type of one's own is known once the module registering it is imported)."""
+    entries = _TABLE[_kind(kind)]
+    if isinstance(name, str) and name in entries:
+        return entries[name]
     label = where or kind
-    raise DataError(f"{label}: expected a {kind} type in {list(names(kind))}, got {name!r}")
+    raise DataError(
+        f"{label}: expected a {kind} type in {list(names(kind))}, got {name!r:.80} (a type "
+        "of one's own is known once the module that registers it is imported)"
+    )
+
+
+def is_registered(kind: str, obj: Any) -> bool:
+    """Whether ``obj``'s class (or ``obj`` itself) is registered as a ``kind``."""
+    entries = _NAMES[_kind(kind)]
+    for candidate in (obj, type(obj)):
+        try:
+            if candidate in entries:
+                return True
+        except TypeError:  # unhashable instance
+            continue
+    return False
 
 
 def name_of(kind: str, obj: Any) -> str:
@@ -112,3 +145,13 @@ def params_of(desc: Any, where: str) -> tuple[str, dict[str, Any]]:
             )
         return desc["type"], dict(params)
     return desc["type"], {k: v for k, v in desc.items() if k != "type"}
+
+
+def flat_form(desc: Any) -> Any:
+    """A description in the old flat form, nested ones too (digests of settings that
+    older versions computed on it stay the same)."""
+    if isinstance(desc, Mapping) and set(desc) == {"type", "params"}:
+        return {"type": desc["type"], **{k: flat_form(v) for k, v in desc["params"].items()}}
+    if isinstance(desc, list):
+        return [flat_form(v) for v in desc]
+    return desc

@@ -53,13 +53,15 @@ class StateGrid:
 
 def _feature_box(desc: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
     """The box a feature description covers (Fourier's, RBF centres' with one width)."""
-    kind = desc.get("type")
+    from ..registry import params_of
+
+    kind, params = params_of(desc, "features")
     if kind in ("StateAction", "ScaledFeatures"):
-        return _feature_box(desc["base"])
+        return _feature_box(params["base"])
     if kind == "Fourier":
-        return np.asarray(desc["low"], float), np.asarray(desc["high"], float)
+        return np.asarray(params["low"], float), np.asarray(params["high"], float)
     if kind == "RBF":
-        c, s = np.asarray(desc["centers"], float), np.asarray(desc["sigma"], float)
+        c, s = np.asarray(params["centers"], float), np.asarray(params["sigma"], float)
         c = c.reshape(len(c), -1)
         return c.min(axis=0) - s.reshape(-1)[: c.shape[1]].min(), c.max(axis=0) + s.min()
     return None

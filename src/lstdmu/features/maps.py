@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import registry
 from ..errors import DataError
 from .design import Blocks, Dense, OneHot, to_dense
 
@@ -24,6 +25,8 @@ __all__ = [
     "StateAction",
     "Tabular",
     "as_feature_map",
+    "described_size",
+    "from_description",
     "grid",
     "known_n_features",
 ]
@@ -62,11 +65,38 @@ class FeatureMap:
     def _dense(self, observations: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    # ------------------------------------------------ as data (lstdmu.registry)
     def describe(self) -> dict[str, Any]:
-        """A JSON-serialisable description from which :func:`from_description` rebuilds it."""
-        raise DataError(f"{type(self).__name__}: this feature map cannot be described as data")
+        """``{"type": NAME, "params": {...}}``, from which :func:`from_description` rebuilds
+        it: the name its class is registered under (``@lstdmu.registry.register("feature")``)
+        and :meth:`to_params`."""
+        return registry.describe("feature", self, self.to_params())
+
+    def to_params(self) -> dict[str, Any]:
+        """The JSON-serialisable parameters :meth:`from_params` rebuilds the map from."""
+        raise DataError(
+            f"{type(self).__name__}: this feature map cannot be described as data; expected "
+            "a class registered with @lstdmu.registry.register('feature') that defines "
+            "to_params() (its constructor's keyword arguments)"
+        )
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any], where: str) -> Any:
+        """The map of :meth:`to_params`'s ``params`` (default: ``cls(**params)``)."""
+        try:
+            return cls(**params)
+        except TypeError as exc:
+            raise DataError(f"{where}: expected the parameters of {cls.__name__} ({exc})") from None
+
+    @classmethod
+    def size_of(cls, params: dict[str, Any], where: str) -> int:
+        """``n_features`` of the map ``params`` describe, refusing sizes over the caps; the
+        built-in maps compute it without building anything (the default builds the map: a
+        map whose parameters could ask for much memory overrides this)."""
+        return int(cls.from_params(params, where).n_features)
 
 
+@registry.register("feature")
 class Tabular(FeatureMap):
     """One-hot features over ``n_states`` integer states."""
 
@@ -94,8 +124,16 @@ class Tabular(FeatureMap):
     def design(self, observations: np.ndarray) -> OneHot:
         return OneHot(self.indices(observations), self.n_states)
 
-    def describe(self) -> dict[str, Any]:
-        return {"type": "Tabular", "n_states": self.n_states}
+    def to_params(self) -> dict[str, Any]:
+        return {"n_states": self.n_states}
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any], where: str) -> Tabular:
+        return cls(cls.size_of(params, where))
+
+    @classmethod
+    def size_of(cls, params: dict[str, Any], where: str) -> int:
+        return _int(params, "n_states", where, 1)
 
     def __repr__(self) -> str:
         return f"Tabular({self.n_states})"
@@ -110,6 +148,7 @@ _RBF_DIRECT_DIMS = 3  # up to this many dimensions, differences per dimension (e
 _RBF_BLOCK = 4096  # rows per GEMM block above it
 
 
+@registry.register("feature")
 class RBF(FeatureMap):
     """Gaussian radial basis functions ``[1, exp(-||s - c_i||^2 / (2 sigma^2))]``.
 
@@ -177,13 +216,30 @@ class RBF(FeatureMap):
             np.exp(g, out=gauss[lo : lo + _RBF_BLOCK])
         return out
 
-    def describe(self) -> dict[str, Any]:
-        return {
-            "type": "RBF",
-            "centers": self.centers.tolist(),
-            "sigma": self.sigma.tolist(),
-            "bias": self.bias,
-        }
+    def to_params(self) -> dict[str, Any]:
+        return {"centers": self.centers.tolist(), "sigma": self.sigma.tolist(), "bias": self.bias}
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any], where: str) -> RBF:
+        cls.size_of(params, where)  # the cap before any array is made
+        bias = params.get("bias", True)
+        return cls(np.asarray(params["centers"]), np.asarray(_need(params, "sigma", where)),
+                   bias=bias)  # fmt: skip
+
+    @classmethod
+    def size_of(cls, params: dict[str, Any], where: str) -> int:
+        centers = params.get("centers")
+        if not isinstance(centers, list) or not centers:
+            raise DataError(f"{where}: field 'centers': expected a non-empty list of points")
+        if len(centers) > MAX_RBF_CENTERS:
+            raise DataError(
+                f"{where}: expected at most MAX_RBF_CENTERS = {MAX_RBF_CENTERS} centres, "
+                f"got {len(centers)}"
+            )
+        bias = params.get("bias", True)
+        if not isinstance(bias, bool):
+            raise DataError(f"{where}: field 'bias': expected true or false, got {bias!r:.40}")
+        return len(centers) + int(bias)
 
     @classmethod
     def from_bounds(
@@ -231,7 +287,8 @@ class _Callable(FeatureMap):
     def __init__(self, fn: Callable[[np.ndarray], np.ndarray], n_features: int | None = None):
         self.fn = fn
         if n_features is not None and (
-            isinstance(n_features, bool) or not isinstance(n_features, int | np.integer)
+            isinstance(n_features, bool)
+            or not isinstance(n_features, int | np.integer)
             or n_features < 1
         ):
             raise DataError(f"n_features: expected a positive integer, got {n_features!r}")
@@ -266,6 +323,14 @@ class _Callable(FeatureMap):
             )
         return out
 
+    def to_params(self) -> dict[str, Any]:
+        raise DataError(
+            f"feature map {self.fn!r}: a plain callable cannot be described as data (saved "
+            "with a policy or reward); expected a FeatureMap subclass registered with "
+            "@lstdmu.registry.register('feature') that defines to_params(), or on the command "
+            "line --features module:function (saved by that name)"
+        )
+
     def __repr__(self) -> str:
         return f"as_feature_map({self.fn!r})"
 
@@ -298,6 +363,7 @@ def known_n_features(fmap: Any) -> int | None:
     return getattr(fmap, "n_features", None)
 
 
+@registry.register("feature")
 class StateAction:
     """LSPI's state-action basis: one copy of ``base`` per action, ``psi(s, a) = e_a (x) base(s)``.
 
@@ -362,12 +428,26 @@ class StateAction:
         return to_dense(self.design(observations, actions))
 
     def describe(self) -> dict[str, Any]:
-        return {"type": "StateAction", "base": self.base.describe(), "n_actions": self.n_actions}
+        return registry.describe("feature", self, self.to_params())
+
+    def to_params(self) -> dict[str, Any]:
+        return {"base": self.base.describe(), "n_actions": self.n_actions}
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any], where: str) -> StateAction:
+        cls.size_of(params, where)
+        return cls(from_description(params["base"], f"{where}.base"), params["n_actions"])
+
+    @classmethod
+    def size_of(cls, params: dict[str, Any], where: str) -> int:
+        k = described_size(params.get("base"), f"{where}.base")
+        return k * _int(params, "n_actions", where, 1)
 
     def __repr__(self) -> str:
         return f"StateAction({self.base!r}, {self.n_actions})"
 
 
+@registry.register("feature")
 class ScaledFeatures(FeatureMap):
     """``(base(s) - low) / (high - low)`` per feature (0 where ``high == low``): e.g. MWAL's
     features mapped to [0, 1] over a data set's range."""
@@ -393,41 +473,59 @@ class ScaledFeatures(FeatureMap):
     def _dense(self, observations: np.ndarray) -> np.ndarray:
         return self.scale(np.asarray(self.base(observations), dtype=np.float64))
 
-    def describe(self) -> dict[str, Any]:
-        return {
-            "type": "ScaledFeatures",
-            "base": self.base.describe(),
-            "low": self.low.tolist(),
-            "high": self.high.tolist(),
-        }
+    def to_params(self) -> dict[str, Any]:
+        return {"base": self.base.describe(), "low": self.low.tolist(), "high": self.high.tolist()}
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any], where: str) -> ScaledFeatures:
+        cls.size_of(params, where)
+        base = from_description(params["base"], f"{where}.base")
+        return cls(base, params["low"], params["high"])
+
+    @classmethod
+    def size_of(cls, params: dict[str, Any], where: str) -> int:
+        n = described_size(params.get("base"), f"{where}.base")
+        for key in ("low", "high"):
+            value = params.get(key)
+            if not isinstance(value, list) or len(value) != n:
+                raise DataError(f"{where}: field {key!r}: expected a list of {n} numbers")
+        return n
 
     def __repr__(self) -> str:
         return f"ScaledFeatures({self.base!r})"
 
 
-def from_description(desc: dict[str, Any]) -> FeatureMap | StateAction:
-    """Rebuild a feature map from :meth:`FeatureMap.describe`."""
-    kind = desc.get("type") if isinstance(desc, dict) else None
-    if kind == "Tabular":
-        return Tabular(desc["n_states"])
-    if kind == "RBF":
-        centers = desc["centers"]
-        if hasattr(centers, "__len__") and len(centers) > MAX_RBF_CENTERS:
-            raise DataError(
-                f"RBF: expected at most MAX_RBF_CENTERS = {MAX_RBF_CENTERS} centres, "
-                f"got {len(centers)}"
-            )
-        return RBF(np.asarray(centers), np.asarray(desc["sigma"]), bias=desc["bias"])
-    if kind == "StateAction":
-        return StateAction(from_description(desc["base"]), desc["n_actions"])
-    if kind == "Fourier":
-        return Fourier(desc["low"], desc["high"], desc["order"])
-    if kind == "ScaledFeatures":
-        return ScaledFeatures(from_description(desc["base"]), desc["low"], desc["high"])
-    raise DataError(
-        f"feature description: expected type Tabular, RBF, Fourier, ScaledFeatures or "
-        f"StateAction, got {kind!r}"
-    )
+def from_description(desc: Any, where: str = "feature description") -> Any:
+    """Rebuild a feature map from its :meth:`FeatureMap.describe` (or the flat form files of
+    format version 2 hold): the class registered under its ``"type"``. Nothing is imported:
+    a map of one's own is known once the module registering it is imported."""
+    name, params = registry.params_of(desc, where)
+    cls = registry.get("feature", name, where)
+    try:
+        return cls.from_params(params, f"{where} ({name})")
+    except KeyError as exc:
+        raise DataError(f"{where} ({name}): expected a field {exc}, got none") from None
+
+
+def described_size(desc: Any, where: str = "feature description") -> int:
+    """The number of features a description would build, computed without building it
+    (the class's ``size_of``); a description over the caps of this module
+    (``MAX_FOURIER_FEATURES``, ``MAX_RBF_CENTERS``) is refused by name."""
+    name, params = registry.params_of(desc, where)
+    return registry.get("feature", name, where).size_of(params, f"{where} ({name})")
+
+
+def _int(params: dict[str, Any], key: str, where: str, low: int = 0) -> int:
+    value = params.get(key)
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise DataError(f"{where}: field {key!r}: expected an integer >= {low}, got {value!r:.80}")
+    return value
+
+
+def _need(params: dict[str, Any], key: str, where: str) -> Any:
+    if key not in params:
+        raise DataError(f"{where}: expected a field {key!r}, got none")
+    return params[key]
 
 
 # ------------------------------------------------- bases for Box observations
@@ -462,6 +560,7 @@ def _data_range(observations: Any, who: str) -> tuple[np.ndarray, np.ndarray]:
     return x.min(axis=0), x.max(axis=0)
 
 
+@registry.register("feature")
 class Fourier(FeatureMap):
     """Fourier basis (Konidaris, Osentoski & Thomas 2011): ``cos(pi c . x)``, ``c in {0..order}^d``.
 
@@ -508,13 +607,27 @@ class Fourier(FeatureMap):
         z = np.divide(x - self.low, width, out=np.zeros_like(x), where=width > 0)
         return np.cos(np.pi * np.clip(z, 0.0, 1.0) @ self.coefficients.T)
 
-    def describe(self) -> dict[str, Any]:
-        return {
-            "type": "Fourier",
-            "low": self.low.tolist(),
-            "high": self.high.tolist(),
-            "order": self.order,
-        }
+    def to_params(self) -> dict[str, Any]:
+        return {"low": self.low.tolist(), "high": self.high.tolist(), "order": self.order}
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any], where: str) -> Fourier:
+        cls.size_of(params, where)
+        return cls(params["low"], _need(params, "high", where), params["order"])
+
+    @classmethod
+    def size_of(cls, params: dict[str, Any], where: str) -> int:
+        low = params.get("low")
+        if not isinstance(low, list) or not low:
+            raise DataError(f"{where}: field 'low': expected a non-empty list of bounds")
+        order = _int(params, "order", where, 0)
+        n = (order + 1) ** len(low)  # Python integers: no overflow
+        if n > MAX_FOURIER_FEATURES:
+            raise DataError(
+                f"{where}: expected at most MAX_FOURIER_FEATURES = {MAX_FOURIER_FEATURES} "
+                f"features, got (order + 1)^d = ({order} + 1)^{len(low)} = {n}"
+            )
+        return n
 
     def __repr__(self) -> str:
         return f"Fourier(order={self.order}, d={len(self.low)}, {self.n_features} features)"

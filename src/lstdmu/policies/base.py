@@ -43,9 +43,11 @@ from typing import Any
 
 import numpy as np
 
+from .. import registry
 from ..errors import DataError
 from ..features.design import matmul
 from ..features.maps import RBF, Fourier, Tabular
+from . import _data
 
 __all__ = [
     "Actor",
@@ -224,6 +226,7 @@ class QPolicy(Policy):
         return int(a[0]) if single else a
 
 
+@registry.register("policy")
 class GreedyPolicy(QPolicy):
     """``pi(s) = argmax_a w . psi(s, a)``, ties broken by the lowest action index.
 
@@ -252,10 +255,28 @@ class GreedyPolicy(QPolicy):
         base = self.psi_sa.base.design(batch)
         return matmul(base, self.weights.reshape(self.n_actions, -1).T)
 
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        return {
+            "psi_sa": _data.features_of(self.psi_sa, "GreedyPolicy.psi_sa"),
+            "weights": _data.ref(arrays, prefix, "weights", self.weights),
+        }
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        from ..features.maps import StateAction, described_size
+
+        n = described_size(params["psi_sa"], f"{where}: psi_sa")
+        weights = _data.sized(_data.array(params["weights"], arrays, where), n, where, "weights")
+        psi_sa = _data.feature_map(params["psi_sa"], f"{where}: psi_sa")
+        if not isinstance(psi_sa, StateAction):
+            raise DataError(f"{where}: psi_sa: expected a StateAction description")
+        return cls(weights, psi_sa)
+
     def __repr__(self) -> str:
         return f"GreedyPolicy({self.psi_sa!r})"
 
 
+@registry.register("policy")
 class TabularPolicy(Policy):
     """A deterministic policy over integer states given as a table ``actions[s]``.
 
@@ -287,10 +308,21 @@ class TabularPolicy(Policy):
         a = self.table[s]
         return int(a[0]) if single else a
 
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        return {
+            "table": _data.ref(arrays, prefix, "table", self.table),
+            "n_actions": self.n_actions,
+        }
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        return cls(_data.array(params["table"], arrays, where), params["n_actions"])
+
     def __repr__(self) -> str:
         return f"TabularPolicy({len(self.table)} states, {self.n_actions} actions)"
 
 
+@registry.register("policy")
 class ConstantPolicy(Policy):
     """The same action everywhere (``pi^(0)`` of the apprenticeship loop: action 0).
 
@@ -308,10 +340,20 @@ class ConstantPolicy(Policy):
         x, single = self._split(observations)
         return self.action if single else np.full(len(x), self.action, dtype=np.int64)
 
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        n = None if self.n_actions is None else int(self.n_actions)
+        return _data.with_shape({"action": self.action, "n_actions": n}, self.observation_shape)
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        shape = _data.shape_of(params, where)
+        return cls(params["action"], params.get("n_actions"), observation_shape=shape)
+
     def __repr__(self) -> str:
         return f"ConstantPolicy({self.action})"
 
 
+@registry.register("policy")
 class UniformPolicy(Policy):
     """Uniformly random actions (a stochastic policy: call ``sample(obs, rng)``).
 
@@ -336,10 +378,18 @@ class UniformPolicy(Policy):
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         raise DataError("UniformPolicy is stochastic: call sample(observations, rng)")
 
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        return _data.with_shape({"n_actions": self.n_actions}, self.observation_shape)
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        return cls(params["n_actions"], observation_shape=_data.shape_of(params, where))
+
     def __repr__(self) -> str:
         return f"UniformPolicy({self.n_actions})"
 
 
+@registry.register("policy")
 class TabularStochasticPolicy(Policy):
     """A stochastic policy over integer states, ``probs[s, a] = pi(a | s)`` (LPAL's).
 
@@ -386,6 +436,13 @@ class TabularStochasticPolicy(Policy):
 
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         raise DataError("TabularStochasticPolicy is stochastic: call sample(observations, rng)")
+
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        return {"probabilities": _data.ref(arrays, prefix, "probs", self.table)}
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        return cls(_data.array(params["probabilities"], arrays, where))
 
     def __repr__(self) -> str:
         return f"TabularStochasticPolicy({len(self.table)} states, {self.n_actions} actions)"
@@ -445,6 +502,7 @@ class GreedyBank:
         return f"GreedyBank({len(self.components)} policies, {self.psi_sa!r})"
 
 
+@registry.register("policy")
 class MixturePolicy:
     """Abbeel & Ng's mixed policy: one component drawn per episode with probabilities ``weights``.
 
@@ -476,6 +534,30 @@ class MixturePolicy:
         raise DataError(
             "MixturePolicy draws one component per episode: use lstdmu.evaluate, lstdmu.collect "
             "or lstdmu.rollout, or draw() and call the components"
+        )
+
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        return {
+            "weights": _data.ref(arrays, prefix, "weights", self.weights),
+            "components": [
+                _data.encode("policy", c, arrays, f"{prefix}c{i}.")
+                for i, c in enumerate(self.components)
+            ],
+        }
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        components = params["components"]
+        if not isinstance(components, list):
+            raise DataError(f"{where}: components: expected a list of policies")
+        weights = _data.array(params["weights"], arrays, where)
+        _data.sized(weights, len(components), where, "weights (one per component)")
+        return cls(
+            [
+                _data.decode("policy", c, arrays, f"{where}.components[{i}]")
+                for i, c in enumerate(components)
+            ],
+            weights,
         )
 
     def __repr__(self) -> str:

@@ -13,10 +13,14 @@ from typing import Any
 
 import numpy as np
 
+from .. import registry
 from .._params import short_repr
 from ..errors import DataError
-from ..features.maps import FeatureMap, known_n_features
+from ..features.maps import FeatureMap, described_size, known_n_features
+from . import _data
 from .base import Policy, feature_observation_shape, greedy_actions
+
+_ARRAYS = ("mean", "scale", "coef", "intercept", "classes")
 
 __all__ = ["ClonedPolicy", "LogisticModel"]
 
@@ -75,6 +79,7 @@ class LogisticModel:
         return softmax(scores, axis=1)
 
 
+@registry.register("policy")
 class ClonedPolicy(Policy):
     """``pi(s) = argmax_a log p(a | s)`` of a fitted classifier (ties: lowest action).
 
@@ -145,6 +150,37 @@ class ClonedPolicy(Policy):
 
     def stochastic(self) -> _SampledClone:
         return _SampledClone(self)
+
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        """Its features' description and the logistic model's arrays."""
+        m = self.model
+        values = {"mean": m.mean, "scale": m.scale, "coef": m.coef, "intercept": m.intercept,
+                  "classes": self.classes}  # fmt: skip
+        out = {
+            "features": _data.features_of(self.features, "ClonedPolicy.features"),
+            "n_actions": self.n_actions,
+            **{name: _data.ref(arrays, prefix, name, values[name]) for name in _ARRAYS},
+        }
+        return _data.with_shape(out, self.observation_shape)
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        k = described_size(params["features"], f"{where}: features")
+        got = {name: _data.array(params[name], arrays, where) for name in _ARRAYS}
+        for name in ("mean", "scale"):
+            _data.sized(got[name], k, where, name)
+        if got["classes"].dtype.kind not in "iu":
+            raise DataError(f"{where}: classes: expected integers, got {got['classes'].dtype}")
+        n = params["n_actions"]
+        if isinstance(n, bool) or not isinstance(n, int) or not 2 <= n <= 2**20:
+            raise DataError(f"{where}: n_actions: expected an integer in [2, 2^20], got {n!r:.80}")
+        features = _data.feature_map(params["features"], f"{where}: features")
+        model = LogisticModel(got["mean"], got["scale"], got["coef"], got["intercept"])
+        policy = cls(model, features, got["classes"], n)
+        shape = _data.shape_of(params, where)
+        if shape is not None:
+            policy.observation_shape = shape
+        return policy
 
     def __repr__(self) -> str:
         return f"ClonedPolicy({self.n_actions} actions, classes {self.classes.tolist()})"

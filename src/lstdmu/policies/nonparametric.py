@@ -15,8 +15,13 @@ from typing import Any
 
 import numpy as np
 
+from .. import registry
 from ..errors import DataError
+from . import _data
 from .base import QPolicy
+
+_TREE_ARRAYS = ("feature", "threshold", "left", "right", "value", "roots", "tree_action")
+_KERNEL_ARRAYS = ("points", "actions", "q", "mean", "scale")
 
 __all__ = ["KernelQPolicy", "TreeQPolicy", "kernel_cells"]
 
@@ -32,6 +37,7 @@ def _int_array(x: Any, name: str) -> np.ndarray:
     return a.astype(np.int64)
 
 
+@registry.register("policy")
 class TreeQPolicy(QPolicy):
     """``pi(s) = argmax_a Q(s, a)``, ``Q`` the mean of regression trees.
 
@@ -99,6 +105,21 @@ class TreeQPolicy(QPolicy):
         if not (np.all(np.isfinite(self.value)) and np.all(np.isfinite(self.threshold[inner]))):
             raise DataError("TreeQPolicy: expected finite thresholds and values")
         self.observation_shape = (self.n_inputs,)
+
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        return {
+            "mode": self.mode,
+            "n_actions": self.n_actions,
+            "n_inputs": self.n_inputs,
+            **{k: _data.ref(arrays, prefix, k, getattr(self, k)) for k in _TREE_ARRAYS},
+        }
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        return cls(
+            *(_data.array(params[k], arrays, where) for k in _TREE_ARRAYS),
+            n_actions=params["n_actions"], n_inputs=params["n_inputs"], mode=params["mode"],
+        )  # fmt: skip
 
     @classmethod
     def from_sklearn(cls, models: list[Any], *, n_actions: int, n_inputs: int, mode: str):
@@ -192,6 +213,7 @@ def kernel_cells(
     return idx_out, w_out
 
 
+@registry.register("policy")
 class KernelQPolicy(QPolicy):
     """``Q(s, a) = sum_j K_a(s, j) q_j`` over the ``k`` nearest transitions ``j`` with
     ``a_j = a`` (states standardised by ``mean``, ``scale``), greedy.
@@ -269,6 +291,27 @@ class KernelQPolicy(QPolicy):
         return np.column_stack(
             [(wa * self.q[na]).sum(axis=1) for na, wa in zip(nb, w, strict=True)]
         )
+
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        out = {
+            "n_actions": self.n_actions,
+            "k": self.k,
+            "bandwidth": None if np.isinf(self.bandwidth) else self.bandwidth,
+            **{k: _data.ref(arrays, prefix, k, getattr(self, k)) for k in _KERNEL_ARRAYS},
+        }
+        if self.weights is not None:
+            out["weights"] = _data.ref(arrays, prefix, "weights", self.weights)
+        return out
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        bw, weights = params["bandwidth"], params.get("weights")
+        return cls(
+            *(_data.array(params[k], arrays, where) for k in _KERNEL_ARRAYS),
+            n_actions=params["n_actions"], k=params["k"],
+            bandwidth=float("inf") if bw is None else bw,
+            weights=None if weights is None else _data.array(weights, arrays, where),
+        )  # fmt: skip
 
     def __repr__(self) -> str:
         return f"KernelQPolicy({len(self.q)} transitions, k={self.k}, bandwidth={self.bandwidth:g})"

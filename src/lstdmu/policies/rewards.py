@@ -23,9 +23,17 @@ from typing import Any
 
 import numpy as np
 
+from .. import registry
 from ..errors import DataError
 from ..features.design import matmul
-from ..features.maps import FeatureMap, StateAction, as_feature_map, known_n_features
+from ..features.maps import (
+    FeatureMap,
+    StateAction,
+    as_feature_map,
+    described_size,
+    known_n_features,
+)
+from . import _data
 
 __all__ = ["TERMINAL_CONVENTIONS", "LinearReward", "LinearStateActionReward", "transition_rewards"]
 
@@ -47,6 +55,7 @@ def check_convention(terminal: Any, gamma: Any, who: str) -> tuple[str, float | 
     return terminal, float(gamma)
 
 
+@registry.register("reward")
 class LinearReward:
     """``R(s) = theta . phi(s)``; a callable from a batch of observations to ``(n,)``.
 
@@ -87,10 +96,34 @@ class LinearReward:
             )
         return matmul(x, self.theta)
 
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        return {
+            "phi": _data.features_of(self.phi, "LinearReward.phi"),
+            "theta": _data.ref(arrays, prefix, "theta", self.theta),
+            "terminal": self.terminal,
+            "gamma": self.gamma,
+        }
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        theta, phi = _linear(params, "phi", arrays, where)
+        terminal, gamma = check_convention(
+            params.get("terminal", "absorbing"), params.get("gamma"), where
+        )
+        return cls(theta, phi, terminal=terminal, gamma=gamma)
+
     def __repr__(self) -> str:
         return f"LinearReward(theta={np.array2string(self.theta, precision=3)}, phi={self.phi!r})"
 
 
+def _linear(params: dict[str, Any], key: str, arrays: dict[str, Any], where: str) -> Any:
+    """``theta`` checked against the size its features' description gives, then the map."""
+    n = described_size(params.get(key), f"{where}: {key}")
+    theta = _data.sized(_data.array(params.get("theta"), arrays, where), n, where, "theta")
+    return theta, _data.feature_map(params[key], f"{where}: {key}")
+
+
+@registry.register("reward")
 class LinearStateActionReward:
     """``R(s, a) = theta . psi(s, a)``.
 
@@ -128,6 +161,26 @@ class LinearStateActionReward:
         """``R(s, a)`` for every action, shape ``(n, n_actions)``."""
         base = self.psi_sa.base.design(observations)
         return matmul(base, self.theta.reshape(self.psi_sa.n_actions, -1).T)
+
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        return {
+            "psi_sa": _data.features_of(self.psi_sa, "LinearStateActionReward.psi_sa"),
+            "theta": _data.ref(arrays, prefix, "theta", self.theta),
+            "terminal": "absorbing",
+            "gamma": self.gamma,
+        }
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        theta, psi_sa = _linear(params, "psi_sa", arrays, where)
+        terminal, gamma = check_convention(
+            params.get("terminal", "absorbing"), params.get("gamma"), where
+        )
+        if terminal != "absorbing":
+            raise DataError(
+                f"{where}: terminal: expected 'absorbing' for R(s, a), got {terminal!r}"
+            )
+        return cls(theta, psi_sa, gamma=gamma)
 
     def __repr__(self) -> str:
         return f"LinearStateActionReward({self.psi_sa!r})"

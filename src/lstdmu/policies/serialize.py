@@ -14,13 +14,21 @@ old one atomically, then the old arrays file is removed (with any that an
 interrupted save left): an interrupted save leaves the old pair or the new one,
 both loadable. Files of version 1 (without ``description_sha256``) still load.
 
-Supported: :class:`~lstdmu.policies.GreedyPolicy` (its ``StateAction`` basis must
-be describable: Tabular, RBF, Fourier), ``TabularPolicy``, ``ConstantPolicy``,
-``UniformPolicy``, :class:`lstdmu.policies.MixturePolicy` (of supported components),
+Every policy, reward and feature map is written as ``{"type": NAME, "params": {...}}``,
+NAME the name its class is registered under in :mod:`lstdmu.registry` (``"policy"``,
+``"reward"``, ``"feature"``); the class's ``to_data(arrays, prefix)`` gives the params
+(arrays by reference) and ``from_data(params, arrays, where)`` reads them back (see
+:mod:`lstdmu.policies._data`). Loading looks the type up and never imports a module a
+file names: a type of one's own loads once the module registering it is imported. The
+built-in ones: :class:`~lstdmu.policies.GreedyPolicy`, ``TabularPolicy``,
+``TabularStochasticPolicy``, ``ConstantPolicy``, ``UniformPolicy``,
+:class:`~lstdmu.policies.MixturePolicy` (of registered components),
 :class:`~lstdmu.policies.nonparametric.TreeQPolicy` and
-:class:`~lstdmu.policies.nonparametric.KernelQPolicy`
-(fitted Q-iteration's and the kernel solver's: plain arrays, checked on loading),
-and :class:`~lstdmu.policies.rewards.LinearReward`.
+:class:`~lstdmu.policies.nonparametric.KernelQPolicy` (fitted Q-iteration's and the
+kernel solver's: plain arrays, checked on loading),
+:class:`~lstdmu.policies.cloned.ClonedPolicy` (behaviour cloning's), and the rewards
+:class:`~lstdmu.policies.rewards.LinearReward` and ``LinearStateActionReward``.
+Files of version 2 (flat descriptions, ``{"type": "RBF", "centers": ...}``) load too.
 
 A reward file states the convention its reward was learnt under (see
 :mod:`lstdmu.policies.rewards`): ``"terminal"`` (``"absorbing"`` or ``"self_loop"``) and
@@ -43,27 +51,24 @@ from typing import Any
 
 import numpy as np
 
+from .. import registry
 from .._atomic import atomic_path, read_regular
 from .._json import read_json
 from .._limits import check_decoded_size
 from ..errors import DataError
-from ..features import maps as _features
-from ..features.maps import StateAction, from_description
-from .base import (
-    ConstantPolicy,
-    GreedyPolicy,
-    MixturePolicy,
-    TabularPolicy,
-    TabularStochasticPolicy,
-    UniformPolicy,
-)
-from .nonparametric import KernelQPolicy, TreeQPolicy
-from .rewards import LinearReward, LinearStateActionReward, check_convention
+from ..features.maps import StateAction, described_size
+from . import _data
+from . import base as _base  # noqa: F401  (registers the policies of these modules)
+from . import cloned as _cloned  # noqa: F401
+from . import nonparametric as _nonparametric  # noqa: F401
+from .rewards import LinearReward, LinearStateActionReward
 
-__all__ = ["load_policy", "load_reward", "save_policy", "save_reward"]
+__all__ = ["described_size", "load_policy", "load_reward", "save_policy", "save_reward"]
 
-_FORMAT_VERSION = 2
-_READABLE_VERSIONS = (1, 2)  # 1: no description digest
+_FORMAT_VERSION = 3
+# 1: no description digest; 2: descriptions flat ({"type": ..., field: ...}); 3: every
+# description {"type": NAME, "params": {...}}, NAME registered (lstdmu.registry)
+_READABLE_VERSIONS = (1, 2, 3)
 _DIGEST = "description_sha256"
 
 
@@ -93,150 +98,6 @@ def _referenced_arrays(json_path: Path) -> Path | None:
     except (OSError, ValueError, AttributeError, DataError):
         return None
     return json_path.with_name(name) if isinstance(name, str) and Path(name).name == name else None
-
-
-def _describe(fmap: Any, who: str) -> dict[str, Any]:
-    describe = getattr(fmap, "describe", None)
-    if describe is None:
-        raise DataError(f"{who}: expected a describable feature map, got {fmap!r}")
-    return describe()
-
-
-def _with_shape(spec: dict[str, Any], shape: tuple[int, ...] | None) -> dict[str, Any]:
-    """``spec`` with the policy's ``observation_shape`` when it has one (files without
-    the field load as before: shape unknown, only a 0-d observation is one)."""
-    if shape is not None:
-        spec["observation_shape"] = [int(d) for d in shape]
-    return spec
-
-
-def _shape_of(spec: dict[str, Any], where: str) -> tuple[int, ...] | None:
-    shape = spec.get("observation_shape")
-    if shape is None:
-        return None
-    if (
-        not isinstance(shape, list)
-        or len(shape) > 8
-        or not all(isinstance(d, int) and not isinstance(d, bool) and 0 < d <= 2**31 for d in shape)
-    ):
-        raise DataError(
-            f"{where}: observation_shape: expected a list of at most 8 positive integers, "
-            f"got {str(shape)[:80]}"
-        )
-    return tuple(shape)
-
-
-def _encode_policy(policy: Any, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
-    def ref(name: str, value: np.ndarray) -> dict[str, str]:
-        key = f"{prefix}{name}"
-        arrays[key] = np.asarray(value)
-        return {"array": key}
-
-    if isinstance(policy, GreedyPolicy):
-        return {
-            "type": "GreedyPolicy",
-            "psi_sa": _describe(policy.psi_sa, "GreedyPolicy.psi_sa"),
-            "weights": ref("weights", policy.weights),
-        }
-    if isinstance(policy, TabularPolicy):
-        return {
-            "type": "TabularPolicy",
-            "table": ref("table", policy.table),
-            "n_actions": policy.n_actions,
-        }
-    if isinstance(policy, TabularStochasticPolicy):
-        return {"type": "TabularStochasticPolicy", "probabilities": ref("probs", policy.table)}
-    if isinstance(policy, ConstantPolicy):
-        n = None if policy.n_actions is None else int(policy.n_actions)
-        out = {"type": "ConstantPolicy", "action": policy.action, "n_actions": n}
-        return _with_shape(out, policy.observation_shape)
-    if isinstance(policy, UniformPolicy):
-        out = {"type": "UniformPolicy", "n_actions": policy.n_actions}
-        return _with_shape(out, policy.observation_shape)
-    if isinstance(policy, MixturePolicy):
-        return {
-            "type": "MixturePolicy",
-            "weights": ref("weights", policy.weights),
-            "components": [
-                _encode_policy(c, arrays, f"{prefix}c{i}.") for i, c in enumerate(policy.components)
-            ],
-        }
-    if isinstance(policy, TreeQPolicy):
-        return {
-            "type": "TreeQPolicy",
-            "mode": policy.mode,
-            "n_actions": policy.n_actions,
-            "n_inputs": policy.n_inputs,
-            **{k: ref(k, getattr(policy, k)) for k in _TREE_ARRAYS},
-        }
-    if isinstance(policy, KernelQPolicy):
-        out = {
-            "type": "KernelQPolicy",
-            "n_actions": policy.n_actions,
-            "k": policy.k,
-            "bandwidth": None if np.isinf(policy.bandwidth) else policy.bandwidth,
-            **{k: ref(k, getattr(policy, k)) for k in _KERNEL_ARRAYS},
-        }
-        if policy.weights is not None:
-            out["weights"] = ref("weights", policy.weights)
-        return out
-    cloned = _encode_cloned(policy, ref)
-    if cloned is not None:
-        return cloned
-    raise DataError(
-        "save_policy: expected a GreedyPolicy, TabularPolicy, TabularStochasticPolicy, "
-        "ConstantPolicy, UniformPolicy, MixturePolicy, TreeQPolicy, KernelQPolicy or "
-        f"ClonedPolicy, got "
-        f"{type(policy).__name__}"
-    )
-
-
-_TREE_ARRAYS = ("feature", "threshold", "left", "right", "value", "roots", "tree_action")
-_KERNEL_ARRAYS = ("points", "actions", "q", "mean", "scale")
-
-
-# ------------------------------------------------ behaviour cloning's policy
-_CLONED_ARRAYS = ("mean", "scale", "coef", "intercept", "classes")
-
-
-def _encode_cloned(policy: Any, ref: Any) -> dict[str, Any] | None:
-    """A :class:`~lstdmu.policies.cloned.ClonedPolicy` as its features' description and the
-    logistic model's arrays; None for any other policy."""
-    from .cloned import ClonedPolicy
-
-    if not isinstance(policy, ClonedPolicy):
-        return None
-    m = policy.model
-    arrays = {"mean": m.mean, "scale": m.scale, "coef": m.coef, "intercept": m.intercept,
-              "classes": policy.classes}  # fmt: skip
-    out = {
-        "type": "ClonedPolicy",
-        "features": _describe(policy.features, "ClonedPolicy.features"),
-        "n_actions": policy.n_actions,
-        **{name: ref(name, arrays[name]) for name in _CLONED_ARRAYS},
-    }
-    return _with_shape(out, policy.observation_shape)
-
-
-def _decode_cloned(spec: dict[str, Any], arrays: dict[str, np.ndarray], where: str) -> Any:
-    from .cloned import ClonedPolicy, LogisticModel
-
-    k = described_size(spec["features"], f"{where}: features")
-    got = {name: _array(spec[name], arrays, where) for name in _CLONED_ARRAYS}
-    for name in ("mean", "scale"):
-        _sized(got[name], k, where, name)
-    if got["classes"].dtype.kind not in "iu":
-        raise DataError(f"{where}: classes: expected integers, got {got['classes'].dtype}")
-    n = spec["n_actions"]
-    if isinstance(n, bool) or not isinstance(n, int) or not 2 <= n <= 2**20:
-        raise DataError(f"{where}: n_actions: expected an integer in [2, 2^20], got {n!r:.80}")
-    features = from_description(spec["features"])
-    model = LogisticModel(got["mean"], got["scale"], got["coef"], got["intercept"])
-    policy = ClonedPolicy(model, features, got["classes"], spec["n_actions"])
-    shape = _shape_of(spec, where)
-    if shape is not None:
-        policy.observation_shape = shape
-    return policy
 
 
 def _write(
@@ -352,135 +213,13 @@ def _read(path: str | os.PathLike, kind: str) -> tuple[Path, dict[str, Any], dic
     return json_path, doc, arrays
 
 
-# ------------------------------------------------------ sizes before building
-def _int(desc: dict[str, Any], key: str, where: str, low: int = 0) -> int:
-    value = desc.get(key)
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise DataError(f"{where}: field {key!r}: expected an integer >= {low}, got {value!r:.80}")
-    return value
-
-
-def described_size(desc: Any, where: str) -> int:
-    """The number of features a description would build, computed without building it.
-
-    Refuses, by name, a description over the caps of :mod:`lstdmu.features`.
-    """
-    kind = desc.get("type") if isinstance(desc, dict) else None
-    where = f"{where} ({kind})" if kind else where
-    if kind == "Tabular":
-        return _int(desc, "n_states", where, 1)
-    if kind == "StateAction":
-        return described_size(desc.get("base"), f"{where}.base") * _int(desc, "n_actions", where, 1)
-    if kind == "RBF":
-        centers = desc.get("centers")
-        if not isinstance(centers, list) or not centers:
-            raise DataError(f"{where}: field 'centers': expected a non-empty list of points")
-        cap = _features.MAX_RBF_CENTERS
-        if len(centers) > cap:
-            raise DataError(
-                f"{where}: expected at most MAX_RBF_CENTERS = {cap} centres, got {len(centers)}"
-            )
-        return len(centers) + int(bool(desc.get("bias", True)))
-    if kind == "Fourier":
-        low = desc.get("low")
-        if not isinstance(low, list) or not low:
-            raise DataError(f"{where}: field 'low': expected a non-empty list of bounds")
-        order = _int(desc, "order", where, 0)
-        n = (order + 1) ** len(low)  # Python integers: no overflow
-        cap = _features.MAX_FOURIER_FEATURES
-        if n > cap:
-            raise DataError(
-                f"{where}: expected at most MAX_FOURIER_FEATURES = {cap} features, got "
-                f"(order + 1)^d = ({order} + 1)^{len(low)} = {n}"
-            )
-        return n
-    if kind == "ScaledFeatures":
-        n = described_size(desc.get("base"), f"{where}.base")
-        for key in ("low", "high"):
-            value = desc.get(key)
-            if not isinstance(value, list) or len(value) != n:
-                raise DataError(f"{where}: field {key!r}: expected a list of {n} numbers")
-        return n
-    raise DataError(
-        f"{where}: expected a feature description of type Tabular, RBF, Fourier, "
-        f"ScaledFeatures or StateAction, got {kind!r}"
-    )
-
-
-def _sized(array: np.ndarray, n: int, where: str, what: str) -> np.ndarray:
-    if array.shape != (n,):
-        raise DataError(
-            f"{where}: {what}: expected shape ({n},) (as the description says), got {array.shape}"
-        )
-    return array
-
-
-def _array(spec: Any, arrays: dict[str, np.ndarray], where: str) -> np.ndarray:
-    if not isinstance(spec, dict) or spec.get("array") not in arrays:
-        raise DataError(f"{where}: expected a reference to a stored array, got {spec!r}")
-    return arrays[spec["array"]]
-
-
-def _decode_policy(spec: Any, arrays: dict[str, np.ndarray], where: str) -> Any:
-    if not isinstance(spec, dict):
-        raise DataError(f"{where}: expected a policy object, got {type(spec).__name__}")
-    kind = spec.get("type")
-    try:
-        if kind == "GreedyPolicy":
-            n = described_size(spec["psi_sa"], f"{where}: psi_sa")
-            weights = _sized(_array(spec["weights"], arrays, where), n, where, "weights")
-            psi_sa = from_description(spec["psi_sa"])
-            if not isinstance(psi_sa, StateAction):
-                raise DataError(f"{where}: psi_sa: expected a StateAction description")
-            return GreedyPolicy(weights, psi_sa)
-        if kind == "TabularPolicy":
-            return TabularPolicy(_array(spec["table"], arrays, where), spec["n_actions"])
-        if kind == "TabularStochasticPolicy":
-            return TabularStochasticPolicy(_array(spec["probabilities"], arrays, where))
-        if kind == "ConstantPolicy":
-            shape = _shape_of(spec, where)
-            return ConstantPolicy(spec["action"], spec.get("n_actions"), observation_shape=shape)
-        if kind == "UniformPolicy":
-            return UniformPolicy(spec["n_actions"], observation_shape=_shape_of(spec, where))
-        if kind == "MixturePolicy":
-            if not isinstance(spec["components"], list):
-                raise DataError(f"{where}: components: expected a list of policies")
-            weights = _array(spec["weights"], arrays, where)
-            _sized(weights, len(spec["components"]), where, "weights (one per component)")
-            components = [
-                _decode_policy(c, arrays, f"{where}.components[{i}]")
-                for i, c in enumerate(spec["components"])
-            ]
-            return MixturePolicy(components, weights)
-        if kind == "ClonedPolicy":
-            return _decode_cloned(spec, arrays, where)
-        if kind == "TreeQPolicy":
-            return TreeQPolicy(
-                *(_array(spec[k], arrays, where) for k in _TREE_ARRAYS),
-                n_actions=spec["n_actions"], n_inputs=spec["n_inputs"], mode=spec["mode"],
-            )  # fmt: skip
-        if kind == "KernelQPolicy":
-            bw = spec["bandwidth"]
-            weights = spec.get("weights")
-            return KernelQPolicy(
-                *(_array(spec[k], arrays, where) for k in _KERNEL_ARRAYS),
-                n_actions=spec["n_actions"], k=spec["k"],
-                bandwidth=float("inf") if bw is None else bw,
-                weights=None if weights is None else _array(weights, arrays, where),
-            )  # fmt: skip
-    except KeyError as exc:
-        raise DataError(f"{where}: {kind}: expected a field {exc}, got none") from None
-    raise DataError(
-        f"{where}: expected a policy type among GreedyPolicy, TabularPolicy, "
-        f"TabularStochasticPolicy, ConstantPolicy, UniformPolicy, MixturePolicy, TreeQPolicy, "
-        f"KernelQPolicy, ClonedPolicy, got {kind!r}"
-    )
-
-
 def save_policy(policy: Any, path: str | os.PathLike) -> Path:
     """Write ``policy`` to ``PATH.json`` + ``PATH.<sha>.npz``; return the JSON's path."""
     arrays: dict[str, np.ndarray] = {}
-    body = {"policy": _encode_policy(policy, arrays, "")}
+    try:
+        body = {"policy": _data.encode("policy", policy, arrays, "")}
+    except DataError as exc:
+        raise DataError(f"save_policy: {exc}") from None
     return _write(path, "lstdmu.policy", body, arrays)
 
 
@@ -488,7 +227,7 @@ def load_policy(path: str | os.PathLike) -> Any:
     """Read a policy written by :func:`save_policy` (give ``PATH`` or ``PATH.json``)."""
     json_path, doc, arrays = _read(path, "lstdmu.policy")
     try:
-        return _decode_policy(doc.get("policy"), arrays, f"{json_path}: policy")
+        return _data.decode("policy", doc.get("policy"), arrays, f"{json_path}: policy")
     except DataError:
         raise
     except (TypeError, ValueError) as exc:
@@ -496,60 +235,37 @@ def load_policy(path: str | os.PathLike) -> Any:
 
 
 def save_reward(reward: LinearReward | Any, path: str | os.PathLike) -> Path:
-    """Write a :class:`LinearReward` (theta and its feature map's ``describe()``), or a
-    linear state-action reward ``R(s, a) = theta . psi(s, a)`` (one with ``theta`` and a
-    ``psi_sa``, as CSI's), saved as :class:`~lstdmu.policies.rewards.LinearStateActionReward`."""
-    if isinstance(reward, LinearReward):
-        kind, features, key = "LinearReward", reward.phi, "phi"
-    elif getattr(reward, "theta", None) is not None and isinstance(
-        getattr(reward, "psi_sa", None), StateAction
-    ):
-        kind, features, key = "LinearStateActionReward", reward.psi_sa, "psi_sa"
-    else:
-        raise DataError(
-            "save_reward: expected a LinearReward or a linear state-action reward (theta and "
-            f"psi_sa), got {type(reward).__name__}"
-        )
-    terminal, gamma = check_convention(
-        getattr(reward, "terminal", "absorbing"), getattr(reward, "gamma", None), "save_reward"
-    )
-    body = {
-        "reward": {
-            "type": kind,
-            key: _describe(features, f"{kind}.{key}"),
-            "theta": {"array": "theta"},
-            "terminal": terminal,
-            "gamma": gamma,
-        }
-    }
-    return _write(path, "lstdmu.reward", body, {"theta": np.asarray(reward.theta)})
+    """Write a reward of a registered type (:class:`LinearReward`: theta and its feature
+    map's description; :class:`~lstdmu.policies.rewards.LinearStateActionReward`), or a
+    linear state-action reward ``R(s, a) = theta . psi(s, a)`` of another class (one with
+    ``theta`` and a ``psi_sa``, as CSI's), saved as a ``LinearStateActionReward``."""
+    if not registry.is_registered("reward", reward):
+        if getattr(reward, "theta", None) is None or not isinstance(
+            getattr(reward, "psi_sa", None), StateAction
+        ):
+            known = list(registry.names("reward"))
+            raise DataError(
+                f"save_reward: expected a reward of a registered type {known} or a linear "
+                f"state-action reward (theta and psi_sa), got {type(reward).__name__}"
+            )
+        terminal = getattr(reward, "terminal", "absorbing")
+        if terminal != "absorbing":
+            raise DataError(f"save_reward: terminal: expected 'absorbing' for R(s, a), got "
+                            f"{terminal!r}")  # fmt: skip
+        gamma = getattr(reward, "gamma", None)
+        reward = LinearStateActionReward(reward.theta, reward.psi_sa, gamma=gamma)
+    arrays: dict[str, np.ndarray] = {}
+    body = {"reward": _data.encode("reward", reward, arrays, "")}
+    return _write(path, "lstdmu.reward", body, arrays)
 
 
-def load_reward(path: str | os.PathLike) -> LinearReward | LinearStateActionReward:
+def load_reward(path: str | os.PathLike) -> Any:
     """Read a reward written by :func:`save_reward`."""
     json_path, doc, arrays = _read(path, "lstdmu.reward")
-    spec = doc.get("reward")
     where = f"{json_path}: reward"
-    kinds = {"LinearReward": "phi", "LinearStateActionReward": "psi_sa"}
-    kind = spec.get("type") if isinstance(spec, dict) else None
-    if kind not in kinds:
-        raise DataError(f"{where}: expected type among {sorted(kinds)}, got {spec!r:.80}")
-    key = kinds[kind]
     try:
-        n = described_size(spec.get(key), f"{where}: {key}")
-        theta = _sized(_array(spec.get("theta"), arrays, where), n, where, "theta")
-        features = from_description(spec[key])
-        terminal, gamma = check_convention(
-            spec.get("terminal", "absorbing"), spec.get("gamma"), where
-        )
-        if kind == "LinearReward":
-            return LinearReward(theta, features, terminal=terminal, gamma=gamma)
-        if terminal != "absorbing":
-            raise DataError(
-                f"{where}: terminal: expected 'absorbing' for R(s, a), got {terminal!r}"
-            )
-        return LinearStateActionReward(theta, features, gamma=gamma)
+        return _data.decode("reward", doc.get("reward"), arrays, where)
     except DataError:
         raise
-    except (KeyError, TypeError, ValueError) as exc:
-        raise DataError(f"{where}: expected a valid {kind} description ({exc})") from exc
+    except (TypeError, ValueError) as exc:
+        raise DataError(f"{where}: expected a valid reward description ({exc})") from exc
