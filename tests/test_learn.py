@@ -58,7 +58,8 @@ def test_learn_writes_loadable_policy_reward_and_iterations(grid_files, tmp_path
     assert res.exit_code == 0, res.output
     out = tmp_path / "out"
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["n_actions"] == 4 and summary["features"] == {"type": "Tabular", "n_states": 25}
+    assert summary["n_actions"] == 4
+    assert summary["features"] == {"type": "Tabular", "params": {"n_states": 25}}
     policy = load_policy(out / "policy.json")
     chosen = summary["chosen_iteration"]
     again = load_policy(out / f"policies/iter-{chosen:03d}.json")
@@ -179,12 +180,13 @@ def test_feature_specs(tmp_path):
     assert isinstance(four, Fourier) and four.n_features == 9
     tab = parse_features("tabular", np.arange(7), observation_space=gym.spaces.Discrete(9))
     assert isinstance(tab, Tabular) and tab.n_states == 9
-    user = parse_features("tests.test_learn:user_features", box_obs)
-    assert user.n_features == 3
+    # a plain callable could not be saved with the policy: refused, saying what to do
+    with pytest.raises(DataError, match="got a plain callable: decorate a FeatureMap subclass"):
+        parse_features("tests.test_learn:user_features", box_obs)
 
 
 def user_features(obs):
-    """A user's own map, loaded by ``--features tests.test_learn:user_features``."""
+    """A plain callable, refused by ``--features tests.test_learn:user_features``."""
     return np.c_[np.ones(len(obs)), obs]
 
 

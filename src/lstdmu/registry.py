@@ -22,17 +22,20 @@ __all__ = [
     "describe",
     "get",
     "flat_form",
+    "import_modules",
     "is_registered",
     "name_of",
     "names",
     "params_of",
     "register",
     "table",
+    "unregister",
 ]
 
 # feature maps, policies, rewards, feature-expectation estimators, MDP solvers, selection
-# rules, IRL algorithms, batch file readers
-KINDS = ("feature", "policy", "reward", "estimator", "solver", "rule", "algorithm", "reader")
+# rules, IRL algorithms, batch file readers, --features specification parsers
+KINDS = ("feature", "policy", "reward", "estimator", "solver", "rule", "algorithm", "reader",
+         "spec")  # fmt: skip
 
 _TABLE: dict[str, dict[str, Any]] = {kind: {} for kind in KINDS}
 _NAMES: dict[str, dict[Any, str]] = {kind: {} for kind in KINDS}
@@ -73,6 +76,42 @@ def register(kind: str, name: str | None = None, *, replace: bool = False) -> Ca
     return add
 
 
+def unregister(kind: str, name: str) -> None:
+    """Remove ``name`` from ``kind`` (a test's or a notebook's own type; nothing if absent)."""
+    obj = _TABLE[_kind(kind)].pop(name, None)
+    if obj is not None and _NAMES[kind].get(obj) == name:
+        del _NAMES[kind][obj]
+
+
+def import_modules(modules: list[str] | tuple[str, ...], where: str) -> None:
+    """Import the modules a user names (``--import``), from the current folder first (as
+    ``python -m`` does) or the environment, so that the types they register are known.
+
+    The only way lstdmu imports a module for a type: named by the user, never by a file.
+    """
+    import importlib
+    import sys
+    from pathlib import Path
+
+    cwd = str(Path.cwd())
+    for module in modules:
+        if not isinstance(module, str) or not all(p.isidentifier() for p in module.split(".")):
+            raise DataError(f"{where}: expected a module name (a.b.c), got {module!r:.80}")
+        added = cwd not in sys.path
+        if added:
+            sys.path.insert(0, cwd)
+        try:
+            importlib.import_module(module)
+        except Exception as exc:  # ImportError, or any error its code raised
+            raise DataError(
+                f"{where}: expected an importable module, could not import {module!r} "
+                f"({type(exc).__name__}: {exc})"
+            ) from None
+        finally:
+            if added:
+                sys.path.remove(cwd)
+
+
 def _where(obj: Any) -> str:
     return f"{getattr(obj, '__module__', '?')}.{getattr(obj, '__qualname__', repr(obj))}"
 
@@ -95,9 +134,14 @@ def get(kind: str, name: Any, where: str | None = None) -> Any:
         return entries[name]
     label = where or kind
     raise DataError(
-        f"{label}: expected a {kind} type in {list(names(kind))}, got {name!r:.80} (a type "
-        "of one's own is known once the module that registers it is imported)"
+        f"{label}: expected {_article(kind)} {kind} type in {list(names(kind))}, got "
+        f"{name!r:.80} (a type of one's own is known once the module that registers it is "
+        "imported: lstdmu evaluate --import MODULE)"
     )
+
+
+def _article(word: str) -> str:
+    return "an" if word[:1] in "aeiou" else "a"
 
 
 def is_registered(kind: str, obj: Any) -> bool:

@@ -14,9 +14,22 @@
                            as ``rbf:K``
 ``pendulum``               the paper's pendulum basis (SPEC 3): 9 Gaussians + bias
 ``module:attribute``       a user's own map: a :class:`~lstdmu.features.FeatureMap`
-                           instance, a class or factory called with no argument,
-                           or a plain callable ``obs -> (n, k)``
+                           instance, or a class or factory called with no argument
+                           that returns one, of a class registered with
+                           ``@lstdmu.registry.register("feature")``
 =========================  =====================================================
+
+A user's map is saved with the learnt policy and reward by its registered name, so
+``lstdmu evaluate --import MODULE`` (and :func:`lstdmu.policies.serialize.load_policy`
+once ``MODULE`` is imported) rebuilds it; a saved file never names a module to import.
+A plain callable ``obs -> (n, k)`` (or a map of an unregistered class) could not be
+saved so: it is refused, before any work, with an error saying to register a
+``FeatureMap``. In Python, :func:`~lstdmu.features.as_feature_map` still wraps a plain
+callable for fitting (only saving needs a registered class).
+
+The names before the colon (``tabular``, ``rbf``, ...) are the parsers registered as
+``"spec"`` in :mod:`lstdmu.registry`: ``@register("spec", "name")`` on a function
+``(arg, observations, observation_space, spec) -> FeatureMap`` adds one.
 """
 
 from __future__ import annotations
@@ -28,14 +41,14 @@ from typing import Any
 
 import numpy as np
 
+from .. import registry
 from ..errors import DataError
 from .bases import pendulum_features
-from .maps import RBF, FeatureMap, Fourier, Tabular, as_feature_map
+from .maps import RBF, FeatureMap, Fourier, Tabular, _Callable, as_feature_map
 
 __all__ = ["SPEC_HELP", "feature_bounds", "parse_features"]
 
 SPEC_HELP = "tabular[:N], rbf:K, rbf:K:l1,h1,..., fourier:ORDER, pendulum or module:attribute"
-_KINDS = ("tabular", "rbf", "fourier", "pendulum")
 
 
 def _positive(text: str, what: str, spec: str) -> int:
@@ -146,42 +159,78 @@ def takes_no_argument(fn: Any) -> bool:
     )
 
 
+def _check_saveable(fmap: Any, spec: str) -> None:
+    """A map ``lstdmu learn`` can save with the policy: of a registered class whose
+    ``describe()`` works (a file names registered types only, never a module)."""
+    try:
+        fmap.describe()
+    except DataError as exc:
+        plain = not registry.is_registered("feature", fmap)
+        what = "a plain callable" if isinstance(fmap, _Callable) else type(fmap).__name__
+        raise DataError(
+            f"--features {spec!r}: expected a FeatureMap of a registered class (lstdmu saves it "
+            f"with the policy, and a saved file names registered types only), got {what}"
+            + (
+                ": decorate a FeatureMap subclass with @lstdmu.registry.register('feature') "
+                "and give it _dense(obs), n_features and to_params(); then lstdmu evaluate "
+                "--import MODULE loads its policies"
+                if plain
+                else f" ({exc})"
+            )
+        ) from None
+
+
 def parse_features(
     spec: str, observations: np.ndarray, *, observation_space: Any = None
 ) -> FeatureMap:
     """The state feature map that ``spec`` names (see the module docstring).
 
     ``observations`` (n, ...) are the data's, for ranges and sizes; ``observation_space``
-    (a Gymnasium space, optional) gives bounds and the number of states.
+    (a Gymnasium space, optional) gives bounds and the number of states. A name before
+    the first colon is looked up among the parsers registered as ``"spec"`` in
+    :mod:`lstdmu.registry` (``fn(arg, observations, observation_space, spec)``); anything
+    else with a colon is ``module:attribute``.
     """
     spec = str(spec).strip()
     kind, _, arg = spec.partition(":")
     obs = np.asarray(observations)
-    if kind not in _KINDS:
-        if arg:
-            return _entry_point(spec, obs)
-        raise DataError(f"--features: expected one of {SPEC_HELP}, got {spec!r}")
-    if kind == "tabular":
-        n = _positive(arg, "number of states", spec) if arg else None
-        if obs.dtype.kind not in "iu" or obs.ndim != 1:
-            raise DataError(
-                f"--features {spec!r}: expected integer states (a Discrete observation space), "
-                f"got observations of dtype {obs.dtype} and shape {obs.shape[1:]}; for such "
-                "observations use --features rbf:K (a K-per-dimension Gaussian grid; with --env "
-                "its bounds come from the observation space) or fourier:ORDER"
-            )
-        if n is None:
-            n = getattr(observation_space, "n", None)
-        return Tabular(int(n) if n is not None else int(obs.max()) + 1)
-    if kind == "pendulum":
-        if arg:
-            raise DataError(f"--features {spec!r}: 'pendulum' takes no argument")
+    parsers = registry.table("spec")
+    if kind in parsers:
+        return parsers[kind](arg, obs, observation_space, spec)
+    if arg:
+        fmap = _entry_point(spec, obs)
+        _check_saveable(fmap, spec)
+        return fmap
+    raise DataError(f"--features: expected one of {SPEC_HELP}, got {spec!r}")
 
-        return pendulum_features()[0]
+
+@registry.register("spec", "tabular")
+def _tabular(arg: str, obs: np.ndarray, observation_space: Any, spec: str) -> Tabular:
+    n = _positive(arg, "number of states", spec) if arg else None
+    if obs.dtype.kind not in "iu" or obs.ndim != 1:
+        raise DataError(
+            f"--features {spec!r}: expected integer states (a Discrete observation space), "
+            f"got observations of dtype {obs.dtype} and shape {obs.shape[1:]}; for such "
+            "observations use --features rbf:K (a K-per-dimension Gaussian grid; with --env "
+            "its bounds come from the observation space) or fourier:ORDER"
+        )
+    if n is None:
+        n = getattr(observation_space, "n", None)
+    return Tabular(int(n) if n is not None else int(obs.max()) + 1)
+
+
+@registry.register("spec", "pendulum")
+def _pendulum(arg: str, obs: np.ndarray, observation_space: Any, spec: str) -> FeatureMap:
+    if arg:
+        raise DataError(f"--features {spec!r}: 'pendulum' takes no argument")
+    return pendulum_features()[0]
+
+
+def _vector_box(kind: str, arg: str, obs: np.ndarray, observation_space: Any, spec: str):
+    """``(size text, low, high)`` of ``rbf:K[:box]`` and ``fourier:ORDER``."""
     size, _, box = arg.partition(":")
     if not size:
         raise DataError(f"--features {spec!r}: expected {kind}:N, got no number")
-    count = _positive(size, "count per dimension", spec) if kind == "rbf" else None
     if obs.dtype.kind not in "f" and obs.ndim == 1:
         raise DataError(
             f"--features {spec!r}: expected vector observations for {kind}, got integer "
@@ -194,8 +243,20 @@ def parse_features(
         lo, hi = _box(box, spec, d)
     else:
         lo, hi = feature_bounds(obs, observation_space)
-    if count is not None:
-        return RBF.from_bounds(lo, hi, count)
+    return size, lo, hi
+
+
+@registry.register("spec", "rbf")
+def _rbf(arg: str, obs: np.ndarray, observation_space: Any, spec: str) -> RBF:
+    size = arg.partition(":")[0]
+    count = _positive(size, "count per dimension", spec) if size else 0  # 0: refused below
+    _, lo, hi = _vector_box("rbf", arg, obs, observation_space, spec)
+    return RBF.from_bounds(lo, hi, count)
+
+
+@registry.register("spec", "fourier")
+def _fourier(arg: str, obs: np.ndarray, observation_space: Any, spec: str) -> Fourier:
+    size, lo, hi = _vector_box("fourier", arg, obs, observation_space, spec)
     try:
         order = int(size)
     except ValueError:

@@ -21,6 +21,7 @@ it) to its class.
 
 from __future__ import annotations
 
+from .. import registry
 from ..policies.base import MixturePolicy
 from .abbeel_ng import (
     DEFAULT_SELECT,
@@ -72,13 +73,9 @@ from .solvers import (
     solver_options,
 )
 
-ALGORITHMS: dict[str, type] = {
-    "abbeel-ng": ApprenticeshipLearner,
-    "scirl": SCIRL,
-    "csi": CSI,
-    "mwal": MWAL,
-    "lpal": LPAL,
-}
+# a live view of the registry's "algorithm" kind: each class registers itself where it is
+# defined (@lstdmu.registry.register("algorithm", NAME)), a user's own the same way
+ALGORITHMS = registry.table("algorithm")
 
 __all__ = [
     "ALGORITHMS",

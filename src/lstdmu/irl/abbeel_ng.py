@@ -38,6 +38,7 @@ from ..errors import DataError
 from ..features.maps import FeatureMap, Tabular, as_feature_map, known_n_features
 from ..policies.base import ConstantPolicy, MixturePolicy, feature_observation_shape
 from ..policies.rewards import LinearReward
+from ..registry import register
 from ..threads import blas_threads_for
 from .base import BatchProblem
 from .learner import LearnerMixin
@@ -463,6 +464,7 @@ DEFAULT_SELECT = "agreement"  # the measured best rule (benchmarks/SELECTION.md)
 TABULAR_SELECT = "estimate"
 
 
+@register("algorithm", "abbeel-ng")
 class ApprenticeshipLearner(LearnerMixin):
     """Abbeel & Ng's apprenticeship learning with pluggable estimator and solver.
 

@@ -46,6 +46,7 @@ from ..data import Transitions
 from ..errors import DataError
 from ..features.maps import FeatureMap, StateAction, as_feature_map
 from ..policies.base import TabularPolicy, greedy_actions
+from ..registry import register
 from ..td.lspi import lspi
 from ..td.statistics import check_params
 from .learner import LearnerMixin
@@ -277,6 +278,7 @@ def _solve(solver: Any, reward: StateActionReward) -> Any:
     )
 
 
+@register("algorithm", "csi")
 class CSI(LearnerMixin):
     """Cascaded Supervised IRL (Klein et al. 2013; equations in the module doc).
 

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import registry
 from .._params import short_repr
 from ..data import Transitions
 from ..errors import DataError, LstdmuWarning
@@ -99,6 +100,7 @@ def _starts(start_observations: np.ndarray | None, data: Transitions | None) -> 
     return data.start_observations
 
 
+@registry.register("estimator", "lstd")
 @dataclass(eq=False)
 class LSTDEstimator:
     """Batch, off-policy, model-free: LSTD-mu on the expert's transitions for ``mu_E``,
@@ -132,6 +134,14 @@ class LSTDEstimator:
     start_observations: np.ndarray | None = None
     truncation_as_terminal: bool = False
     bound_check: bool = True
+
+    @classmethod
+    def from_settings(
+        cls, phi: FeatureMap, psi_sa: StateAction, *, psi: FeatureMap | None = None, **settings: Any
+    ) -> LSTDEstimator:
+        """From the settings batch estimators share (:func:`make_estimator`); ``psi``
+        defaults to ``psi_sa.base``."""
+        return cls(phi, psi_sa.base if psi is None else psi, psi_sa, **settings)
 
     def for_expert(self, expert_data: Transitions | None) -> LSTDEstimator:
         """This estimator with the start states resolved from ``expert_data``."""
@@ -233,6 +243,7 @@ class _AveragerBatch:
         return self.next_observations, self.start_observations
 
 
+@registry.register("estimator", "averager")
 @dataclass(eq=False)
 class AveragerEstimator:
     """Bounded off-policy feature expectations: kNN fitted-Q evaluation of ``phi``.
@@ -286,6 +297,20 @@ class AveragerEstimator:
     truncation_as_terminal: bool = False
     solver: str = "auto"
 
+    @classmethod
+    def from_settings(
+        cls,
+        phi: FeatureMap,
+        psi_sa: StateAction,
+        *,
+        psi: Any = None,
+        ridge: float = 0.1,
+        **settings: Any,
+    ) -> AveragerEstimator:
+        """From the settings batch estimators share (:func:`make_estimator`): ``n_actions``
+        from ``psi_sa``; ``psi`` and ``ridge`` unused (no linear system)."""
+        return cls(phi, n_actions=psi_sa.n_actions, **settings)
+
     def for_expert(self, expert_data: Transitions | None) -> AveragerEstimator:
         """This estimator with the start states resolved from ``expert_data``."""
         if self.start_observations is not None or expert_data is None:
@@ -315,9 +340,7 @@ class AveragerEstimator:
         q = self._coordinates(queries, reference)
         if self.exact(reference):
             return averagers.exact_averages(x, actions, q, n_actions=n_actions, weights=weights)
-        return averagers.knn_averages(
-            x, actions, q, n_actions=n_actions, k=self.k, weights=weights
-        )
+        return averagers.knn_averages(x, actions, q, n_actions=n_actions, k=self.k, weights=weights)
 
     def _prepare(
         self, data: Transitions, actions: np.ndarray, n_actions: int, starts: np.ndarray
@@ -580,10 +603,9 @@ class ExactEstimator:
 
 DEFAULT_ESTIMATOR = "averager"  # the measured best batch estimator (benchmarks/selection.py)
 
-ESTIMATORS: dict[str, type] = {
-    "lstd": LSTDEstimator,
-    "averager": AveragerEstimator,
-}
+# the batch estimators by name: a live view of the registry's "estimator" kind (a class
+# registered with @lstdmu.registry.register("estimator", NAME) and from_settings joins it)
+ESTIMATORS = registry.table("estimator")
 
 
 def make_estimator(
@@ -602,27 +624,17 @@ def make_estimator(
     """A batch estimator by name (``ESTIMATORS``; default ``DEFAULT_ESTIMATOR``), from the
     settings the batch estimators share: ``"lstd"`` (:class:`LSTDEstimator`; ``psi``
     defaults to ``psi_sa.base``) or ``"averager"`` (:class:`AveragerEstimator`,
-    ``n_actions`` from ``psi_sa``; ``ridge`` unused). ``options`` go to the class
-    (``k``, ``basis``, ``bound_check``, ...)."""
-    if name not in ESTIMATORS:
-        raise DataError(f"estimator: expected one of {sorted(ESTIMATORS)}, got {name!r}")
-    if name == "lstd":
-        return LSTDEstimator(
-            phi,
-            psi_sa.base if psi is None else psi,
-            psi_sa,
-            gamma=gamma,
-            data=data,
-            ridge=ridge,
-            start_observations=start_observations,
-            truncation_as_terminal=truncation_as_terminal,
-            **options,
-        )
-    return AveragerEstimator(
+    ``n_actions`` from ``psi_sa``; ``ridge`` unused), or any class registered as an
+    ``"estimator"`` (its ``from_settings``). ``options`` go to the class (``k``,
+    ``basis``, ``bound_check``, ...)."""
+    cls = registry.get("estimator", name, "estimator")
+    return cls.from_settings(
         phi,
+        psi_sa,
+        psi=psi,
         gamma=gamma,
         data=data,
-        n_actions=psi_sa.n_actions,
+        ridge=ridge,
         start_observations=start_observations,
         truncation_as_terminal=truncation_as_terminal,
         **options,

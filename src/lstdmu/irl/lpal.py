@@ -39,6 +39,7 @@ from ..errors import DataError
 from ..features.maps import Tabular, as_feature_map
 from ..policies.base import TabularStochasticPolicy
 from ..policies.rewards import LinearReward
+from ..registry import register
 from ..td import exact
 from ..td.lstd import lstd_mu
 from .learner import LearnerMixin
@@ -200,6 +201,7 @@ def _others(data: Transitions, expert: Transitions) -> Transitions | None:
     return data
 
 
+@register("algorithm", "lpal")
 class LPAL(LearnerMixin):
     """Syed, Bowling & Schapire's LPAL on a finite MDP (module doc).
 

@@ -77,6 +77,7 @@ from ..errors import DataError
 from ..features.maps import FeatureMap, ScaledFeatures, as_feature_map
 from ..policies.base import MixturePolicy
 from ..policies.rewards import LinearReward
+from ..registry import register
 from .abbeel_ng import resolve_estimator
 from .learner import LearnerMixin
 
@@ -310,6 +311,7 @@ def _n_actions(*objs: Any) -> int | None:
     return None
 
 
+@register("algorithm", "mwal")
 class MWAL(LearnerMixin):
     """Syed & Schapire's MWAL with pluggable estimator and solver (module doc).
 

@@ -104,6 +104,7 @@ from ..features.design import cross, matmul
 from ..features.maps import FeatureMap, StateAction, as_feature_map
 from ..policies.base import TabularPolicy, greedy_actions
 from ..policies.rewards import LinearReward
+from ..registry import register
 from ..td import exact
 from ..td.lspi import lspi
 from ..td.lstd import StateActionFeatureExpectation
@@ -483,6 +484,7 @@ def _check(est: SCIRL, expert_data: Any) -> None:
         )
 
 
+@register("algorithm", "scirl")
 class SCIRL(LearnerMixin):
     """Structured Classification for IRL (Klein et al. 2012; equations in the module doc).
 

@@ -30,6 +30,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from .. import registry
 from .._params import short_repr
 from ..data import Transitions
 from ..errors import DataError
@@ -89,6 +90,7 @@ class _Rule:
         return f"{type(self).__name__}()"
 
 
+@registry.register("rule", "first")
 class FirstRule(_Rule):
     """``pi^(1)``, the first learnt policy (``pi^(0)`` if the loop stopped before it)."""
 
@@ -98,6 +100,7 @@ class FirstRule(_Rule):
         return result.records[1].iteration if len(result.records) > 1 else 0
 
 
+@registry.register("rule", "estimate")
 class EstimateRule(_Rule):
     """The lowest estimated error ``||mu_hat^(j) - mu_hat_E||`` (ties: earliest)."""
 
@@ -145,6 +148,7 @@ def action_agreement(policy: Any, data: Transitions, temperature: float = 1.0):
     return agree, float(w @ logp[rows, a]) / total
 
 
+@registry.register("rule", "agreement")
 @dataclass(frozen=True)
 class AgreementRule(_Rule):
     """The policy that acts most often as the expert did on the expert's transitions
@@ -169,6 +173,7 @@ class AgreementRule(_Rule):
         return result.records[best].iteration
 
 
+@registry.register("rule", "ope")
 @dataclass(frozen=True)
 class OPERule(_Rule):
     """The lowest ``||mu_avg^(j) - mu_hat_E||``: every candidate evaluated off-policy by
@@ -219,6 +224,7 @@ class OPERule(_Rule):
         return result.records[int(np.argmin(self.scores(result, context)))].iteration
 
 
+@registry.register("rule", "mixture")
 class MixtureRule(_Rule):
     """Abbeel & Ng's mixed policy (one component drawn per episode); its pick is the
     component of largest weight."""
@@ -236,22 +242,15 @@ class MixtureRule(_Rule):
         return result.mixture()
 
 
-SELECTION_RULES: dict[str, type] = {
-    "first": FirstRule,
-    "estimate": EstimateRule,
-    "agreement": AgreementRule,
-    "ope": OPERule,
-    "mixture": MixtureRule,
-}
+# a live view of the registry's "rule" kind
+SELECTION_RULES = registry.table("rule")
 
 
 def get_rule(select: Any) -> Any:
     """A rule object from a name of ``SELECTION_RULES`` or a rule object itself."""
     if isinstance(select, str):
         if select not in SELECTION_RULES:
-            raise DataError(
-                f"select: expected one of {sorted(SELECTION_RULES)}, got {select!r}"
-            )
+            raise DataError(f"select: expected one of {sorted(SELECTION_RULES)}, got {select!r}")
         return SELECTION_RULES[select]()
     if callable(getattr(select, "pick", None)) and isinstance(getattr(select, "name", None), str):
         return select
