@@ -23,7 +23,6 @@ from lstdmu.data import Transitions, concatenate
 from lstdmu.envs.gridworld import gridworld_step_batch
 from lstdmu.features import StateAction, Tabular
 from lstdmu.interaction.wrappers import LearntReward
-from lstdmu.irl import ALGORITHMS
 from lstdmu.policies import TabularPolicy
 from lstdmu.policies.rewards import LinearReward, LinearStateActionReward, transition_rewards
 from lstdmu.policies.serialize import load_policy, load_reward, save_reward
@@ -221,7 +220,7 @@ def learnt(tmp_path_factory):
                       folder / "expert.npz")
     other = lio.save(lstdmu.collect(env, "random", n_episodes=100, seed=1), folder / "other.npz")
     outs = {}
-    for name in ALGORITHMS:
+    for name in CONVENTION:  # the built-in ones (a test module may register its own)
         out = folder / name
         res = invoke("learn", expert, "--other", other, "--env", GRID, "--algorithm", name,
                      "--max-iter", 3, "--no-progress", "--out", out)
@@ -236,7 +235,7 @@ CONVENTION = {"abbeel-ng": "absorbing", "scirl": "self_loop", "csi": "absorbing"
               "mwal": "self_loop", "lpal": "absorbing"}
 
 
-@pytest.mark.parametrize("name", sorted(ALGORITHMS))
+@pytest.mark.parametrize("name", sorted(CONVENTION))
 def test_every_algorithms_reward_solves_shows_and_wraps(learnt, tmp_path, name):
     folder, expert, other, outs = learnt
     reward_file = outs[name] / "reward.json"

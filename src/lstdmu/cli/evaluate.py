@@ -44,6 +44,7 @@ def success_share(ev: Any, rule: str | None) -> float | None:
     ok = ev.terminated if rule == "terminated" else ~ev.terminated
     return float(np.mean(ok))
 
+
 # the 95% bootstrap CI resamples every episode's return 9999 times, in memory: 10,000
 # episodes take about 2 GB and half a minute per policy, memory and time grow linearly
 MAX_EPISODES = 10_000
@@ -202,6 +203,16 @@ def evaluate_command(
             "MountainCar, Acrobot and Taxi terminated, others none."
         ),
     ] = Success.auto,
+    import_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--import",
+            metavar="MODULE",
+            help="Import MODULE first (from the current folder or the environment), so the "
+            "feature maps and policy types it registers load; repeatable. A saved file never "
+            "names a module to import.",
+        ),
+    ] = None,
 ) -> None:
     """Run POLICY (and every --compare) for --episodes episodes of ENV on the same seeds.
 
@@ -240,6 +251,14 @@ def evaluate_command(
         fail(f"--max-steps: expected a positive number of steps, got {max_steps}")
     if not 0.0 <= gamma <= 1.0:
         fail(f"--gamma: expected a discount in [0, 1], got {gamma}")
+    if import_:
+        from ..errors import DataError
+        from ..registry import import_modules
+
+        try:
+            import_modules(import_, "--import")
+        except DataError as exc:
+            fail(exc)
     specs = [_named(policy)] + [_named(s) for s in compare or []]
     if random and all(spec != "random" for _, spec in specs):
         specs.append(("random", "random"))

@@ -284,6 +284,14 @@ def show_command(
         float | None, typer.Option(help="Discount of the re-solve (default: the reward's).")
     ] = None,
     resolution: Annotated[int, typer.Option(help="Grid points per axis.")] = RESOLUTION,
+    import_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--import",
+            metavar="MODULE",
+            help="Import MODULE first, so the feature maps it registers load; repeatable.",
+        ),
+    ] = None,
 ) -> None:
     """Draw a learnt reward over the state space (beside the true one) into OUT."""
     from .._atomic import atomic_path
@@ -302,6 +310,10 @@ def show_command(
     pair = _parse_dims(dims)
     fixed = _parse_fix(fix)
     try:
+        if import_:
+            from ..registry import import_modules
+
+            import_modules(import_, "--import")
         learnt = load_reward(reward)
         if action is not None:
             n_act = learnt.psi_sa.n_actions if hasattr(learnt, "psi_sa") else None

@@ -63,7 +63,11 @@ from . import cloned as _cloned  # noqa: F401
 from . import nonparametric as _nonparametric  # noqa: F401
 from .rewards import LinearReward, LinearStateActionReward
 
-__all__ = ["described_size", "load_policy", "load_reward", "save_policy", "save_reward"]
+# ref and array are what a policy's or reward's to_data / from_data of one's own use for
+# its arrays (the .npz beside the JSON)
+__all__ = ["array", "described_size", "load_policy", "load_reward", "ref", "save_policy",
+           "save_reward"]  # fmt: skip
+ref, array = _data.ref, _data.array
 
 _FORMAT_VERSION = 3
 # 1: no description digest; 2: descriptions flat ({"type": ..., field: ...}); 3: every

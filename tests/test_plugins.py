@@ -1,0 +1,226 @@
+"""A user's own feature map, policy type and IRL algorithm, each added in one place (a
+decorated class below), then used end to end: saved, loaded, evaluated, from the CLI.
+
+This module is the user's module: ``--features tests.test_plugins:Squash`` names its map,
+``--algorithm lean`` its algorithm, and ``lstdmu evaluate --import tests.test_plugins``
+loads the files they write (a file names registered types only, never a module).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import lstdmu
+from lstdmu import io as lio
+from lstdmu.cli import app
+from lstdmu.errors import DataError
+from lstdmu.features import FeatureMap, StateAction
+from lstdmu.interaction.evaluation import load_results
+from lstdmu.irl import ALGORITHMS, BatchProblem, trajectory_mu
+from lstdmu.irl.learner import LearnerMixin
+from lstdmu.policies import GreedyPolicy
+from lstdmu.policies.base import Policy
+from lstdmu.policies.rewards import LinearReward
+from lstdmu.policies.serialize import array, load_policy, load_reward, ref, save_policy
+from lstdmu.registry import register
+
+runner = CliRunner()
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ------------------------------------------------------- the user's own three types
+@register("feature")
+class Squash(FeatureMap):
+    """``[1, tanh(scale * s)]``: a bias and each observation dimension squashed."""
+
+    def __init__(self, dims: int = 4, scale: float = 1.0) -> None:
+        self.dims, self.scale = int(dims), float(scale)
+        self.n_features = self.dims + 1
+
+    def _dense(self, observations: np.ndarray) -> np.ndarray:
+        x = np.asarray(observations, dtype=np.float64).reshape(-1, self.dims)
+        return np.c_[np.ones(len(x)), np.tanh(self.scale * x)]
+
+    def to_params(self) -> dict[str, Any]:
+        return {"dims": self.dims, "scale": self.scale}
+
+
+@register("policy")
+class Lean(Policy):
+    """Push right when ``w . s > margin``: a linear threshold on the observation."""
+
+    n_actions = 2
+
+    def __init__(self, weights: np.ndarray, margin: float = 0.0) -> None:
+        self.weights, self.margin = np.asarray(weights, dtype=np.float64), float(margin)
+        self.observation_shape = self.weights.shape
+
+    def __call__(self, observations: np.ndarray) -> Any:
+        x, single = self._split(observations)
+        a = (x @ self.weights > self.margin).astype(np.int64)
+        return int(a[0]) if single else a
+
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        return {"weights": ref(arrays, prefix, "weights", self.weights), "margin": self.margin}
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Lean:
+        return cls(array(params["weights"], arrays, where), params["margin"])
+
+
+@register("algorithm", "lean")
+class LeanLearner(LearnerMixin):
+    """Lean's weights the difference of the expert's mean observation between its two
+    actions; the reward ``theta = mu_E / ||mu_E||`` on ``phi``. Its own option: ``margin``."""
+
+    def __init__(self, phi: Any, *, gamma: float = 0.9, margin: float = 0.0) -> None:
+        self.phi, self.gamma, self.margin = phi, gamma, margin
+
+    @classmethod
+    def from_problem(cls, problem: BatchProblem, **options: Any) -> LeanLearner:
+        return cls(problem.phi, gamma=problem.gamma, **options)
+
+    def fit(self, expert_data: Any, *, expert_policy: Any = None) -> LeanLearner:
+        x, a = expert_data.observations, expert_data.actions
+        self.policy_ = Lean(x[a == 1].mean(axis=0) - x[a == 0].mean(axis=0), self.margin)
+        mu = trajectory_mu(expert_data, self.phi, self.gamma)
+        self.reward_ = LinearReward(mu / np.linalg.norm(mu), self.phi, gamma=self.gamma)
+        return self
+
+
+def plain(obs):
+    """A plain callable: not a FeatureMap, refused by ``--features``."""
+    return np.c_[np.ones(len(obs)), obs]
+
+
+# --------------------------------------------------------------------------- tests
+def lean_expert(obs):
+    o = np.atleast_2d(obs)
+    return (o[:, 2] + 0.5 * o[:, 3] > 0).astype(np.int64)
+
+
+@pytest.fixture(scope="module")
+def expert(tmp_path_factory) -> Path:
+    data = lstdmu.collect("CartPole-v1", lean_expert, n_episodes=4, seed=0)
+    return lio.save(data, tmp_path_factory.mktemp("plugins") / "expert.npz")
+
+
+def _rewrite_type(path: Path, kind: str, new: str) -> None:
+    from lstdmu.policies import serialize
+
+    doc = json.loads(path.read_text())
+    doc[kind]["type"] = new
+    doc[serialize._DIGEST] = hashlib.sha256(serialize._canonical(doc)).hexdigest()
+    path.write_text(json.dumps(doc))
+
+
+def test_the_users_types_save_load_and_behave_the_same(tmp_path):
+    obs = np.random.default_rng(0).normal(size=(50, 4))
+    phi = Squash(4, 0.5)
+    psi_sa = StateAction(phi, 2)
+    assert phi.describe() == {"type": "Squash", "params": {"dims": 4, "scale": 0.5}}
+    greedy = GreedyPolicy(np.random.default_rng(1).normal(size=psi_sa.n_features), psi_sa)
+    back = load_policy(save_policy(greedy, tmp_path / "g"))
+    assert isinstance(back.psi_sa.base, Squash) and back.psi_sa.base.scale == 0.5
+    np.testing.assert_array_equal(back.q_values(obs), greedy.q_values(obs))
+    lean = Lean(np.array([0.0, 0.1, 1.0, 0.5]), 0.05)
+    back = load_policy(save_policy(lean, tmp_path / "lean"))
+    assert isinstance(back, Lean) and back.margin == 0.05
+    np.testing.assert_array_equal(back(obs), lean(obs))
+    assert back(obs[0]) == lean(obs[0])
+
+
+def test_a_file_naming_an_unregistered_type_is_refused(tmp_path):
+    path = save_policy(Lean(np.ones(4)), tmp_path / "p")
+    _rewrite_type(path, "policy", "tests.test_plugins:Lean")  # a module path: never imported
+    with pytest.raises(DataError, match=r"expected a policy type in \[.*'Lean'.*got 'tests"):
+        load_policy(path)
+
+    class Unregistered(Squash):  # a subclass is not its registered parent
+        pass
+
+    with pytest.raises(DataError, match="register it with"):
+        save_policy(GreedyPolicy(np.zeros(10), StateAction(Unregistered(), 2)), tmp_path / "u")
+
+
+def test_the_algorithm_and_its_option_from_python(expert):
+    data = lio.load(expert)
+    problem = BatchProblem(expert=data, data=data, phi=Squash(), psi_sa=StateAction(Squash(), 2),
+                           gamma=0.9)  # fmt: skip
+    assert ALGORITHMS["lean"] is LeanLearner
+    default = ALGORITHMS["lean"].from_problem(problem).fit(data)
+    shifted = ALGORITHMS["lean"].from_problem(problem, margin=1e9).fit(data)
+    assert shifted.margin == 1e9 and default.margin == 0.0
+    x = data.observations
+    assert (shifted.policy_(x) == 0).all() and 0 < default.policy_(x).mean() < 1
+    a = data.actions
+    np.testing.assert_array_equal(default.policy_.weights, x[a == 1].mean(0) - x[a == 0].mean(0))
+
+
+def _evaluate(policy_file: Path, tmp_path: Path, *extra: str):
+    out = tmp_path / "ev.json"
+    r = runner.invoke(app, ["evaluate", str(policy_file), "CartPole-v1", "--episodes", "3",
+                            "--seed", "1", "--out", str(out), *extra])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    return load_results(out)[policy_file.stem]
+
+
+@pytest.mark.parametrize("algorithm", ["lean", "abbeel-ng"])
+def test_learn_with_the_users_map_then_evaluate(expert, tmp_path, algorithm):
+    out = tmp_path / "o"
+    argv = ["learn", str(expert), "--env", "CartPole-v1", "--features", "tests.test_plugins:Squash",
+            "--algorithm", algorithm, "--max-iter", "2", "--lspi-max-iter", "3", "--no-progress",
+            "--out", str(out)]  # fmt: skip
+    r = runner.invoke(app, argv)
+    assert r.exit_code == 0, r.output
+    doc = json.loads((out / "policy.json").read_text())
+    squash = {"type": "Squash", "params": {"dims": 4, "scale": 1.0}}
+    if algorithm == "lean":
+        assert doc["policy"]["type"] == "Lean"
+    else:
+        assert doc["policy"]["params"]["psi_sa"]["params"]["base"] == squash
+    reward = load_reward(out / "reward.json")
+    assert isinstance(reward.phi, Squash)
+    policy = load_policy(out / "policy.json")
+    got = _evaluate(out / "policy.json", tmp_path, "--import", "tests.test_plugins")
+    want = lstdmu.compare({"policy": policy}, "CartPole-v1", 3, 1)["policy"]
+    np.testing.assert_array_equal(got.returns, want.returns)
+
+
+def test_a_plain_callable_is_refused_by_learn_before_any_work(expert, tmp_path):
+    out = tmp_path / "o"
+    r = runner.invoke(app, ["learn", str(expert), "--env", "CartPole-v1", "--features",
+                            "tests.test_plugins:plain", "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 2, r.output
+    text = " ".join(r.output.split())
+    assert "error: --features 'tests.test_plugins:plain'" in text
+    assert "got a plain callable: decorate a FeatureMap subclass with" in text
+    assert not (out / "policy.json").exists()
+
+
+def test_evaluate_without_the_import_is_refused_and_imports_nothing(tmp_path):
+    """A fresh process knows the user's type only once --import names its module."""
+    path = save_policy(Lean(np.array([0.0, 0.0, 1.0, 0.5])), tmp_path / "lean")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(ROOT)])}
+    argv = [sys.executable, "-m", "lstdmu.cli", "evaluate", str(path), "CartPole-v1",
+            "--episodes", "2"]  # fmt: skip
+    r = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=tmp_path, check=False)
+    assert r.returncode == 2, r.stderr
+    assert "expected a policy type in" in r.stderr and "got 'Lean'" in r.stderr
+    assert "--import MODULE" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([*argv, "--import", "tests.test_plugins"], capture_output=True,
+                       text=True, env=env, cwd=tmp_path, check=False)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([*argv, "--import", "no_such_module_lstdmu"], capture_output=True,
+                       text=True, env=env, cwd=tmp_path, check=False)  # fmt: skip
+    assert r.returncode == 2 and "could not import 'no_such_module_lstdmu'" in r.stderr
