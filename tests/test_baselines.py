@@ -146,7 +146,7 @@ def test_a_cloned_policy_file_is_checked(tmp_path):
         ("mean", {"array": "coef"}, "mean: expected shape (25,)"),
     ]:
         bad = json.loads(json.dumps(doc))
-        bad["policy"][field] = value
+        bad["policy"]["params"][field] = value
         bad[serialize._DIGEST] = hashlib.sha256(serialize._canonical(bad)).hexdigest()
         path.write_text(json.dumps(bad))
         with pytest.raises(DataError, match=phrase.replace("(", r"\(").replace(")", r"\)")):

@@ -26,6 +26,7 @@ from lstdmu.interaction.wrappers import LearntReward
 from lstdmu.policies import TabularPolicy
 from lstdmu.policies.rewards import LinearReward, LinearStateActionReward, transition_rewards
 from lstdmu.policies.serialize import load_policy, load_reward, save_reward
+from lstdmu.registry import flat_form
 
 runner = CliRunner()
 GRID = "lstdmu/GridWorld-v0"
@@ -173,6 +174,7 @@ def test_discounted_transition_rewards_are_theta_dot_mu(states, gamma, terminal,
 def _as_old_file(path):
     """Rewrite a reward file as one written before the convention fields (version 1)."""
     doc = json.loads(path.read_text())
+    doc["reward"] = flat_form(doc["reward"])  # the descriptions of then
     for key in ("terminal", "gamma"):
         del doc["reward"][key]
     del doc["description_sha256"]
@@ -199,7 +201,7 @@ def test_old_reward_files_load_with_the_documented_default(tmp_path):
 def test_reward_file_refuses_an_unknown_convention(tmp_path):
     path = true_reward_file(tmp_path)
     doc = json.loads(path.read_text())
-    doc["reward"]["terminal"] = "forever"
+    doc["reward"]["params"]["terminal"] = "forever"
     body = {k: v for k, v in doc.items() if k != "description_sha256"}
     canon = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True).encode()
     doc["description_sha256"] = hashlib.sha256(canon).hexdigest()
@@ -239,7 +241,7 @@ CONVENTION = {"abbeel-ng": "absorbing", "scirl": "self_loop", "csi": "absorbing"
 def test_every_algorithms_reward_solves_shows_and_wraps(learnt, tmp_path, name):
     folder, expert, other, outs = learnt
     reward_file = outs[name] / "reward.json"
-    doc = json.loads(reward_file.read_text())["reward"]
+    doc = json.loads(reward_file.read_text())["reward"]["params"]
     assert doc["terminal"] == CONVENTION[name] and doc["gamma"] == GAMMA
     reward = load_reward(reward_file)
     # lstdmu solve on the data learn used: learn's policy again, where learn solved by LSPI
