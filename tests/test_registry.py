@@ -75,3 +75,35 @@ def test_both_description_forms_read_back(name, params):
 def test_malformed_descriptions_are_refused(desc):
     with pytest.raises(DataError, match="where"):
         registry.params_of(desc, "where")
+
+
+@pytest.mark.parametrize("name", ["greedy_rbf", "greedy_fourier", "greedy_tabular"])
+def test_flat_form_gives_back_the_descriptions_files_of_format_2_hold(name):
+    """settings digests computed on the old form stay the same through flat_form."""
+    import json
+    from pathlib import Path
+
+    from lstdmu.policies.serialize import load_policy
+
+    v1 = Path(__file__).parent / "data" / "v1"
+    old = json.loads((v1 / f"{name}.json").read_text())["policy"]["psi_sa"]
+    new = load_policy(v1 / name).psi_sa.describe()
+    assert "params" in new and new != old
+    assert registry.flat_form(new) == old
+
+
+def test_unregister_and_import_modules():
+    @registry.register("rule", "test-only-rule")
+    class Rule:
+        pass
+
+    registry.unregister("rule", "test-only-rule")
+    assert "test-only-rule" not in registry.names("rule")
+    with pytest.raises(DataError, match="register it with"):
+        registry.name_of("rule", Rule())
+    registry.unregister("rule", "test-only-rule")  # absent: nothing
+    with pytest.raises(DataError, match=r"--import: expected a module name \(a.b.c\), got 'a/b'"):
+        registry.import_modules(["a/b"], "--import")
+    with pytest.raises(DataError, match="could not import 'no_such_module_lstdmu'"):
+        registry.import_modules(["no_such_module_lstdmu"], "--import")
+    registry.import_modules(["json"], "--import")
