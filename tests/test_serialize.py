@@ -375,3 +375,16 @@ def test_a_learn_folder_and_a_saved_learner_of_format_2_load():
         learner.policy_(PROBE_BOX),
         clone.__class__(learner.policy_.model, want, learner.policy_.classes, 3)(PROBE_BOX),
     )
+
+
+def test_every_file_of_tests_data_v1_is_one_of_the_checked():
+    """A file added to tests/data/v1 is checked by the tests above or this fails."""
+    checked = {name for name, _, _ in _v1_cases()} | {"expected", "learn_expected"}
+    assert {p.stem for p in V1.glob("*.json")} == checked
+    folders = {p.parent.name for p in V1.rglob("*.json") if p.parent != V1}
+    assert folders == {"learn", "learn_bc", "learner_bc"}
+    assert {p.name for p in (V1 / "learn").glob("*.json")} == {
+        "mixture.json",
+        "policy.json",
+        "reward.json",
+    }
