@@ -175,7 +175,7 @@ def _evaluate(policy_file: Path, tmp_path: Path, *extra: str):
     return load_results(out)[policy_file.stem]
 
 
-@pytest.mark.parametrize("algorithm", ["lean", "abbeel-ng"])
+@pytest.mark.parametrize("algorithm", ["lean", "abbeel-ng", "bc"])
 def test_learn_with_the_users_map_then_evaluate(expert, tmp_path, algorithm):
     out = tmp_path / "o"
     argv = ["learn", str(expert), "--env", "CartPole-v1", "--features", "tests.test_plugins:Squash",
@@ -187,10 +187,13 @@ def test_learn_with_the_users_map_then_evaluate(expert, tmp_path, algorithm):
     squash = {"type": "Squash", "params": {"dims": 4, "scale": 1.0}}
     if algorithm == "lean":
         assert doc["policy"]["type"] == "Lean"
+    elif algorithm == "bc":  # behaviour cloning on the user's features: no reward
+        assert doc["policy"]["type"] == "ClonedPolicy"
+        assert doc["policy"]["params"]["features"] == squash
     else:
         assert doc["policy"]["params"]["psi_sa"]["params"]["base"] == squash
-    reward = load_reward(out / "reward.json")
-    assert isinstance(reward.phi, Squash)
+    if algorithm != "bc":
+        assert isinstance(load_reward(out / "reward.json").phi, Squash)
     policy = load_policy(out / "policy.json")
     got = _evaluate(out / "policy.json", tmp_path, "--import", "tests.test_plugins")
     want = lstdmu.compare({"policy": policy}, "CartPole-v1", 3, 1)["policy"]
@@ -208,7 +211,7 @@ def test_a_plain_callable_is_refused_by_learn_before_any_work(expert, tmp_path):
     assert not (out / "policy.json").exists()
 
 
-def test_evaluate_without_the_import_is_refused_and_imports_nothing(tmp_path):
+def test_evaluate_knows_the_users_type_only_with_import(tmp_path):
     """A fresh process knows the user's type only once --import names its module."""
     path = save_policy(Lean(np.array([0.0, 0.0, 1.0, 0.5])), tmp_path / "lean")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(ROOT)])}
