@@ -327,8 +327,7 @@ class _Callable(FeatureMap):
         raise DataError(
             f"feature map {self.fn!r}: a plain callable cannot be described as data (saved "
             "with a policy or reward); expected a FeatureMap subclass registered with "
-            "@lstdmu.registry.register('feature') that defines to_params(), or on the command "
-            "line --features module:function (saved by that name)"
+            "@lstdmu.registry.register('feature') that defines to_params()"
         )
 
     def __repr__(self) -> str:
