@@ -215,8 +215,8 @@ def test_nothing_of_ours_uses_an_old_path():
 # layer's subpackage name, or docs/benchmarks); only the cross-cutting ones stay on top.
 TEST_FOLDERS = {"features", "td", "policies", "interaction", "irl", "io", "envs", "experiments",
                 "cli", "docs", "benchmarks"}  # fmt: skip
-TOP_TESTS = {"test_layout.py", "test_registry.py", "test_errors.py", "test_imports.py",
-             "test_testing.py"}  # fmt: skip
+TOP_TESTS = {"test_layout.py", "test_registry.py", "test_plugins.py", "test_errors.py",
+             "test_imports.py", "test_testing.py"}  # fmt: skip
 
 
 def test_tests_mirror_the_layout():

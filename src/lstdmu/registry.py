@@ -12,15 +12,30 @@ beside ``"type"`` (``{"type": "RBF", "centers": ...}``); :func:`params_of` reads
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from types import MappingProxyType
 from typing import Any, TypeVar
 
 from .errors import DataError
 
-__all__ = ["KINDS", "describe", "get", "name_of", "names", "params_of", "register"]
+__all__ = [
+    "KINDS",
+    "describe",
+    "get",
+    "flat_form",
+    "import_modules",
+    "is_registered",
+    "name_of",
+    "names",
+    "params_of",
+    "register",
+    "table",
+    "unregister",
+]
 
 # feature maps, policies, rewards, feature-expectation estimators, MDP solvers, selection
-# rules, IRL algorithms, batch file readers
-KINDS = ("feature", "policy", "reward", "estimator", "solver", "rule", "algorithm", "reader")
+# rules, IRL algorithms, batch file readers, --features specification parsers
+KINDS = ("feature", "policy", "reward", "estimator", "solver", "rule", "algorithm", "reader",
+         "spec")  # fmt: skip
 
 _TABLE: dict[str, dict[str, Any]] = {kind: {} for kind in KINDS}
 _NAMES: dict[str, dict[Any, str]] = {kind: {} for kind in KINDS}
@@ -61,6 +76,42 @@ def register(kind: str, name: str | None = None, *, replace: bool = False) -> Ca
     return add
 
 
+def unregister(kind: str, name: str) -> None:
+    """Remove ``name`` from ``kind`` (a test's or a notebook's own type; nothing if absent)."""
+    obj = _TABLE[_kind(kind)].pop(name, None)
+    if obj is not None and _NAMES[kind].get(obj) == name:
+        del _NAMES[kind][obj]
+
+
+def import_modules(modules: list[str] | tuple[str, ...], where: str) -> None:
+    """Import the modules a user names (``--import``), from the current folder first (as
+    ``python -m`` does) or the environment, so that the types they register are known.
+
+    The only way lstdmu imports a module for a type: named by the user, never by a file.
+    """
+    import importlib
+    import sys
+    from pathlib import Path
+
+    cwd = str(Path.cwd())
+    for module in modules:
+        if not isinstance(module, str) or not all(p.isidentifier() for p in module.split(".")):
+            raise DataError(f"{where}: expected a module name (a.b.c), got {module!r:.80}")
+        added = cwd not in sys.path
+        if added:
+            sys.path.insert(0, cwd)
+        try:
+            importlib.import_module(module)
+        except Exception as exc:  # ImportError, or any error its code raised
+            raise DataError(
+                f"{where}: expected an importable module, could not import {module!r} "
+                f"({type(exc).__name__}: {exc})"
+            ) from None
+        finally:
+            if added:
+                sys.path.remove(cwd)
+
+
 def _where(obj: Any) -> str:
     return f"{getattr(obj, '__module__', '?')}.{getattr(obj, '__qualname__', repr(obj))}"
 
@@ -70,13 +121,39 @@ def names(kind: str) -> tuple[str, ...]:
     return tuple(sorted(_TABLE[_kind(kind)]))
 
 
+def table(kind: str) -> Mapping[str, Any]:
+    """A read-only live view of ``kind``'s names -> classes (what registers later shows)."""
+    return MappingProxyType(_TABLE[_kind(kind)])
+
+
 def get(kind: str, name: Any, where: str | None = None) -> Any:
-    """The class registered as ``name``; an unknown name is refused with the known ones."""
-    table = _TABLE[_kind(kind)]
-    if isinstance(name, str) and name in table:
-        return table[name]
+    """The class registered as ``name``; an unknown name is refused with the known ones
+    (a type of one's own is known once the module registering it is imported)."""
+    entries = _TABLE[_kind(kind)]
+    if isinstance(name, str) and name in entries:
+        return entries[name]
     label = where or kind
-    raise DataError(f"{label}: expected a {kind} type in {list(names(kind))}, got {name!r}")
+    raise DataError(
+        f"{label}: expected {_article(kind)} {kind} type in {list(names(kind))}, got "
+        f"{name!r:.80} (a type of one's own is known once the module that registers it is "
+        "imported: lstdmu evaluate --import MODULE)"
+    )
+
+
+def _article(word: str) -> str:
+    return "an" if word[:1] in "aeiou" else "a"
+
+
+def is_registered(kind: str, obj: Any) -> bool:
+    """Whether ``obj``'s class (or ``obj`` itself) is registered as a ``kind``."""
+    entries = _NAMES[_kind(kind)]
+    for candidate in (obj, type(obj)):
+        try:
+            if candidate in entries:
+                return True
+        except TypeError:  # unhashable instance
+            continue
+    return False
 
 
 def name_of(kind: str, obj: Any) -> str:
@@ -112,3 +189,13 @@ def params_of(desc: Any, where: str) -> tuple[str, dict[str, Any]]:
             )
         return desc["type"], dict(params)
     return desc["type"], {k: v for k, v in desc.items() if k != "type"}
+
+
+def flat_form(desc: Any) -> Any:
+    """A description in the old flat form, nested ones too (digests of settings that
+    older versions computed on it stay the same)."""
+    if isinstance(desc, Mapping) and set(desc) == {"type", "params"}:
+        return {"type": desc["type"], **{k: flat_form(v) for k, v in desc["params"].items()}}
+    if isinstance(desc, list):
+        return [flat_form(v) for v in desc]
+    return desc
