@@ -310,7 +310,7 @@ def test_stochastic_tabular_policies_scaled_features_and_state_action_rewards_ro
 
 
 # ------------------------------------------- files written before the registry
-V1 = Path(__file__).parent / "data" / "v1"
+V1 = Path(__file__).resolve().parents[1] / "data" / "v1"
 
 
 def _described(obj, kind):
