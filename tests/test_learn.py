@@ -315,8 +315,8 @@ def test_every_registered_algorithm_learns_from_the_command_line(grid_files, tmp
 
     assert algorithm in ALGORITHMS
     paths, _ = grid_files
-    res = _learn(paths["expert.npz"], tmp_path / "o", "--other", paths["random.npz"],
-                 "--algorithm", algorithm)
+    res = invoke("learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress",
+                 "--out", tmp_path / "o", "--other", paths["random.npz"], "--algorithm", algorithm)
     assert res.exit_code == 0, res.output
     policy = load_policy(tmp_path / "o" / "policy.json")
     reward = load_reward(tmp_path / "o" / "reward.json")
@@ -348,7 +348,7 @@ def finished_run(grid_files, tmp_path_factory):
 
 def _reseal(state):
     """The content digest recomputed, as someone editing the file on purpose would."""
-    from lstdmu.cli.learn import _sha256_json
+    from lstdmu.irl.checkpoint import _sha256_json
 
     body = {k: v for k, v in state.items() if k != "content_sha256"}
     return {**body, "content_sha256": _sha256_json(body)}
@@ -631,7 +631,8 @@ def test_summary_names_the_estimator_rule_and_options_used(grid_files, finished_
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["estimator"] == "lstd" and summary["select"] == "first"
     assert summary["algorithm_options"]["max_iter"] == 2
-    res = _grid_learn(paths, tmp_path / "s", "--algorithm", "scirl")
+    res = invoke("learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress",
+                 "--out", tmp_path / "s", "--algorithm", "scirl")
     assert res.exit_code == 0, res.output
     options = json.loads((tmp_path / "s" / "summary.json").read_text())["algorithm_options"]
     assert options["missing_next"] == "drop" and options["gamma"] == 0.9

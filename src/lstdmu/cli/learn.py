@@ -2,22 +2,18 @@
 
 Reads the expert's file and any ``--other`` files (every format :func:`lstdmu.io.load`
 reads), builds the features from ``--features``, says what the run will cost and
-whether the discount suits the data, runs the chosen algorithm with a progress bar,
-and writes with :mod:`lstdmu.policies.serialize` what ``lstdmu evaluate`` and ``lstdmu collect
---policy`` read. Every finished iteration is saved at once (``checkpoint.json`` and
-``policies/``): a run stopped by Ctrl-C resumes when the same command is run again.
-The checkpoint is verified before it is used (:class:`Checkpoint`), the output folder
-is held for the whole run (:func:`lstdmu._lock.folder_lock`), and every option is
-checked before any work.
+whether the discount suits the data, and runs the chosen algorithm with a progress bar
+through :func:`lstdmu.irl.checkpoint.fit_resumable`, which owns the output folder
+(:mod:`lstdmu.irl.output`): every finished step is saved at once, and a run stopped by
+Ctrl-C resumes when the same command is run again. This module parses and prints:
+every option is checked before any work, and every algorithm's options pass through
+``from_problem(**options)`` (``--option KEY=VALUE``).
 """
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
 import json
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -27,18 +23,8 @@ import typer
 
 from ..features.spec import SPEC_HELP
 from . import app
-from ._common import check_output_dir, console, describe_os_error, fail, make_env, warn
+from ._common import console, describe_os_error, fail, make_env, warn
 
-CHECKPOINT = "checkpoint.json"
-_DIGEST_FIELDS = (
-    "observations",
-    "actions",
-    "next_observations",
-    "terminations",
-    "truncations",
-    "episode_starts",
-    "weights",
-)
 SLOW_FEATURES = 1000  # state-action features above which an LSPI iteration takes seconds
 HORIZON_SHARE = 0.25  # warn when 1/(1-gamma) is below this share of the median episode
 # Only episodes that end at a goal need the horizon: where they are cut by a time limit
@@ -58,6 +44,14 @@ _RULE_WHY = {
     "ope": "the averager's mu closest to mu_E",
     "mixture": "Abbeel & Ng's mixture; the iteration is its heaviest component",
 }
+METHODS = ("projection", "max_margin")
+#: Options of ``learn`` that are shorthands for an algorithm's own options: honoured
+#: where the algorithm's ``from_problem`` names them, refused elsewhere.
+SHORTHANDS = ("method", "eps", "max_iter", "estimator", "select")
+#: Options of the batch problem (its LSTD systems and MDP solver): refused for a learner
+#: that solves no MDP (one without ``from_problem``, behaviour cloning).
+PROBLEM_OPTIONS = {"gamma": 0.9, "ridge": 0.1, "lspi_eps": 0.1, "lspi_max_iter": 20,
+                   "solver": "lspi"}  # fmt: skip
 
 
 # ------------------------------------------------------------------ the batch
@@ -181,250 +175,6 @@ def plan(batch: Batch, gamma: float) -> tuple[list[str], list[str]]:
     return lines, warnings
 
 
-# ------------------------------------------------------------ checkpointing
-def settings_digest(batch: Batch, settings: dict[str, Any]) -> str:
-    """SHA-256 of the data (every array) and the settings: a checkpoint's identity."""
-    h = hashlib.sha256()
-    for t in (batch.expert, batch.pool):
-        for name in _DIGEST_FIELDS:
-            value = getattr(t, name)
-            if value is not None:
-                h.update(name.encode())
-                h.update(np.ascontiguousarray(value).tobytes())
-    h.update(json.dumps(settings, sort_keys=True).encode())
-    h.update(json.dumps(batch.psi_sa.describe(), sort_keys=True).encode())
-    return h.hexdigest()
-
-
-CHECKPOINT_FORMAT = "lstdmu learn checkpoint"
-CHECKPOINT_VERSION = 2  # 1 (no content digest, policy paths) is refused: rerun with --fresh
-_ITERATION_FILE = re.compile(r"iter-(\d{3,})(?:\.json|\.[0-9a-f]{16}\.npz)")
-
-
-def _sha256_json(obj: Any) -> str:
-    return hashlib.sha256(
-        json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()
-    ).hexdigest()
-
-
-class CheckpointError(Exception):
-    """A checkpoint that is not the one lstdmu wrote (message: what was found)."""
-
-
-class Checkpoint:
-    """Every finished iteration on disk: ``checkpoint.json`` and ``policies/iter-NNN``.
-
-    ``checkpoint.json`` records ``settings_sha256`` (the data and the settings,
-    :func:`settings_digest`), per iteration the plain name of its policy file in
-    ``policies/`` and that file's SHA-256, and ``content_sha256``, the SHA-256 of all
-    the rest. :meth:`load` refuses (:class:`CheckpointError`) a checkpoint whose
-    content or policy files changed after lstdmu wrote them, one without its
-    digests, or one naming a file outside ``policies/``.
-    """
-
-    def __init__(self, out: Path, digest: str, n_features: int) -> None:
-        self.out, self.digest, self.n_features = out, digest, n_features
-        self.folder = out / "policies"
-        self.records: list[dict[str, Any]] = []
-
-    def policy_path(self, rec: dict[str, Any], i: int) -> Path:
-        """The policy file of record ``i``: a plain name, inside ``policies/``."""
-        name = rec.get("policy_file")
-        expected = f"iter-{i:03d}.json"
-        if name != expected:  # a plain name: no folder, no "..", not absolute
-            raise CheckpointError(
-                f"iteration {i}: policy_file: expected {expected!r} (a plain name in "
-                f"policies/), got {name!r}"
-            )
-        path = (self.folder / name).resolve()
-        if path.parent != self.out.resolve() / "policies":
-            raise CheckpointError(
-                f"iteration {i}: policy_file {name!r} resolves to {path}, outside "
-                f"{self.out.resolve() / 'policies'}"
-            )
-        return path
-
-    def load(self) -> list[dict[str, Any]] | None:
-        """The saved iterations (``[]`` if none); None for another run's checkpoint."""
-        from .._json import read_json
-        from ..errors import DataError
-
-        path = self.out / CHECKPOINT
-        if not path.exists():
-            return []
-        try:
-            state = read_json(path, str(path))
-            saved = self._verify(state)
-        except (OSError, ValueError, KeyError, TypeError, DataError, CheckpointError) as exc:
-            fail(
-                f"{path}: expected the checkpoint lstdmu learn wrote, got {exc}; rerun with "
-                "--fresh to discard it (and policies/iter-*) and start over"
-            )
-        if saved is not None:
-            self.records = [dict(raw) for raw in state["iterations"]]
-        return saved
-
-    def _verify(self, state: Any) -> list[dict[str, Any]] | None:
-        from .._atomic import read_regular
-        from ..policies.serialize import load_policy
-
-        if not isinstance(state, dict):
-            raise CheckpointError(f"a JSON {type(state).__name__}, not an object")
-        if "content_sha256" not in state:
-            raise CheckpointError("no content_sha256 (written by an older lstdmu, or edited)")
-        body = {k: v for k, v in state.items() if k != "content_sha256"}
-        if _sha256_json(body) != state["content_sha256"]:
-            raise CheckpointError(
-                "content that does not match its content_sha256 (changed after lstdmu wrote it)"
-            )
-        if (state.get("format"), state.get("version")) != (
-            CHECKPOINT_FORMAT,
-            CHECKPOINT_VERSION,
-        ):
-            raise CheckpointError(
-                f"format {state.get('format')!r} version {state.get('version')!r}, not "
-                f"{CHECKPOINT_FORMAT!r} version {CHECKPOINT_VERSION}"
-            )
-        if state.get("settings_sha256") != self.digest:
-            return None
-        iterations = state.get("iterations")
-        if not isinstance(iterations, list):
-            raise CheckpointError(f"iterations: a {type(iterations).__name__}, not a list")
-        saved = []
-        for i, raw in enumerate(iterations):
-            if not isinstance(raw, dict) or raw.get("iteration") != i:
-                raise CheckpointError(f"record {i}: expected iteration {i}")
-            policy_path = self.policy_path(raw, i)
-            blob = read_regular(policy_path, "policy file")
-            if hashlib.sha256(blob).hexdigest() != raw.get("policy_sha256"):
-                raise CheckpointError(
-                    f"policies/{raw['policy_file']} changed after the checkpoint was written "
-                    "(its SHA-256 is not the recorded one)"
-                )
-            rec = dict(raw)
-            rec["policy"] = load_policy(policy_path)
-            rec["mu"] = _vector(raw.get("mu"), self.n_features, i, "mu")
-            if (raw.get("theta") is None) != (i == 0):
-                raise CheckpointError(f"iteration {i}: theta: expected a vector after pi^(0)")
-            if raw["theta"] is not None:
-                rec["theta"] = _vector(raw["theta"], self.n_features, i, "theta")
-            saved.append(rec)
-        return saved
-
-    def truncate(self, n: int) -> None:
-        """Keep the first ``n`` records and their files (a resumed run that computes
-        from there on)."""
-        del self.records[n:]
-        if self.folder.is_dir():
-            for path in self.folder.iterdir():
-                match = _ITERATION_FILE.fullmatch(path.name)
-                if match and int(match.group(1)) >= n:
-                    path.unlink()
-
-    def add(self, record: Any) -> None:
-        from ..policies.serialize import save_policy
-
-        name = f"iter-{record.iteration:03d}"
-        written = save_policy(record.policy, self.folder / name)
-        self.records.append(
-            {
-                "iteration": record.iteration,
-                "policy_file": f"{name}.json",
-                "policy_sha256": hashlib.sha256(written.read_bytes()).hexdigest(),
-                "theta": _list(record.theta),
-                "t": None if np.isnan(record.t) else record.t,
-                "mu": record.mu.tolist(),
-                "estimated_error": record.estimated_error,
-            }
-        )
-        body = {
-            "format": CHECKPOINT_FORMAT,
-            "version": CHECKPOINT_VERSION,
-            "settings_sha256": self.digest,
-            "iterations": self.records,
-        }
-        _write_json(self.out / CHECKPOINT, {**body, "content_sha256": _sha256_json(body)})
-
-    def discard(self) -> None:
-        """Remove the checkpoint and every iteration's files (``--fresh``)."""
-        (self.out / CHECKPOINT).unlink(missing_ok=True)
-        self.truncate(0)
-
-
-def _vector(value: Any, n: int, i: int, what: str) -> np.ndarray:
-    try:
-        x = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        x = None
-    if x is None or x.shape != (n,):
-        raise CheckpointError(f"iteration {i}: {what}: expected {n} numbers")
-    return x
-
-
-def _list(x: Any) -> Any:
-    return None if x is None else np.asarray(x).tolist()
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    from .._atomic import atomic_open
-
-    with atomic_open(path) as fh:
-        json.dump(obj, fh, indent=2)
-        fh.write("\n")
-
-
-class Replay:
-    """Estimator and solver that give back a checkpoint's iterations, then compute.
-
-    The loop is deterministic, so a resumed run asks for the same rewards in the same
-    order: while the requested ``theta`` equals the saved one bit for bit, the saved
-    policy and its ``mu`` are returned; from the first difference on, the real
-    solver and estimator work.
-    """
-
-    def __init__(
-        self,
-        estimator: Any,
-        solver: Any,
-        saved: list[dict[str, Any]],
-        on_diverge: Any = None,
-    ) -> None:
-        self.estimator, self.solver, self.on_diverge = estimator, solver, on_diverge
-        self.saved = [r for r in saved if r["theta"] is not None]
-        self.mus: dict[int, np.ndarray] = {}
-        self.replayed = 0
-
-    def __getattr__(self, name: str) -> Any:  # the selection rules read e.g. its data
-        if name in ("estimator", "solver"):
-            raise AttributeError(name)
-        return getattr(self.estimator, name)
-
-    def for_expert(self, expert_data: Any) -> Replay:
-        from ..irl import resolve_estimator
-
-        self.estimator = resolve_estimator(self.estimator, expert_data)
-        return self
-
-    def expert(self, expert_data: Any, expert_policy: Any = None) -> np.ndarray:
-        return self.estimator.expert(expert_data, expert_policy)
-
-    def policy(self, policy: Any) -> np.ndarray:
-        mu = self.mus.pop(id(policy), None)
-        return self.estimator.policy(policy) if mu is None else mu
-
-    def solve(self, reward: Any) -> Any:
-        if self.replayed < len(self.saved):
-            rec = self.saved[self.replayed]
-            if np.array_equal(rec["theta"], reward.theta):
-                self.replayed += 1
-                self.mus[id(rec["policy"])] = rec["mu"]
-                return rec["policy"]
-            self.saved = self.saved[: self.replayed]  # diverged: compute from here on
-            if self.on_diverge is not None:
-                self.on_diverge(self.replayed)
-        return self.solver.solve(reward)
-
-
 # ----------------------------------------------------------------- command
 @app.command()
 def learn(
@@ -450,6 +200,14 @@ def learn(
             "features: a policy.json, no reward)."
         ),
     ] = "abbeel-ng",
+    option: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="An option of the algorithm, KEY=VALUE (repeatable; VALUE a JSON number, "
+            "true, false, null, or text), passed to its from_problem: e.g. --option n_iter=50 "
+            "for mwal. An unknown KEY is refused with the algorithm's options."
+        ),
+    ] = None,
     estimator: Annotated[
         str | None,
         typer.Option(
@@ -464,21 +222,32 @@ def learn(
             "mixture (default: agreement; estimate for tabular features)."
         ),
     ] = None,
-    gamma: Annotated[float, typer.Option(help="Discount.")] = 0.9,
-    ridge: Annotated[float, typer.Option(help="Ridge of every LSTD system.")] = 0.1,
-    method: Annotated[str, typer.Option(help="projection or max_margin.")] = "projection",
-    eps: Annotated[float, typer.Option(help="Stop when t <= eps * ||mu_E|| (relative).")] = 0.1,
-    max_iter: Annotated[int, typer.Option(help="At most this many policies.")] = 40,
+    gamma: Annotated[float | None, typer.Option(help="Discount [default: 0.9].")] = None,
+    ridge: Annotated[
+        float | None, typer.Option(help="Ridge of every LSTD system [default: 0.1].")
+    ] = None,
+    method: Annotated[
+        str | None, typer.Option(help="abbeel-ng: projection or max_margin [default: projection].")
+    ] = None,
+    eps: Annotated[
+        float | None,
+        typer.Option(help="abbeel-ng: stop when t <= eps * ||mu_E|| (relative) [default: 0.1]."),
+    ] = None,
+    max_iter: Annotated[
+        int | None, typer.Option(help="abbeel-ng: at most this many policies [default: 40].")
+    ] = None,
     solver: Annotated[
-        str,
+        str | None,
         typer.Option(
-            help="MDP solver of every intermediate problem: lspi (the paper's), fqi (fitted "
-            "Q-iteration with extra trees: better policies, minutes per solve) or kernel "
+            help="MDP solver of every intermediate problem: lspi (the paper's, the default), fqi "
+            "(fitted Q-iteration with extra trees: better policies, minutes per solve) or kernel "
             "(the batch as a finite MDP: exact on tabular data)."
         ),
-    ] = "lspi",
-    lspi_eps: Annotated[float, typer.Option(help="LSPI threshold.")] = 0.1,
-    lspi_max_iter: Annotated[int, typer.Option(help="LSPI iteration cap.")] = 20,
+    ] = None,
+    lspi_eps: Annotated[float | None, typer.Option(help="LSPI threshold [default: 0.1].")] = None,
+    lspi_max_iter: Annotated[
+        int | None, typer.Option(help="LSPI iteration cap [default: 20].")
+    ] = None,
     out: Annotated[Path, typer.Option(help="Output folder (resumes a run stopped there).")] = (
         Path("learnt")
     ),
@@ -511,10 +280,10 @@ def learn(
     settings, and of every policy file it names (plain names in OUT/policies/): one
     changed after lstdmu wrote it is refused, and --fresh discards it and starts over.
     """
-    from .._lock import folder_lock
     from ..errors import LstdmuError
     from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES, SOLVERS
     from ..irl.bc import BASELINES
+    from ..irl.output import OutputFolder
 
     _check_numbers(
         gamma=gamma,
@@ -525,64 +294,54 @@ def learn(
         lspi_max_iter=lspi_max_iter,
         n_actions=n_actions,
     )
-    if algorithm not in ALGORITHMS and algorithm not in BASELINES:
-        fail(f"--algorithm: expected one of {sorted([*ALGORITHMS, *BASELINES])}, got {algorithm!r}")
+    known = {**ALGORITHMS, **BASELINES}
+    if algorithm not in known:
+        fail(f"--algorithm: expected one of {sorted(known)}, got {algorithm!r}")
     if estimator is not None and estimator not in ESTIMATORS:
         fail(f"--estimator: expected one of {sorted(ESTIMATORS)}, got {estimator!r}")
     if select is not None and select not in SELECTION_RULES:
         fail(f"--select: expected one of {sorted(SELECTION_RULES)}, got {select!r}")
-    if method not in METHODS:
+    if method is not None and method not in METHODS:
         fail(f"--method: expected one of {list(METHODS)}, got {method!r}")
-    if solver not in SOLVERS:
+    if solver is not None and solver not in SOLVERS:
         fail(f"--solver: expected one of {sorted(SOLVERS)}, got {solver!r}")
-    if algorithm != "abbeel-ng" and (estimator or select):
-        fail(f"--estimator and --select: expected --algorithm abbeel-ng, got {algorithm!r}")
-    _check_auto(auto, algorithm, estimator, select)
-    check_output_dir(out)
-    if (out / "policies").exists() and not (out / "policies").is_dir():
-        fail(f"--out: expected {out / 'policies'} to be a folder, got a file")
-    made = [p for p in (out, *out.parents) if not p.exists()]  # innermost first
-    settings = {
-        "algorithm": algorithm,
-        "gamma": gamma,
-        "ridge": ridge,
-        "method": method,
-        "eps": eps,
-        "max_iter": max_iter,
-        "lspi_eps": lspi_eps,
-        "lspi_max_iter": lspi_max_iter,
-        "solver": solver,
-        "estimator": estimator,
-        "select": select,
-    }
+    given = {
+        "gamma": gamma, "ridge": ridge, "lspi_eps": lspi_eps, "lspi_max_iter": lspi_max_iter,
+        "solver": solver, "method": method, "eps": eps, "max_iter": max_iter,
+        "estimator": estimator, "select": select,
+    }  # fmt: skip
+    cls = known[algorithm]
+    _check_auto(auto, algorithm, cls, given)
+    settings, options = resolve_options(
+        algorithm, cls, given, parse_options(list(option or [])), known
+    )
+    folder = OutputFolder(out)
+    try:
+        folder.check()
+    except LstdmuError as exc:
+        fail(f"--out: {exc}")
     if auto:
         settings["auto_seed"] = auto_seed
     try:
-        try:
-            with folder_lock(out, {"command": "learn", **settings}, notify=_warn):
-                _learn(
-                    expert,
-                    list(other or []),
-                    features,
-                    env,
-                    n_actions,
-                    settings,
-                    out,
-                    fresh,
-                    progress,
-                )
-        except LstdmuError as exc:
-            fail(exc)
-        except OSError as exc:
-            fail(describe_os_error(exc, out))
-    except BaseException:
-        for folder in made:  # a run refused before it wrote anything leaves nothing behind
-            with contextlib.suppress(OSError):
-                folder.rmdir()
-        raise
+        with folder.held("learn", settings, notify=_warn):
+            _learn(
+                expert,
+                list(other or []),
+                features,
+                env,
+                n_actions,
+                settings,
+                options,
+                out,
+                fresh,
+                progress,
+            )
+    except LstdmuError as exc:
+        fail(exc)
+    except OSError as exc:
+        fail(describe_os_error(exc, out))
 
 
-METHODS = ("projection", "max_margin")
 _FINITE_NON_NEGATIVE = "a finite number >= 0"
 _RANGES: dict[str, tuple[str, Any]] = {
     "gamma": ("a discount in [0, 1)", lambda v: 0.0 <= v < 1.0),
@@ -606,6 +365,94 @@ def _check_numbers(**values: Any) -> None:
 _warn = warn
 
 
+# ------------------------------------------------------------------ options
+def parse_options(values: list[str]) -> dict[str, Any]:
+    """``--option KEY=VALUE`` (repeatable): the value as a JSON scalar (``3``, ``0.5``,
+    ``true``, ``null``, ``"text"``), else as the text itself."""
+    out: dict[str, Any] = {}
+    for item in values:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key.isidentifier():
+            fail(f"--option: expected KEY=VALUE with KEY a name, got {item!r}")
+        try:
+            value = json.loads(text)
+        except ValueError:
+            value = text
+        if isinstance(value, list | dict):
+            fail(f"--option {key}: expected a number, true, false, null or text, got {text!r}")
+        if isinstance(value, float) and not math.isfinite(value):
+            fail(f"--option {key}: expected a finite number, got {text!r}")
+        if key in out:
+            fail(f"--option {key}: expected once, got twice")
+        out[key] = value
+    return out
+
+
+def _shorthands(cls: type) -> set[str]:
+    """The shorthands the algorithm takes: those its ``from_problem`` names itself."""
+    import inspect
+
+    from_problem = getattr(cls, "from_problem", None)
+    if from_problem is None:
+        return set()
+    return set(SHORTHANDS) & set(inspect.signature(from_problem).parameters)
+
+
+def resolve_options(
+    algorithm: str, cls: type, given: dict[str, Any], options: dict[str, Any], known: dict
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(settings, learner options)``: the shorthands and problem options given, checked
+    against what the algorithm takes; ``--option``'s keys against its options."""
+    from ..irl.base import algorithm_options
+
+    allowed = algorithm_options(cls)
+    takes = _shorthands(cls)
+    refused = [name for name in SHORTHANDS if given.get(name) is not None and name not in takes]
+    if refused:
+        pair = {"estimator", "select"}  # refused together where neither is taken
+        if set(refused) <= pair and not pair & takes:
+            refused = [n for n in SHORTHANDS if n in pair]
+        label = " and ".join(f"--{n.replace('_', '-')}" for n in refused)
+        takers = [n for n, c in known.items() if set(refused) <= _shorthands(c)]
+        fail(f"{label}: expected --algorithm {' or '.join(takers) or '(none)'}, got {algorithm!r}")
+    solves = getattr(cls, "from_problem", None) is not None
+    problem_given = [n for n in PROBLEM_OPTIONS if given.get(n) is not None]
+    if not solves and problem_given:
+        names = ", ".join(f"--{n.replace('_', '-')}" for n in problem_given)
+        fail(
+            f"{names}: expected no options of the MDP ({algorithm} solves none: it learns from "
+            f"the expert's actions; its options: {sorted(allowed)}), got {names}"
+        )
+    unknown = [key for key in options if key not in allowed]
+    if unknown:
+        fail(
+            f"--option {unknown[0]}: expected one of {algorithm}'s options {sorted(allowed)}, "
+            f"got {unknown[0]!r}"
+        )
+    for key in options:
+        if key in takes and given.get(key) is not None:
+            fail(f"--option {key}: expected once, got it and --{key.replace('_', '-')}")
+    settings: dict[str, Any] = {"algorithm": algorithm}
+    if solves:
+        settings.update({n: PROBLEM_OPTIONS[n] if given.get(n) is None else given[n]
+                         for n in PROBLEM_OPTIONS})  # fmt: skip
+    learner_options = dict(options)
+    for name in SHORTHANDS:
+        if name in takes:
+            value = given.get(name)
+            settings[name] = allowed.get(name) if value is None else value
+            if value is not None:
+                learner_options[name] = value
+    if options:
+        settings["options"] = dict(options)
+    return settings, learner_options
+
+
+_warn = warn
+
+
+# ------------------------------------------------------------------ the run
 def _learn(
     expert: str,
     others: list[str],
@@ -613,18 +460,26 @@ def _learn(
     env: str | None,
     n_actions: int | None,
     settings: dict[str, Any],
+    options: dict[str, Any],
     out: Path,
     fresh: bool,
     progress: bool,
 ) -> None:
     """The run itself, with ``out`` held."""
     from ..irl import ALGORITHMS, BatchProblem
+    from ..irl.base import learner_from_problem
+    from ..irl.bc import BASELINES
+    from ..irl.output import estimator_name, learner_options
 
+    cls = {**ALGORITHMS, **BASELINES}[settings["algorithm"]]
+    solves = "gamma" in settings
     auto = "auto_seed" in settings
     batch = load_batch(expert, others, None if auto else features, env, n_actions)
     search = _auto(batch, features, settings, progress) if auto else None
-    lines, warnings = plan(batch, settings["gamma"])
-    if settings["algorithm"] == "bc":  # no LSTD system, no discount: the data and features
+    if auto:
+        options = {**options, "estimator": settings["estimator"], "select": settings["select"]}
+    lines, warnings = plan(batch, settings.get("gamma", 0.9))
+    if not solves:  # no LSTD system, no discount: the data and features
         lines, warnings = lines[:2], []
     for line in lines:
         console.print(line, highlight=False)
@@ -635,54 +490,135 @@ def _learn(
         data=batch.pool,
         phi=batch.phi,
         psi_sa=batch.psi_sa,
-        gamma=settings["gamma"],
-        ridge=settings["ridge"],
-        lspi_eps=settings["lspi_eps"],
-        lspi_max_iter=settings["lspi_max_iter"],
-        solver=settings["solver"],
+        gamma=settings.get("gamma", 0.9),
+        ridge=settings.get("ridge", 0.1),
+        lspi_eps=settings.get("lspi_eps", 0.1),
+        lspi_max_iter=settings.get("lspi_max_iter", 20),
+        solver=settings.get("solver", "lspi"),
     )
-    algorithm = settings["algorithm"]
-    if algorithm == "bc":
-        from ..irl.bc import BehaviourCloning
-
-        learner = BehaviourCloning(batch.phi, n_actions=batch.n_actions)
-        with console.status("behaviour cloning: choosing C by cross-validation"):
-            learner.fit(batch.expert)
-        settings["algorithm_options"] = {**_options(learner), "C": learner.C_}
-        _write_outputs(learner, None, batch, settings, expert, others, out, warnings)
-        return
-    if algorithm == "abbeel-ng":
-        learner = ALGORITHMS[algorithm].from_problem(
-            problem,
-            method=settings["method"],
-            eps=settings["eps"],
-            max_iter=settings["max_iter"],
-            estimator=settings["estimator"],
-            select=settings["select"],
-        )
-        settings = {**settings, "estimator": _estimator_name(learner.estimator)}
-        options = _options(learner)
-        result = _run_loop(learner, batch, settings, out, fresh, progress)
-        settings["select"] = options["select"] = result.selected  # the default resolved
-    else:
-        learner = ALGORITHMS[algorithm].from_problem(problem)
-        options = _options(learner)
-        with console.status(f"{algorithm}: fitting"):
-            learner.fit(batch.expert)
-        result = None
+    try:
+        learner = learner_from_problem(cls, problem, **options)
+    except TypeError as exc:  # an option of a value the constructor cannot take
+        fail(f"--option: {settings['algorithm']} refused its options ({exc})")
+    if "estimator" in settings and hasattr(learner, "estimator"):
+        settings["estimator"] = estimator_name(learner.estimator)  # the default resolved
+    described = learner_options(learner)
     if search is not None:
         settings["auto_search"] = search
-    settings["algorithm_options"] = options
-    _write_outputs(learner, result, batch, settings, expert, others, out, warnings)
+
+    def summary(fitted: Any) -> dict[str, Any]:
+        from ..irl.output import fitted_scalars
+
+        result = getattr(fitted, "result_", None)
+        selected = getattr(result, "selected", None)
+        if selected is not None and "select" in settings:
+            settings["select"] = described["select"] = selected  # the default resolved
+        settings["algorithm_options"] = {**described, **fitted_scalars(fitted)}
+        return {
+            "expert_file": expert,
+            "other_files": list(others),
+            "n_expert_transitions": len(batch.expert),
+            "n_transitions": len(batch.pool),
+            "n_actions": batch.n_actions,
+            "features": batch.phi.describe(),
+            **settings,
+            "warnings": warnings,
+        }
+
+    _fit(learner, problem, settings, summary, out, fresh, progress)
+    _report(learner, settings, out)
+
+
+def _fit(learner, problem, settings, summary, out: Path, fresh: bool, progress: bool) -> None:
+    """The resumable fit (:class:`lstdmu.irl.checkpoint.ResumableFit`) with a progress bar."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from ..irl.checkpoint import ResumableFit
+
+    digest_settings = {k: v for k, v in settings.items() if k != "algorithm_options"}
+    fit = ResumableFit(learner, problem, out, settings=digest_settings, fresh=fresh)
+    name = settings["algorithm"]
+    columns = [
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("error {task.fields[error]}  t {task.fields[t]}"),
+    ]
+    with Progress(*columns, console=console, disable=not progress, transient=False) as bar:
+        task = bar.add_task(f"{name}: steps", total=None, error="-", t="-")
+
+        def on_step(step: Any) -> None:
+            error = "-" if np.isnan(step.estimated_error) else f"{step.estimated_error:.4g}"
+            t = "-" if np.isnan(step.t) else f"{step.t:.4g}"
+            bar.update(task, total=step.total, completed=step.index + 1, error=error, t=t)
+
+        def on_resume(n: int) -> None:
+            console.print(f"resuming: {n} iterations done in {out}", highlight=False)
+
+        try:
+            fit.run(summary=summary, on_resume=on_resume, on_step=on_step, notify=_warn)
+        except KeyboardInterrupt:
+            bar.stop()
+            console.print(
+                f"interrupted: {fit.done} iterations kept in {out}; run the same command "
+                "again to resume"
+            )
+            raise typer.Exit(130) from None
+        bar.update(task, total=fit.steps, completed=fit.steps)
+
+
+def _report(learner: Any, settings: dict[str, Any], out: Path) -> None:
+    """What the fit found, in words."""
+    from ..irl.abbeel_ng import ApprenticeshipResult
+
+    result = getattr(learner, "result_", None)
+    if not isinstance(result, ApprenticeshipResult):
+        written = (
+            "policy.json, reward.json"
+            if getattr(learner, "reward_", None) is not None
+            else ("policy.json (no reward)")
+        )
+        console.print(f"wrote {out}/{written}, summary.json", highlight=False)
+        return
+    rule = result.selected or "estimate"
+    chosen = result.picks.get(rule, result.best_by_estimate.iteration)
+    why = _RULE_WHY.get(rule, rule)
+    n_iter = len(result.records) - 1
+    others = ", ".join(f"{k} {v}" for k, v in sorted(result.picks.items()) if k != rule)
+    console.print(
+        f"chosen: iteration {chosen} of {n_iter}, by the rule '{rule}' ({why}); the other "
+        f"rules pick: {others or 'none'}. Measure it with lstdmu evaluate {out}/policy.json ENV",
+        highlight=False,
+    )
+    if result.converged:
+        console.print(
+            f"converged: t = {result.final_t:.4g} <= eps {settings['eps']:g} x ||mu_E|| "
+            f"= {result.threshold:.4g}"
+        )
+    else:
+        console.print(
+            f"[yellow]not converged:[/yellow] t = {result.final_t:.4g} > eps {settings['eps']:g} "
+            f"x ||mu_E|| = {result.threshold:.4g} after {n_iter} iterations "
+            "(raise --max-iter or --eps)",
+            highlight=False,
+        )
+    console.print(
+        f"wrote {out}/policy.json, reward.json, mixture.json, summary.json and "
+        f"policies/ ({len(result.records)} policies)",
+        highlight=False,
+    )
 
 
 # ------------------------------------------------------------------ --auto
-def _check_auto(auto: bool, algorithm: str, estimator: str | None, select: str | None) -> None:
+def _check_auto(auto: bool, algorithm: str, cls: type, given: dict[str, Any]) -> None:
     if not auto:
         return
-    if algorithm != "abbeel-ng":
-        fail(f"--auto: expected --algorithm abbeel-ng, got {algorithm!r}")
-    if estimator or select:
+    from ..irl import ALGORITHMS
+
+    if not {"estimator", "select"} <= _shorthands(cls):
+        takers = [n for n, c in ALGORITHMS.items() if {"estimator", "select"} <= _shorthands(c)]
+        fail(f"--auto: expected --algorithm {' or '.join(takers)}, got {algorithm!r}")
+    if given.get("estimator") or given.get("select"):
         fail("--auto: chooses the estimator and the rule; expected no --estimator or --select")
 
 
@@ -762,182 +698,3 @@ def _auto(batch: Batch, spec: str, settings: dict[str, Any], progress: bool) -> 
         "seconds": result.seconds,
         "table": result.table,
     }
-
-
-def _estimator_name(estimator: Any) -> str:
-    from ..irl import ESTIMATORS
-
-    return next(
-        (name for name, cls in ESTIMATORS.items() if type(estimator) is cls),
-        type(estimator).__name__,
-    )
-
-
-def _options(obj: Any, depth: int = 1) -> dict[str, Any]:
-    """The resolved settings of a learner (and of its estimator and solver): its plain
-    attributes, and the class of every other one."""
-    options: dict[str, Any] = {}
-    for name, value in vars(obj).items():
-        if name.startswith("_") or name.endswith("_"):
-            continue  # private, or fitted
-        if value is None or isinstance(value, bool | int | str):
-            options[name] = value
-        elif isinstance(value, float):
-            options[name] = value if math.isfinite(value) else str(value)
-        elif isinstance(value, tuple | list) and all(
-            isinstance(v, bool | int | float | str) for v in value
-        ):
-            options[name] = list(value)
-        elif depth > 0 and name in ("estimator", "solver"):
-            options[name] = {"class": type(value).__name__, **_options(value, depth - 1)}
-        else:
-            options[name] = type(value).__name__
-    return options
-
-
-def _run_loop(
-    learner: Any, batch: Batch, settings: dict[str, Any], out: Path, fresh: bool, progress: bool
-) -> Any:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-    # eps and max_iter only decide where the loop stops, the rule only picks afterwards:
-    # a run may be resumed further, or with another rule
-    digest = settings_digest(
-        batch, {k: v for k, v in settings.items() if k not in ("eps", "max_iter", "select")}
-    )
-    checkpoint = Checkpoint(out, digest, batch.phi.n_features)
-    if fresh:
-        checkpoint.discard()
-    saved = checkpoint.load()
-    if saved is None:
-        fail(
-            f"--out {out}: holds a learn run of other data or settings ({CHECKPOINT}); use "
-            "another folder, or --fresh to start over there"
-        )
-    if saved:
-        console.print(f"resuming: {len(saved) - 1} iterations done in {out}", highlight=False)
-    replay = Replay(
-        learner.estimator, learner.solver, saved, on_diverge=lambda n: checkpoint.truncate(n + 1)
-    )
-    learner.estimator = learner.solver = replay
-    columns = [
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("error {task.fields[error]}  t {task.fields[t]}"),
-    ]
-    with Progress(*columns, console=console, disable=not progress, transient=False) as bar:
-        task = bar.add_task("iterations", total=learner.max_iter + 1, error="-", t="-")
-
-        def on_record(record: Any) -> None:
-            if record.iteration >= len(checkpoint.records):
-                checkpoint.add(record)
-            t = "-" if np.isnan(record.t) else f"{record.t:.4g}"
-            bar.update(task, advance=1, error=f"{record.estimated_error:.4g}", t=t)
-
-        try:
-            learner.fit(batch.expert, callback=on_record)
-        except KeyboardInterrupt:
-            bar.stop()
-            done = len(checkpoint.records) - 1
-            console.print(
-                f"interrupted: {max(done, 0)} iterations kept in {out}; run the same command "
-                "again to resume"
-            )
-            raise typer.Exit(130) from None
-        bar.update(task, total=len(learner.result_.records), completed=len(learner.result_.records))
-    return learner.result_
-
-
-def _write_outputs(
-    learner: Any,
-    result: Any,
-    batch: Batch,
-    settings: dict[str, Any],
-    expert: str,
-    others: list[str],
-    out: Path,
-    warnings: list[str],
-) -> None:
-    from ..policies.serialize import save_policy, save_reward
-
-    save_policy(learner.policy_, out / "policy")
-    reward = getattr(learner, "reward_", None)
-    if reward is not None:
-        save_reward(reward, out / "reward")
-    summary: dict[str, Any] = {
-        "expert_file": expert,
-        "other_files": list(others),
-        "n_expert_transitions": len(batch.expert),
-        "n_transitions": len(batch.pool),
-        "n_actions": batch.n_actions,
-        "features": batch.phi.describe(),
-        **settings,
-        "warnings": warnings,
-    }
-    if reward is None:  # an earlier run's reward would pass for this policy's
-        arrays = re.compile(r"reward\.[0-9a-f]{16}\.npz")
-        for stale in [out / "reward.json", *out.glob("reward.*.npz")]:
-            if stale.name == "reward.json" or arrays.fullmatch(stale.name):
-                stale.unlink(missing_ok=True)
-        summary["reward"] = None
-        summary["note"] = (
-            f"{settings['algorithm']} learns a policy only: there is no reward (no reward.json)"
-        )
-    if result is None:
-        _write_json(out / "summary.json", summary)
-        written = "policy.json, reward.json" if reward is not None else "policy.json (no reward)"
-        console.print(f"wrote {out}/{written}, summary.json", highlight=False)
-        return
-    rule = result.selected or "estimate"
-    chosen = result.picks.get(rule, result.best_by_estimate.iteration)
-    mixture = result.mixture()
-    save_policy(mixture, out / "mixture")
-    why = _RULE_WHY.get(rule, rule)
-    summary.update(
-        {
-            "converged": result.converged,
-            "final_t": result.final_t,
-            "mu_expert": result.mu_expert.tolist(),
-            "chosen_iteration": chosen,
-            "chosen_by": rule,
-            "picks": result.picks,
-            "pick_errors": result.pick_errors,
-            "mixture_weights": mixture.weights.tolist(),
-            "iterations": [
-                {
-                    "iteration": r.iteration,
-                    "policy_file": f"policies/iter-{r.iteration:03d}.json",
-                    "t": None if np.isnan(r.t) else r.t,
-                    "estimated_error": r.estimated_error,
-                    "theta": _list(r.theta),
-                }
-                for r in result.records
-            ],
-        }
-    )
-    _write_json(out / "summary.json", summary)
-    n_iter = len(result.records) - 1
-    others = ", ".join(f"{k} {v}" for k, v in sorted(result.picks.items()) if k != rule)
-    console.print(
-        f"chosen: iteration {chosen} of {n_iter}, by the rule '{rule}' ({why}); the other "
-        f"rules pick: {others or 'none'}. Measure it with lstdmu evaluate {out}/policy.json ENV",
-        highlight=False,
-    )
-    if result.converged:
-        console.print(
-            f"converged: t = {result.final_t:.4g} <= eps {settings['eps']:g} x ||mu_E|| "
-            f"= {result.threshold:.4g}"
-        )
-    else:
-        console.print(
-            f"[yellow]not converged:[/yellow] t = {result.final_t:.4g} > eps {settings['eps']:g} "
-            f"x ||mu_E|| = {result.threshold:.4g} after {n_iter} iterations "
-            "(raise --max-iter or --eps)",
-            highlight=False,
-        )
-    console.print(
-        f"wrote {out}/policy.json, reward.json, mixture.json, summary.json and "
-        f"policies/ ({len(result.records)} policies)",
-        highlight=False,
-    )

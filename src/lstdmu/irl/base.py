@@ -27,7 +27,15 @@ from ..data import Transitions
 from ..features.maps import FeatureMap, StateAction
 from ..policies.rewards import LinearReward
 
-__all__ = ["Algorithm", "BatchProblem", "FeatureExpectationEstimator", "MDPSolver"]
+__all__ = [
+    "Algorithm",
+    "BatchProblem",
+    "FeatureExpectationEstimator",
+    "MDPSolver",
+    "algorithm_options",
+    "check_algorithm_options",
+    "learner_from_problem",
+]
 
 
 @runtime_checkable
@@ -189,3 +197,85 @@ class Algorithm(Protocol):
     def fit(self, expert_data: Transitions | None, *, expert_policy: Any = None) -> Algorithm:
         """Learn from the expert's transitions; returns ``self``."""
         ...
+
+
+# ------------------------------------------------------------------ options by name
+_SCALAR_TYPES = frozenset({"bool", "int", "float", "str", "None"})
+
+
+def _scalar_annotation(annotation: Any) -> bool:
+    """An annotation of JSON scalars only (``int``, ``str | None``, ...)."""
+    text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", "")
+    parts = [p.strip() for p in str(text).split("|")]
+    return bool(parts) and all(p in _SCALAR_TYPES for p in parts)
+
+
+def _given_by_from_problem(cls: type) -> set[str]:
+    """The keywords ``cls.from_problem`` passes to ``cls(...)`` itself (from its source),
+    which its ``**options`` therefore may not repeat."""
+    import ast
+    import inspect
+    import textwrap
+
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls.from_problem)))
+    except (OSError, TypeError, SyntaxError):
+        return set()
+    given: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "cls":
+            given.update(k.arg for k in node.keywords if k.arg is not None)
+    return given
+
+
+def algorithm_options(cls: type) -> dict[str, Any]:
+    """The options ``cls.from_problem(problem, **options)`` takes, name -> default: its
+    own keyword parameters, or (when it passes ``**options`` on to the constructor) the
+    constructor's keyword parameters of plain types (``bool``, ``int``, ``float``,
+    ``str``, None) that ``from_problem`` does not set itself. ``verbose`` is left out
+    (progress is the caller's). A learner without ``from_problem`` (behaviour cloning):
+    its constructor's, after the features and ``n_actions``."""
+    import inspect
+
+    def keywords(fn: Any, skip: set[str]) -> dict[str, inspect.Parameter]:
+        params = list(inspect.signature(fn).parameters.values())
+        return {
+            p.name: p for p in params[1:]  # self / cls, or the problem
+            if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)
+            and p.default is not p.empty and p.name not in skip
+        }  # fmt: skip
+
+    from_problem = getattr(cls, "from_problem", None)
+    if from_problem is not None:
+        own = inspect.signature(from_problem).parameters.values()
+        if not any(p.kind is p.VAR_KEYWORD for p in own):
+            found = keywords(from_problem, {"verbose"})
+            return {name: p.default for name, p in found.items()}
+        skip = {"verbose", *_given_by_from_problem(cls)}
+    else:
+        skip = {"verbose", "n_actions"}
+    found = keywords(cls.__init__, skip)
+    return {name: p.default for name, p in found.items() if _scalar_annotation(p.annotation)}
+
+
+def check_algorithm_options(name: str, cls: type, options: Mapping[str, Any]) -> None:
+    """A :class:`~lstdmu.errors.DataError` naming the first unknown option and listing
+    the algorithm's (:func:`algorithm_options`)."""
+    from ..errors import DataError
+
+    allowed = algorithm_options(cls)
+    unknown = [key for key in options if key not in allowed]
+    if unknown:
+        raise DataError(
+            f"option {unknown[0]!r}: expected one of {name}'s options {sorted(allowed)}, got "
+            f"{unknown[0]!r}"
+        )
+
+
+def learner_from_problem(cls: type, problem: BatchProblem, **options: Any) -> Any:
+    """``cls.from_problem(problem, **options)``; a learner without it (behaviour
+    cloning) is built on the problem's reward features and actions."""
+    from_problem = getattr(cls, "from_problem", None)
+    if from_problem is not None:
+        return from_problem(problem, **options)
+    return cls(problem.phi, n_actions=problem.psi_sa.n_actions, **options)
