@@ -52,6 +52,7 @@ _LAZY = {
     "rollout": ".interaction.rollouts",
     "simulate": ".interaction.rollouts",
     "solve": ".irl.solving",
+    "fit": ".irl.checkpoint",
     "RelativeRidge": ".td.statistics",
 }
 

@@ -535,7 +535,10 @@ def _fit(learner, problem, settings, summary, out: Path, fresh: bool, progress: 
 
     from ..irl.checkpoint import ResumableFit
 
-    digest_settings = {k: v for k, v in settings.items() if k != "algorithm_options"}
+    # what the run found (auto_search holds timings) is no part of its identity
+    digest_settings = {
+        k: v for k, v in settings.items() if k not in ("algorithm_options", "auto_search")
+    }
     fit = ResumableFit(learner, problem, out, settings=digest_settings, fresh=fresh)
     name = settings["algorithm"]
     columns = [

@@ -36,6 +36,7 @@ from .abbeel_ng import (
     run_apprenticeship_batch,
 )
 from .base import Algorithm, BatchProblem, FeatureExpectationEstimator, MDPSolver
+from .checkpoint import CheckpointError, FitStep, ResumableFit, fit, fit_resumable
 from .csi import CSI, StateActionReward
 from .estimators import (
     DEFAULT_ESTIMATOR,
@@ -94,9 +95,11 @@ __all__ = [
     "ApprenticeshipResult",
     "BatchProblem",
     "CSI",
+    "CheckpointError",
     "EstimateRule",
     "ExactEstimator",
     "FQISolver",
+    "FitStep",
     "FeatureExpectationEstimator",
     "FirstRule",
     "IterationRecord",
@@ -109,6 +112,7 @@ __all__ = [
     "MixturePolicy",
     "MixtureRule",
     "OPERule",
+    "ResumableFit",
     "SelectionContext",
     "MonteCarloEstimator",
     "SCIRL",
@@ -119,6 +123,8 @@ __all__ = [
     "ValueIterationSolver",
     "action_agreement",
     "attach_truth",
+    "fit",
+    "fit_resumable",
     "get_rule",
     "make_estimator",
     "make_solver",

@@ -54,6 +54,7 @@ __all__ = [
     "CheckpointError",
     "FitStep",
     "ResumableFit",
+    "fit",
     "fit_resumable",
     "settings_digest",
 ]
@@ -90,14 +91,26 @@ def settings_digest(expert: Any, data: Any, psi_sa: Any, settings: Mapping[str, 
         kept["options"] = {k: v for k, v in kept["options"].items() if k not in RESUME_NEUTRAL}
     h = hashlib.sha256()
     for t in (expert, data):
+        if t is None:  # a solve has no expert
+            continue
         for name in _DIGEST_FIELDS:
             value = getattr(t, name)
             if value is not None:
                 h.update(name.encode())
                 h.update(np.ascontiguousarray(value).tobytes())
     h.update(json.dumps(kept, sort_keys=True).encode())
-    h.update(json.dumps(psi_sa.describe(), sort_keys=True).encode())
+    h.update(json.dumps(_flat_description(psi_sa), sort_keys=True).encode())
     return h.hexdigest()
+
+
+def _flat_description(features: Any) -> Any:
+    """``features.describe()`` in the flat form earlier versions hashed, so that their
+    checkpoints keep their digests when descriptions take the ``{"type", "params"}`` form."""
+    from .. import registry
+
+    desc = features.describe()
+    flat_form = getattr(registry, "flat_form", None)
+    return desc if flat_form is None else flat_form(desc)
 
 
 class CheckpointError(DataError):
@@ -501,3 +514,52 @@ def fit_resumable(
     """
     run = ResumableFit(learner, problem, out_dir, settings=settings, fresh=fresh)
     return run.run(summary=summary, on_step=on_step)
+
+
+def fit(
+    learner: Any,
+    problem: Any,
+    checkpoint_dir: str | Path | OutputFolder | None = None,
+    *,
+    fresh: bool = False,
+    on_step: Callable[[FitStep], None] | None = None,
+    settings: Mapping[str, Any] | None = None,
+    summary: Mapping[str, Any] | None = None,
+) -> Any:
+    """Fit ``learner`` on ``problem.expert``; with ``checkpoint_dir``, resumably.
+
+    Without ``checkpoint_dir`` this is ``learner.fit(problem.expert)`` (``on_step`` is
+    called after each iteration of a learner whose ``fit`` takes a ``callback``). With
+    it, every step is saved there as it finishes and the folder receives the outputs
+    (:func:`fit_resumable`): a fit stopped by an exception (Ctrl-C, a crash, a raising
+    ``on_step``) and run again on the same folder, data and settings replays the saved
+    steps and ends with the result an uninterrupted fit gives, bit for bit.
+
+    Examples
+    --------
+    >>> learner = lstdmu.irl.ApprenticeshipLearner.from_problem(problem)  # doctest: +SKIP
+    >>> lstdmu.fit(learner, problem, checkpoint_dir="run")  # doctest: +SKIP
+    """
+    if checkpoint_dir is not None:
+        return fit_resumable(
+            learner,
+            problem,
+            checkpoint_dir,
+            settings=settings,
+            fresh=fresh,
+            summary=summary,
+            on_step=on_step,
+        )
+    per_iteration = _takes_callback(learner)
+    if on_step is None or not per_iteration:
+        learner.fit(problem.expert)
+        if on_step is not None:
+            on_step(FitStep(0, 1, False))
+        return learner
+    total = _total(learner, per_iteration)
+
+    def callback(record: Any) -> None:
+        on_step(FitStep(record.iteration, total, False, record.estimated_error, record.t))
+
+    learner.fit(problem.expert, callback=callback)
+    return learner
