@@ -654,3 +654,47 @@ def test_the_solver_is_chosen_on_the_command_line(grid_files, tmp_path):
     assert _error_lines(res) == ["error: --solver: expected one of ['fqi', 'kernel', 'lspi'], "
                                  "got 'qlearning'"]  # fmt: skip
     assert not (tmp_path / "bad").exists()
+
+
+# ------------------------------------------------ --option: every algorithm's options
+@pytest.mark.parametrize(
+    ("algorithm", "option", "words"),
+    [
+        ("mwal", "bogus=1", "--option bogus: expected one of mwal's options ['n_iter', "),
+        ("abbeel-ng", "n_iter=3", "--option n_iter: expected one of abbeel-ng's options"),
+        ("mwal", "n_iter=abc", "option 'n_iter' of mwal: expected int, got 'abc' (str)"),
+        ("mwal", "n_iter=2.5", "option 'n_iter' of mwal: expected int, got 2.5 (float)"),
+        ("abbeel-ng", "record_picks=1", "expected bool, got 1 (int)"),
+        ("bc", "seed=x", "option 'seed' of bc: expected int, got 'x' (str)"),
+        ("mwal", "n_iter", "--option: expected KEY=VALUE"),
+    ],
+)
+def test_a_bad_option_is_refused_before_work_and_leaves_nothing(
+    grid_files, tmp_path, algorithm, option, words
+):
+    paths, _ = grid_files
+    out = tmp_path / "new" / "out"
+    res = invoke("learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress",
+                 "--out", out, "--algorithm", algorithm, "--option", option)  # fmt: skip
+    assert res.exit_code == 2, res.output
+    assert len(_error_lines(res)) == 1 and words in _error_lines(res)[0], res.output
+    assert "expert:" not in res.output  # nothing loaded
+    assert not (tmp_path / "new").exists()
+
+
+def test_options_reach_the_algorithm_and_are_part_of_the_checkpoint(grid_files, tmp_path):
+    paths, _ = grid_files
+    args = ["learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress",
+            "--algorithm", "mwal", "--out", tmp_path / "m"]  # fmt: skip
+    res = invoke(*args, "--option", "n_iter=3", "--option", "terminal=absorbing")
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "m" / "summary.json").read_text())
+    assert summary["options"] == {"n_iter": 3, "terminal": "absorbing"}
+    assert summary["algorithm_options"]["n_iter"] == 3
+    assert summary["algorithm_options"]["terminal"] == "absorbing"
+    ckpt = json.loads((tmp_path / "m" / "checkpoint.json").read_text())
+    assert len(ckpt["iterations"]) == 3  # one solve per round
+    again = invoke(*args, "--option", "n_iter=3", "--option", "terminal=absorbing")
+    assert again.exit_code == 0 and "resuming: 3 iterations" in again.output, again.output
+    other = invoke(*args, "--option", "n_iter=3")  # another game: another run's folder
+    assert other.exit_code == 2 and "other data or settings" in other.output, other.output

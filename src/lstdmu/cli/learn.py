@@ -404,7 +404,8 @@ def resolve_options(
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """``(settings, learner options)``: the shorthands and problem options given, checked
     against what the algorithm takes; ``--option``'s keys against its options."""
-    from ..irl.base import algorithm_options
+    from ..errors import DataError
+    from ..irl.base import algorithm_options, check_algorithm_options
 
     allowed = algorithm_options(cls)
     takes = _shorthands(cls)
@@ -430,6 +431,10 @@ def resolve_options(
             f"--option {unknown[0]}: expected one of {algorithm}'s options {sorted(allowed)}, "
             f"got {unknown[0]!r}"
         )
+    try:
+        check_algorithm_options(algorithm, cls, options)  # the values' types, before any work
+    except DataError as exc:
+        fail(f"--option: {exc}")
     for key in options:
         if key in takes and given.get(key) is not None:
             fail(f"--option {key}: expected once, got it and --{key.replace('_', '-')}")
@@ -498,7 +503,7 @@ def _learn(
     )
     try:
         learner = learner_from_problem(cls, problem, **options)
-    except TypeError as exc:  # an option of a value the constructor cannot take
+    except (TypeError, ValueError) as exc:  # an option of a value the learner cannot take
         fail(f"--option: {settings['algorithm']} refused its options ({exc})")
     if "estimator" in settings and hasattr(learner, "estimator"):
         settings["estimator"] = estimator_name(learner.estimator)  # the default resolved

@@ -228,13 +228,8 @@ def _given_by_from_problem(cls: type) -> set[str]:
     return given
 
 
-def algorithm_options(cls: type) -> dict[str, Any]:
-    """The options ``cls.from_problem(problem, **options)`` takes, name -> default: its
-    own keyword parameters, or (when it passes ``**options`` on to the constructor) the
-    constructor's keyword parameters of plain types (``bool``, ``int``, ``float``,
-    ``str``, None) that ``from_problem`` does not set itself. ``verbose`` is left out
-    (progress is the caller's). A learner without ``from_problem`` (behaviour cloning):
-    its constructor's, after the features and ``n_actions``."""
+def _option_parameters(cls: type) -> dict[str, Any]:
+    """The parameters behind :func:`algorithm_options`, by name."""
     import inspect
 
     def keywords(fn: Any, skip: set[str]) -> dict[str, inspect.Parameter]:
@@ -249,26 +244,68 @@ def algorithm_options(cls: type) -> dict[str, Any]:
     if from_problem is not None:
         own = inspect.signature(from_problem).parameters.values()
         if not any(p.kind is p.VAR_KEYWORD for p in own):
-            found = keywords(from_problem, {"verbose"})
-            return {name: p.default for name, p in found.items()}
+            return keywords(from_problem, {"verbose"})
         skip = {"verbose", *_given_by_from_problem(cls)}
     else:
         skip = {"verbose", "n_actions"}
     found = keywords(cls.__init__, skip)
-    return {name: p.default for name, p in found.items() if _scalar_annotation(p.annotation)}
+    return {name: p for name, p in found.items() if _scalar_annotation(p.annotation)}
+
+
+def algorithm_options(cls: type) -> dict[str, Any]:
+    """The options ``cls.from_problem(problem, **options)`` takes, name -> default: its
+    own keyword parameters, or (when it passes ``**options`` on to the constructor) the
+    constructor's keyword parameters of plain types (``bool``, ``int``, ``float``,
+    ``str``, None) that ``from_problem`` does not set itself. ``verbose`` is left out
+    (progress is the caller's). A learner without ``from_problem`` (behaviour cloning):
+    its constructor's, after the features and ``n_actions``."""
+    return {name: p.default for name, p in _option_parameters(cls).items()}
+
+
+def _accepted(param: Any) -> tuple[str, ...] | None:
+    """The JSON scalar types an option takes (its annotation's, else its default's);
+    None: any value (the learner checks it)."""
+    text = param.annotation if isinstance(param.annotation, str) else None
+    if text is None:
+        text = getattr(param.annotation, "__name__", "")
+    parts = tuple(p.strip() for p in str(text).split("|"))
+    if not all(p in _SCALAR_TYPES for p in parts):
+        default = param.default
+        if default is None:
+            return None
+        parts = (type(default).__name__,)
+        if parts[0] not in _SCALAR_TYPES:
+            return None
+    return parts
+
+
+def _type_name(value: Any) -> str:
+    return "None" if value is None else type(value).__name__
 
 
 def check_algorithm_options(name: str, cls: type, options: Mapping[str, Any]) -> None:
     """A :class:`~lstdmu.errors.DataError` naming the first unknown option and listing
-    the algorithm's (:func:`algorithm_options`)."""
+    the algorithm's (:func:`algorithm_options`), or the first of a type the option does
+    not take (a whole number passes for a ``float``, not ``True`` for an ``int``):
+    checked before any work."""
     from ..errors import DataError
 
-    allowed = algorithm_options(cls)
-    unknown = [key for key in options if key not in allowed]
+    params = _option_parameters(cls)
+    unknown = [key for key in options if key not in params]
     if unknown:
         raise DataError(
-            f"option {unknown[0]!r}: expected one of {name}'s options {sorted(allowed)}, got "
+            f"option {unknown[0]!r}: expected one of {name}'s options {sorted(params)}, got "
             f"{unknown[0]!r}"
+        )
+    for key, value in options.items():
+        accepted = _accepted(params[key])
+        if accepted is None:
+            continue
+        given = _type_name(value)
+        if given in accepted or (given == "int" and "float" in accepted):
+            continue
+        raise DataError(
+            f"option {key!r} of {name}: expected {' or '.join(accepted)}, got {value!r} ({given})"
         )
 
 
