@@ -223,8 +223,9 @@ def learnt(tmp_path_factory):
     outs = {}
     for name in ALGORITHMS:
         out = folder / name
+        short = ["--max-iter", 3] if name == "abbeel-ng" else []  # abbeel-ng's option only
         res = invoke("learn", expert, "--other", other, "--env", GRID, "--algorithm", name,
-                     "--max-iter", 3, "--no-progress", "--out", out)
+                     *short, "--no-progress", "--out", out)
         assert res.exit_code == 0, (name, res.output)
         outs[name] = out
     return folder, expert, other, outs

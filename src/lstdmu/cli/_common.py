@@ -7,9 +7,11 @@ literally: a ``[...]`` in a message (a list, a path) is text, never Rich markup.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -26,6 +28,7 @@ __all__ = [
     "make_env",
     "print_warnings",
     "say",
+    "step_progress",
     "warn",
 ]
 
@@ -171,3 +174,29 @@ def summarise_warnings() -> None:
         if more:
             warn(f"{more} more {category.__name__} like the one above (shown once per kind)")
     _SEEN.clear()
+
+
+@contextlib.contextmanager
+def step_progress(name: str, enabled: bool) -> Iterator[tuple[Any, Any, Callable[[Any], None]]]:
+    """A progress bar of a resumable fit's or solve's steps (``learn``, ``solve``): yields
+    the bar, its task and the ``on_step`` that advances it (a :class:`lstdmu.irl.FitStep`, with
+    its estimated error and ``t`` where the learner reports them)."""
+    import math
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    columns = [
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("error {task.fields[error]}  t {task.fields[t]}"),
+    ]
+    with Progress(*columns, console=console, disable=not enabled, transient=False) as bar:
+        task = bar.add_task(f"{name}: steps", total=None, error="-", t="-")
+
+        def on_step(step: Any) -> None:
+            error = "-" if math.isnan(step.estimated_error) else f"{step.estimated_error:.4g}"
+            t = "-" if math.isnan(step.t) else f"{step.t:.4g}"
+            bar.update(task, total=step.total, completed=step.index + 1, error=error, t=t)
+
+        yield bar, task, on_step

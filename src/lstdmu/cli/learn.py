@@ -23,7 +23,7 @@ import typer
 
 from ..features.spec import SPEC_HELP
 from . import app
-from ._common import console, describe_os_error, fail, make_env, warn
+from ._common import console, describe_os_error, fail, make_env, step_progress, warn
 
 SLOW_FEATURES = 1000  # state-action features above which an LSPI iteration takes seconds
 HORIZON_SHARE = 0.25  # warn when 1/(1-gamma) is below this share of the median episode
@@ -536,8 +536,6 @@ def _learn(
 
 def _fit(learner, problem, settings, summary, out: Path, fresh: bool, progress: bool) -> None:
     """The resumable fit (:class:`lstdmu.irl.checkpoint.ResumableFit`) with a progress bar."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
     from ..irl.checkpoint import ResumableFit
 
     # what the run found (auto_search holds timings) is no part of its identity
@@ -545,20 +543,7 @@ def _fit(learner, problem, settings, summary, out: Path, fresh: bool, progress: 
         k: v for k, v in settings.items() if k not in ("algorithm_options", "auto_search")
     }
     fit = ResumableFit(learner, problem, out, settings=digest_settings, fresh=fresh)
-    name = settings["algorithm"]
-    columns = [
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("error {task.fields[error]}  t {task.fields[t]}"),
-    ]
-    with Progress(*columns, console=console, disable=not progress, transient=False) as bar:
-        task = bar.add_task(f"{name}: steps", total=None, error="-", t="-")
-
-        def on_step(step: Any) -> None:
-            error = "-" if np.isnan(step.estimated_error) else f"{step.estimated_error:.4g}"
-            t = "-" if np.isnan(step.t) else f"{step.t:.4g}"
-            bar.update(task, total=step.total, completed=step.index + 1, error=error, t=t)
+    with step_progress(settings["algorithm"], progress) as (bar, task, on_step):
 
         def on_resume(n: int) -> None:
             console.print(f"resuming: {n} iterations done in {out}", highlight=False)

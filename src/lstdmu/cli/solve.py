@@ -1,14 +1,17 @@
 """``lstdmu solve``: optimise a learnt reward again, on a batch of new dynamics, no expert.
 
 Reads a ``reward.json`` (as ``lstdmu learn`` writes it) and one or more files of
-transitions of any behaviour, runs LSPI for the reward in the terminal convention it
-was learnt under (:func:`lstdmu.solve`), and writes ``policy.json`` (the format
-``lstdmu evaluate`` and ``lstdmu collect --policy`` read) and ``summary.json`` in OUT.
+transitions of any behaviour, and solves the reward in the terminal convention it was
+learnt under with LSPI, FQI or the kernel solver (:func:`lstdmu.solve`), in the output
+folder :func:`lstdmu.solve` owns as ``learn``'s fit does (:mod:`lstdmu.irl.output`):
+``policy.json`` (the format ``lstdmu evaluate`` and ``lstdmu collect --policy`` read),
+``reward.json`` (the reward solved), ``summary.json``, and the checkpoint from which the
+same command run again gives the solved policy back. This module parses and prints.
 """
 
 from __future__ import annotations
 
-from contextlib import nullcontext
+import math
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -17,7 +20,7 @@ import typer
 
 from ..features.spec import SPEC_HELP
 from . import app
-from ._common import check_output_dir, console, fail
+from ._common import check_output_dir, console, describe_os_error, fail, step_progress
 
 
 def load_data(paths: list[str], env_id: str | None, n_actions: int | None) -> tuple[Any, int, Any]:
@@ -57,7 +60,21 @@ def solve_command(
     n_actions: Annotated[
         int | None, typer.Option(help="Actions (default: --env's, else the data's max + 1).")
     ] = None,
-    solver: Annotated[str, typer.Option(help="The MDP solver: lspi.")] = "lspi",
+    solver: Annotated[
+        str,
+        typer.Option(
+            help="The MDP solver: lspi (the default), fqi (fitted Q-iteration with extra "
+            "trees) or kernel (the batch as a finite MDP: exact on tabular data)."
+        ),
+    ] = "lspi",
+    option: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="An option of the solver, KEY=VALUE (repeatable; VALUE a JSON number, true, "
+            "false, null, or text), as lstdmu.irl.make_solver takes it: e.g. --option "
+            "n_estimators=20 for fqi, --option k=5 for kernel, --option stop=absolute for lspi."
+        ),
+    ] = None,
     features: Annotated[
         str | None,
         typer.Option(help=f"LSPI's features (default: the reward's own): {SPEC_HELP}."),
@@ -65,25 +82,65 @@ def solve_command(
     gamma: Annotated[
         float | None, typer.Option(help="Discount (default: the one the reward was learnt with).")
     ] = None,
-    ridge: Annotated[float, typer.Option(help="Ridge of every LSTD-Q system.")] = 0.1,
-    lspi_eps: Annotated[float, typer.Option(help="LSPI threshold.")] = 0.1,
-    lspi_max_iter: Annotated[int, typer.Option(help="LSPI iteration cap.")] = 20,
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("solved"),
-    progress: Annotated[bool, typer.Option(help="Show progress.")] = True,
+    ridge: Annotated[
+        float | None, typer.Option(help="lspi: ridge of every LSTD-Q system [default: 0.1].")
+    ] = None,
+    lspi_eps: Annotated[float | None, typer.Option(help="LSPI threshold [default: 0.1].")] = None,
+    lspi_max_iter: Annotated[
+        int | None, typer.Option(help="LSPI iteration cap [default: 20].")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Output folder (a solve done there is kept).")] = (
+        Path("solved")
+    ),
+    fresh: Annotated[
+        bool, typer.Option(help="Discard the checkpoint in OUT and solve again.")
+    ] = False,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
 ) -> None:
-    """Optimise a learnt reward on a batch of (new) dynamics: policy.json and summary.json in OUT.
+    """Optimise a learnt reward on a batch of (new) dynamics: policy.json, reward.json and
+    summary.json in OUT.
 
     No expert data: the reward, learnt once, is optimised again where the world
-    changed. lstdmu evaluate and lstdmu collect --policy read OUT/policy.json.
+    changed. lstdmu evaluate and lstdmu collect --policy read OUT/policy.json. Every
+    option is checked before any work; a refused run leaves nothing in OUT. OUT is held
+    while the command runs (OUT/.lstdmu.lock); the solved policy is saved at once in
+    OUT/checkpoint.json and OUT/policies/, and the same command run again gives it back
+    without solving (--fresh solves again).
     """
     from ..errors import LstdmuError
-    from ..irl.solving import SOLVERS, reward_gamma, solve
-    from ..policies.serialize import load_reward, save_policy
-    from .learn import _write_json
+    from ..irl.output import OutputFolder
+    from ..irl.solving import SOLVERS, check_options, reward_gamma, solve
+    from ..policies.serialize import load_reward
+    from .learn import parse_options
 
-    check_output_dir(out)
     if solver not in SOLVERS:
         fail(f"--solver: expected one of {list(SOLVERS)}, got {solver!r}")
+    lspi_given = {"--ridge": ridge, "--lspi-eps": lspi_eps, "--lspi-max-iter": lspi_max_iter}
+    if solver != "lspi" and any(v is not None for v in lspi_given.values()):
+        names = ", ".join(k for k, v in lspi_given.items() if v is not None)
+        fail(f"{names}: expected --solver lspi (options of LSPI), got --solver {solver}")
+    ridge = 0.1 if ridge is None else ridge
+    lspi_eps = 0.1 if lspi_eps is None else lspi_eps
+    lspi_max_iter = 20 if lspi_max_iter is None else lspi_max_iter
+    if not (math.isfinite(ridge) and ridge >= 0.0):
+        fail(f"--ridge: expected a finite number >= 0, got {ridge!r}")
+    if not (math.isfinite(lspi_eps) and lspi_eps >= 0.0):
+        fail(f"--lspi-eps: expected a finite number >= 0, got {lspi_eps!r}")
+    if lspi_max_iter < 1:
+        fail(f"--lspi-max-iter: expected an integer >= 1, got {lspi_max_iter!r}")
+    if gamma is not None and not 0.0 <= gamma < 1.0:
+        fail(f"--gamma: expected a discount in [0, 1), got {gamma}")
+    options = parse_options(list(option or []))
+    try:
+        check_options(solver, options)
+    except LstdmuError as exc:
+        fail(f"--option: {exc}")
+    check_output_dir(out)
+    folder = OutputFolder(out)
+    try:
+        folder.check()
+    except LstdmuError as exc:
+        fail(f"--out: {exc}")
     try:
         learnt = load_reward(reward)
         if gamma is None and learnt.gamma is None:
@@ -100,47 +157,59 @@ def solve_command(
             f"{batch.n_episodes} episodes; LSPI features: {basis.n_features} ({n_act} actions)",
             highlight=False,
         )
-        status = console.status(f"{solver}: solving") if progress else nullcontext()
-        with status:
-            result = solve(
-                learnt,
-                batch,
-                psi_sa=basis,
-                gamma=g,
-                ridge=ridge,
-                eps=lspi_eps,
-                max_iter=lspi_max_iter,
-                solver=solver,
-            )
-        out.mkdir(parents=True, exist_ok=True)
-        save_policy(result.policy, out / "policy")
         summary = {
             "reward_file": reward,
             "data_files": list(data),
             "n_transitions": len(batch),
             "n_actions": n_act,
-            "reward_type": type(learnt).__name__,
-            "terminal": learnt.terminal,
             "features": basis.describe(),
-            "solver": solver,
-            "gamma": g,
-            "ridge": ridge,
-            "lspi_eps": lspi_eps,
-            "lspi_max_iter": lspi_max_iter,
-            "n_iterations": result.n_iterations,
-            "converged": result.converged,
-            "history": result.history,
         }
-        _write_json(out / "summary.json", summary)
+        with step_progress(solver, progress) as (bar, _, on_step):
+
+            def step(s: Any) -> None:
+                if s.replayed:
+                    console.print(f"resuming: the solve is done in {out}", highlight=False)
+                on_step(s)
+
+            try:
+                result = solve(
+                    learnt,
+                    batch,
+                    psi_sa=basis,
+                    gamma=g,
+                    ridge=ridge,
+                    eps=lspi_eps,
+                    max_iter=lspi_max_iter,
+                    solver=solver,
+                    solver_options=options,
+                    checkpoint_dir=folder,
+                    fresh=fresh,
+                    on_step=step,
+                    summary=summary,
+                )
+            except KeyboardInterrupt:
+                bar.stop()
+                console.print(
+                    f"interrupted: the solve was not finished, nothing kept in {out}; run the "
+                    "same command again to start it over"
+                )
+                raise typer.Exit(130) from None
     except LstdmuError as exc:
         fail(exc)
     except OSError as exc:
-        fail(f"{exc.filename or ''}: {exc.strerror or exc}")
-    how = "converged" if result.converged else "[yellow]not converged[/yellow]"
-    console.print(
-        f"{solver}: {how} after {result.n_iterations} iterations (last change "
-        f"{result.history[-1]:.4g}, eps {lspi_eps:g}). Measure it with lstdmu evaluate "
-        f"{out}/policy.json ENV",
-        highlight=False,
-    )
-    console.print(f"wrote {out}/policy.json, summary.json", highlight=False)
+        fail(describe_os_error(exc, out))
+    if result.converged is None:
+        how = f"solved ({result.n_iterations} iterations)" if result.n_iterations else "solved"
+        console.print(
+            f"{solver}: {how}. Measure it with lstdmu evaluate {out}/policy.json ENV",
+            highlight=False,
+        )
+    else:
+        state = "converged" if result.converged else "[yellow]not converged[/yellow]"
+        last = f"{result.history[-1]:.4g}" if result.history else "-"
+        console.print(
+            f"{solver}: {state} after {result.n_iterations} iterations (last change "
+            f"{last}, eps {lspi_eps:g}). Measure it with lstdmu evaluate {out}/policy.json ENV",
+            highlight=False,
+        )
+    console.print(f"wrote {out}/policy.json, reward.json, summary.json", highlight=False)

@@ -3,8 +3,9 @@
 A folder holds (each policy and reward file with its ``.npz`` arrays,
 :mod:`lstdmu.policies.serialize`):
 
-- ``policy.json``: the learnt (or solved) policy; ``reward.json``: its reward (none for
-  a learner that learns no reward, such as behaviour cloning);
+- ``policy.json``: the learnt (or solved) policy; ``reward.json``: its reward (the one
+  solved, for a solve; none for a learner that learns no reward, such as behaviour
+  cloning);
 - ``mixture.json``: Abbeel & Ng's mixed policy (apprenticeship learning only);
 - ``summary.json``: the settings used and what the run found;
 - ``checkpoint.json`` and ``policies/iter-NNN.json``: every finished step
@@ -227,3 +228,22 @@ class OutputFolder:
         self.write_json(SUMMARY, out)
         written.append(SUMMARY)
         return written
+
+    def write_solve(
+        self, result: Any, reward: Any, summary: Mapping[str, Any] | None = None
+    ) -> list[str]:
+        """A solve's files (:func:`lstdmu.solve`): ``policy.json``, ``reward.json`` (the
+        reward solved, so the folder says what its policy maximises) and ``summary.json``
+        (``summary`` and what the solver reported). Returns the names written."""
+        self.save_policy(result.policy, "policy")
+        self.save_reward(reward)
+        out = {
+            **dict(summary or {}),
+            "reward_type": type(reward).__name__,
+            "terminal": getattr(reward, "terminal", None),
+            "n_iterations": result.n_iterations,
+            "converged": result.converged,
+            "history": list(result.history),
+        }
+        self.write_json(SUMMARY, out)
+        return ["policy.json", "reward.json", SUMMARY]

@@ -1,14 +1,26 @@
 """Re-solving a learnt reward: the reward and a batch of (possibly new) dynamics, no expert.
 
 A reward learnt by any algorithm of :mod:`lstdmu.irl` (as ``lstdmu learn`` writes it,
-``reward.json``) is optimised again by LSPI on a batch of any behaviour, in the
-terminal convention it was learnt under (:func:`lstdmu.policies.rewards.transition_rewards`):
-what to do when the world changes and the expert's actions no longer fit.
+``reward.json``) is optimised again on a batch of any behaviour, in the terminal
+convention it was learnt under (:func:`lstdmu.policies.rewards.transition_rewards`), by
+LSPI or another batch solver of :mod:`lstdmu.irl.solvers` (``SOLVERS``): what to do when
+the world changes and the expert's actions no longer fit.
+
+With ``checkpoint_dir``, :func:`solve` works as a resumable fit does
+(:mod:`lstdmu.irl.checkpoint`) in the same output folder
+(:class:`~lstdmu.irl.output.OutputFolder`): the folder is held while it runs, the solved
+policy is saved in ``policies/`` and ``checkpoint.json`` as soon as it exists, and a
+solve run again there with the same reward, data and settings gives it back without
+solving again; ``policy.json``, ``reward.json`` (the reward solved) and ``summary.json``
+are written at the end.
 """
 
 from __future__ import annotations
 
+import json
 import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -17,11 +29,41 @@ from ..data import Transitions
 from ..errors import DataError
 from ..features.maps import StateAction
 from ..policies.rewards import is_state_action, transition_rewards
-from ..td.lspi import LSPIResult, lspi
+from ..td.lspi import lspi
 
-__all__ = ["SOLVERS", "reward_gamma", "solve"]
+__all__ = ["SOLVERS", "SolveResult", "check_options", "reward_gamma", "solve"]
 
-SOLVERS = ("lspi",)
+#: The solvers :func:`solve` takes (those of :data:`lstdmu.irl.solvers.SOLVERS`).
+SOLVERS = ("lspi", "fqi", "kernel")
+_LSPI_ONLY = ("ridge", "eps", "max_iter")
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """What :func:`solve` returns.
+
+    Attributes
+    ----------
+    policy
+        The solved policy (``save_policy`` writes it): greedy in LSPI's weights, or
+        the FQI / kernel solver's greedy policy.
+    solver : str
+    n_iterations : int or None
+        LSPI's iterations (FQI's regressions; None where the solver counts none).
+    converged : bool or None
+        LSPI's stopping rule held (None for the other solvers).
+    history : list of float
+        LSPI's ``||w_{k+1} - w_k||`` per iteration (empty for the others).
+    replayed : bool
+        Given back from ``checkpoint_dir`` without solving again.
+    """
+
+    policy: Any
+    solver: str
+    n_iterations: int | None = None
+    converged: bool | None = None
+    history: list[float] = field(default_factory=list)
+    replayed: bool = False
 
 
 def reward_gamma(reward: Any, gamma: float | None) -> float:
@@ -60,8 +102,13 @@ def solve(
     eps: float = 0.1,
     max_iter: int = 20,
     solver: str = "lspi",
+    solver_options: Mapping[str, Any] | None = None,
     truncation_as_terminal: bool = False,
-) -> LSPIResult:
+    checkpoint_dir: str | os.PathLike[str] | Any = None,
+    fresh: bool = False,
+    on_step: Callable[[Any], None] | None = None,
+    summary: Mapping[str, Any] | None = None,
+) -> SolveResult:
     """The policy that maximises a learnt reward, from a batch of transitions.
 
     Parameters
@@ -72,19 +119,32 @@ def solve(
     data : Transitions
         Any behaviour in the dynamics to solve in (its recorded rewards are ignored).
     psi_sa : StateAction, optional
-        LSPI's basis; default the reward's features, one block per action.
+        LSPI's basis (the others' actions); default the reward's features, one block
+        per action.
     n_actions : int, optional
         Default: ``psi_sa``'s, else the data's largest action + 1.
     gamma : float, optional
         Default the discount the reward was learnt with (recorded in its file).
     ridge, eps, max_iter, truncation_as_terminal
-        As in :func:`lstdmu.lspi`.
-    solver : "lspi"
+        As in :func:`lstdmu.lspi` (``ridge``, ``eps``, ``max_iter``: LSPI's only).
+    solver : "lspi", "fqi" or "kernel"
+    solver_options : mapping, optional
+        The FQI or kernel solver's options (:func:`lstdmu.irl.make_solver`), or LSPI's
+        ``stop``; JSON values (a seed, not a Generator) with ``checkpoint_dir``.
+    checkpoint_dir : path or OutputFolder, optional
+        The output folder (module docstring): the solve is saved there, and one run
+        again with the same reward, data and settings is given back from it.
+    fresh : bool
+        Discard ``checkpoint_dir``'s checkpoint and solve again.
+    on_step : callable, optional
+        Called with a :class:`~lstdmu.irl.checkpoint.FitStep` when the solve is done
+        (``replayed`` when it came from the checkpoint).
+    summary : mapping, optional
+        Extra fields of ``summary.json`` (with ``checkpoint_dir``).
 
     Returns
     -------
-    LSPIResult
-        ``.policy`` is a :class:`~lstdmu.policies.GreedyPolicy` (``save_policy`` writes it).
+    SolveResult
     """
     if isinstance(reward, (str, os.PathLike)):
         from ..policies.serialize import load_reward
@@ -92,6 +152,7 @@ def solve(
         reward = load_reward(reward)
     if solver not in SOLVERS:
         raise DataError(f"solver: expected one of {SOLVERS}, got {solver!r}")
+    options = check_options(solver, solver_options)
     if not isinstance(data, Transitions):
         raise DataError(f"data: expected Transitions, got {type(data).__name__}")
     if not (callable(reward) and (is_state_action(reward) or hasattr(reward, "phi"))):
@@ -103,6 +164,58 @@ def solve(
     if n_actions is None:
         n_actions = psi_sa.n_actions if psi_sa is not None else int(data.actions.max()) + 1
     basis = default_basis(reward, int(n_actions)) if psi_sa is None else psi_sa
+    settings = {
+        "solver": solver,
+        "solver_options": options,
+        "gamma": g,
+        "truncation_as_terminal": truncation_as_terminal,
+    }
+    if solver == "lspi":
+        settings.update(ridge=ridge, lspi_eps=eps, lspi_max_iter=max_iter)
+
+    def run() -> SolveResult:
+        return _solve(reward, data, basis, g, settings, ridge, eps, max_iter)
+
+    if checkpoint_dir is None:
+        result = run()
+        if on_step is not None:
+            from .checkpoint import FitStep
+
+            on_step(FitStep(0, 1, False))
+        return result
+    _check_json(options)
+    return _resumable(reward, data, basis, settings, run, checkpoint_dir, fresh, on_step, summary)
+
+
+def check_options(solver: str, options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``solver_options`` of :func:`solve` as a dict; a :class:`DataError` naming the
+    solver's options for an unknown one (LSPI's ridge, eps and max_iter are solve's own)."""
+    from .solvers import check_solver_options
+
+    options = dict(options or {})
+    if solver == "lspi":
+        taken = [k for k in options if k in _LSPI_ONLY]
+        if taken:
+            raise DataError(
+                f"solver_options {taken[0]!r}: expected LSPI's {taken[0]} as solve's own "
+                f"argument ({', '.join(_LSPI_ONLY)}), got it in solver_options"
+            )
+    check_solver_options(solver, options)
+    return options
+
+
+def _check_json(options: Mapping[str, Any]) -> None:
+    for key, value in options.items():
+        try:
+            json.dumps(value, allow_nan=False)
+        except (TypeError, ValueError):
+            raise DataError(
+                f"solver_options {key!r}: expected a JSON value to name a checkpointed solve "
+                f"(a seed, not a Generator), got {type(value).__name__}"
+            ) from None
+
+
+def _solve(reward, data, basis, g, settings, ridge, eps, max_iter) -> SolveResult:
     r = transition_rewards(
         reward,
         data.observations,
@@ -113,13 +226,69 @@ def solve(
     )
     if not np.all(np.isfinite(r)):
         raise DataError("reward: expected finite rewards on the data, got NaN or infinity")
-    return lspi(
-        data.replace(rewards=r),
-        None,
-        basis,
-        gamma=g,
-        ridge=ridge,
-        eps=eps,
-        max_iter=max_iter,
-        truncation_as_terminal=truncation_as_terminal,
-    )
+    name, options = settings["solver"], settings["solver_options"]
+    tat = settings["truncation_as_terminal"]
+    if name == "lspi":
+        res = lspi(data.replace(rewards=r), None, basis, gamma=g, ridge=ridge, eps=eps,
+                   max_iter=max_iter, truncation_as_terminal=tat, **options)  # fmt: skip
+        return SolveResult(res.policy, name, res.n_iterations, res.converged, list(res.history))
+    from .solvers import make_solver
+
+    batch = make_solver(name, data, psi_sa=basis, gamma=g, truncation_as_terminal=tat, **options)
+    policy = batch.solve_rewards(r)
+    n = getattr(batch, "n_iterations_", None)
+    return SolveResult(policy, name, n if isinstance(n, int) else None)
+
+
+def _reward_identity(reward: Any) -> dict[str, Any]:
+    """What names a reward in a solve's digest: its type, weights, convention, features."""
+    from .checkpoint import _flat_description
+
+    features = reward.psi_sa if is_state_action(reward) else reward.phi
+    return {
+        "type": type(reward).__name__,
+        "theta": np.asarray(reward.theta, dtype=np.float64).tolist(),
+        "terminal": getattr(reward, "terminal", None),
+        "gamma": getattr(reward, "gamma", None),
+        "features": _flat_description(features),
+    }
+
+
+def _resumable(reward, data, basis, settings, run, out, fresh, on_step, summary) -> SolveResult:
+    from .checkpoint import Checkpoint, CheckpointError, FitStep, settings_digest
+    from .output import CHECKPOINT, OutputFolder
+
+    folder = out if isinstance(out, OutputFolder) else OutputFolder(out)
+    identity = {"command": "solve", **settings, "reward": _reward_identity(reward)}
+    theta = np.asarray(reward.theta, dtype=np.float64).reshape(-1)
+    with folder.held("solve", {k: v for k, v in settings.items() if k != "solver_options"}):
+        checkpoint = Checkpoint(
+            folder.path, settings_digest(None, data, basis, identity), theta.size
+        )
+        if fresh:
+            checkpoint.discard()
+        saved = checkpoint.load()
+        if saved is None:
+            raise CheckpointError(
+                f"{folder.path}: holds a run of another reward, data or settings ({CHECKPOINT}); "
+                "use another folder, or --fresh (fresh=True) to start over there"
+            )
+        rec = saved[0] if saved else None
+        if rec is not None and np.array_equal(rec.get("theta"), theta):
+            result = SolveResult(rec["policy"], settings["solver"], rec.get("n_iterations"),
+                                 rec.get("converged"), list(rec.get("history") or []),
+                                 replayed=True)  # fmt: skip
+        else:
+            checkpoint.truncate(0)
+            result = run()
+            checkpoint.add(
+                result.policy,
+                theta,
+                n_iterations=result.n_iterations,
+                converged=result.converged,
+                history=result.history,
+            )
+        if on_step is not None:
+            on_step(FitStep(0, 1, result.replayed))
+        folder.write_solve(result, reward, {**dict(summary or {}), **settings})
+    return result
