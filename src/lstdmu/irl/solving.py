@@ -190,7 +190,7 @@ def solve(
 def check_options(solver: str, options: Mapping[str, Any] | None) -> dict[str, Any]:
     """``solver_options`` of :func:`solve` as a dict; a :class:`DataError` naming the
     solver's options for an unknown one (LSPI's ridge, eps and max_iter are solve's own)."""
-    from .solvers import check_solver_options
+    from .solvers import check_solver_options, solver_options
 
     options = dict(options or {})
     if solver == "lspi":
@@ -200,6 +200,10 @@ def check_options(solver: str, options: Mapping[str, Any] | None) -> dict[str, A
                 f"solver_options {taken[0]!r}: expected LSPI's {taken[0]} as solve's own "
                 f"argument ({', '.join(_LSPI_ONLY)}), got it in solver_options"
             )
+        allowed = [k for k in solver_options("lspi") if k not in _LSPI_ONLY]
+        unknown = [k for k in options if k not in allowed]
+        if unknown:
+            raise DataError(f"solver 'lspi': expected options among {allowed}, got {unknown[0]!r}")
     check_solver_options(solver, options)
     return options
 
@@ -237,7 +241,8 @@ def _solve(reward, data, basis, g, settings, ridge, eps, max_iter) -> SolveResul
     batch = make_solver(name, data, psi_sa=basis, gamma=g, truncation_as_terminal=tat, **options)
     policy = batch.solve_rewards(r)
     n = getattr(batch, "n_iterations_", None)
-    return SolveResult(policy, name, n if isinstance(n, int) else None)
+    history = [float(h) for h in getattr(batch, "history_", None) or []]  # FQI's
+    return SolveResult(policy, name, n if isinstance(n, int) else None, None, history)
 
 
 def _reward_identity(reward: Any) -> dict[str, Any]:

@@ -1,0 +1,229 @@
+"""``lstdmu.solve`` and ``lstdmu solve`` with their output folder: the FQI and kernel
+solvers beside LSPI, a finished solve given back from its checkpoint bit for bit without
+solving again, another run's folder refused, and options checked before any work."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import lstdmu
+from lstdmu import exact
+from lstdmu import io as lio
+from lstdmu.cli import app
+from lstdmu.data import Transitions
+from lstdmu.envs.gridworld import gridworld_step_batch
+from lstdmu.errors import DataError
+from lstdmu.features import Tabular
+from lstdmu.irl import CheckpointError, solving
+from lstdmu.policies.rewards import LinearReward
+from lstdmu.policies.serialize import load_policy, load_reward, save_reward
+
+GRID = "lstdmu/GridWorld-v0"
+GAMMA = 0.9
+pytestmark = pytest.mark.filterwarnings("ignore::lstdmu.RidgeDominatesWarning")
+
+
+def invoke(*args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def grid_model():
+    u = gym.make(GRID).unwrapped
+    return u.transition_matrix(), u.state_rewards(), u.terminal_states()
+
+
+def true_reward() -> LinearReward:
+    return LinearReward(grid_model()[1], Tabular(25), gamma=GAMMA)
+
+
+def covering_batch(per_pair: int, seed: int) -> Transitions:
+    """``per_pair`` sampled transitions from every (non-terminal state, action)."""
+    _, _, term = grid_model()
+    s = np.repeat(np.flatnonzero(~term), 4 * per_pair)
+    a = np.tile(np.repeat(np.arange(4), per_pair), (~term).sum())
+    s2, _, done = gridworld_step_batch(s, a, np.random.default_rng(seed))
+    n = len(s)
+    return Transitions(observations=s, actions=a, next_observations=s2, terminations=done,
+                       truncations=np.zeros(n, bool), episode_starts=np.ones(n, bool))  # fmt: skip
+
+
+def values(policy) -> tuple[np.ndarray, np.ndarray]:
+    """(V of ``policy``, V*) for the true reward, in the exact model."""
+    p, r, term = grid_model()
+    v_star = exact.value_iteration(p, r, GAMMA, term)[0]
+    table = np.asarray(policy(np.arange(25)), dtype=np.int64)
+    return exact.values(p, table, r, GAMMA, term), v_star
+
+
+def count_solves(monkeypatch) -> list[int]:
+    calls = [0]
+    real = solving._solve
+
+    def counted(*args):
+        calls[0] += 1
+        return real(*args)
+
+    monkeypatch.setattr(solving, "_solve", counted)
+    return calls
+
+
+# ------------------------------------------------------------------ the solvers
+def test_the_kernel_solver_on_the_exact_model_is_optimal():
+    """On the model as a weighted batch the kernel solver's empirical MDP is the MDP."""
+    p, _, term = grid_model()
+    res = lstdmu.solve(true_reward(), exact.model_transitions(p, term), solver="kernel")
+    assert res.solver == "kernel" and res.converged is None
+    v, v_star = values(res.policy)
+    np.testing.assert_allclose(v, v_star, atol=1e-9)
+
+
+def test_fqi_is_seeded_and_near_optimal_on_a_covering_batch():
+    data = covering_batch(8, seed=3)
+    opts = {"n_estimators": 10, "early_estimators": 5, "full_iter": 5, "max_iter": 30, "rng": 4}
+    a = lstdmu.solve(true_reward(), data, solver="fqi", solver_options=opts)
+    b = lstdmu.solve(true_reward(), data, solver="fqi", solver_options=opts)
+    states = np.arange(25)
+    np.testing.assert_array_equal(a.policy(states), b.policy(states))  # the seed decides
+    assert a.n_iterations is not None and len(a.history) == a.n_iterations
+    v, v_star = values(a.policy)
+    assert v[0] >= 0.9 * v_star[0]
+
+
+@pytest.mark.parametrize(
+    ("solver", "options", "words"),
+    [
+        ("dqn", {}, "solver: expected one of"),
+        ("kernel", {"trees": 3}, "solver 'kernel': expected options among"),
+        ("lspi", {"ridge": 1.0}, "expected LSPI's ridge as solve's own argument"),
+    ],
+)
+def test_bad_solvers_and_options_are_refused(tmp_path, solver, options, words):
+    with pytest.raises(DataError, match=words):
+        lstdmu.solve(true_reward(), covering_batch(1, 0), solver=solver, solver_options=options,
+                     checkpoint_dir=tmp_path / "o")  # fmt: skip
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_generator_cannot_name_a_checkpointed_solve(tmp_path):
+    opts = {"rng": np.random.default_rng(0)}
+    lstdmu.solve(true_reward(), covering_batch(1, 0), solver="kernel", solver_options=opts)
+    with pytest.raises(DataError, match="a seed, not a Generator"):
+        lstdmu.solve(true_reward(), covering_batch(1, 0), solver="kernel", solver_options=opts,
+                     checkpoint_dir=tmp_path / "o")  # fmt: skip
+    assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------------------------------ checkpointing
+@pytest.mark.parametrize("solver", ["lspi", "kernel"])
+def test_a_finished_solve_is_given_back_from_its_folder(tmp_path, monkeypatch, solver):
+    data = covering_batch(3, seed=1)
+    calls = count_solves(monkeypatch)
+    plain = lstdmu.solve(true_reward(), data, solver=solver)
+    steps = []
+    first = lstdmu.solve(true_reward(), data, solver=solver, checkpoint_dir=tmp_path / "o",
+                         on_step=steps.append)  # fmt: skip
+    again = lstdmu.solve(true_reward(), data, solver=solver, checkpoint_dir=tmp_path / "o",
+                         on_step=steps.append)  # fmt: skip
+    assert calls[0] == 2  # the third call solved nothing
+    assert [s.replayed for s in steps] == [False, True] and not first.replayed and again.replayed
+    states = np.arange(25)
+    for res in (first, again, load_policy(tmp_path / "o" / "policy.json")):
+        policy = getattr(res, "policy", res)
+        np.testing.assert_array_equal(policy(states), plain.policy(states))
+        if hasattr(plain.policy, "weights"):
+            np.testing.assert_array_equal(policy.weights, plain.policy.weights)
+    assert (again.n_iterations, again.converged, again.history) == (
+        plain.n_iterations, plain.converged, plain.history,
+    )  # fmt: skip
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["solver"] == solver and summary["gamma"] == GAMMA
+    np.testing.assert_array_equal(load_reward(tmp_path / "o" / "reward.json").theta,
+                                  true_reward().theta)  # fmt: skip
+
+
+def test_another_reward_in_the_folder_is_refused_and_fresh_solves_it(tmp_path):
+    data = covering_batch(2, seed=1)
+    lstdmu.solve(true_reward(), data, checkpoint_dir=tmp_path / "o")
+    other = LinearReward(-grid_model()[1], Tabular(25), gamma=GAMMA)
+    with pytest.raises(CheckpointError, match="another reward, data or settings"):
+        lstdmu.solve(other, data, checkpoint_dir=tmp_path / "o")
+    with pytest.raises(CheckpointError):  # another LSPI threshold: another solve
+        lstdmu.solve(true_reward(), data, eps=0.01, checkpoint_dir=tmp_path / "o")
+    res = lstdmu.solve(other, data, checkpoint_dir=tmp_path / "o", fresh=True)
+    want = lstdmu.solve(other, data)
+    np.testing.assert_array_equal(res.policy.weights, want.policy.weights)
+    assert not res.replayed
+
+
+def test_an_edited_solved_policy_is_refused(tmp_path):
+    data = covering_batch(2, seed=1)
+    lstdmu.solve(true_reward(), data, checkpoint_dir=tmp_path / "o")
+    saved = tmp_path / "o" / "policies" / "iter-000.json"
+    saved.write_text(saved.read_text().replace("{", "{ ", 1))
+    with pytest.raises(CheckpointError, match="changed after the checkpoint was written"):
+        lstdmu.solve(true_reward(), data, checkpoint_dir=tmp_path / "o")
+
+
+def test_a_stopped_solve_leaves_nothing(tmp_path, monkeypatch):
+    def stopped(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(solving, "_solve", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        lstdmu.solve(true_reward(), covering_batch(1, 0), checkpoint_dir=tmp_path / "a" / "o")
+    assert not (tmp_path / "a").exists()
+
+
+# ------------------------------------------------------------------ the command
+@pytest.fixture
+def files(tmp_path):
+    reward = save_reward(true_reward(), tmp_path / "true_reward")
+    data = lio.save(covering_batch(3, seed=3), tmp_path / "d.npz")
+    return reward, data
+
+
+def test_cli_solve_with_the_kernel_solver_resumes_and_fresh_solves_again(files, tmp_path):
+    reward, data = files
+    args = ["solve", reward, data, "--env", GRID, "--solver", "kernel", "--option", "k=3",
+            "--no-progress", "--out", tmp_path / "o"]  # fmt: skip
+    res = invoke(*args)
+    assert res.exit_code == 0, res.output
+    assert "resuming" not in res.output and "kernel: solved" in res.output
+    policy = load_policy(tmp_path / "o" / "policy.json")
+    want = lstdmu.solve(true_reward(), covering_batch(3, seed=3), n_actions=4, solver="kernel",
+                        solver_options={"k": 3}).policy  # fmt: skip
+    np.testing.assert_array_equal(policy(np.arange(25)), want(np.arange(25)))
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["solver_options"] == {"k": 3} and "ridge" not in summary
+    again = invoke(*args)
+    assert again.exit_code == 0 and "resuming: the solve is done" in again.output, again.output
+    fresh = invoke(*args, "--fresh")
+    assert fresh.exit_code == 0 and "resuming" not in fresh.output, fresh.output
+    other = invoke(*args[:-2], "--out", tmp_path / "o", "--option", "validation=0.5")
+    assert other.exit_code == 2 and "another reward, data or settings" in other.output
+
+
+@pytest.mark.parametrize(
+    ("extra", "words"),
+    [
+        (["--solver", "kernel", "--ridge", "1"], "--ridge: expected --solver lspi"),
+        (["--solver", "fqi", "--lspi-max-iter", "3"], "--lspi-max-iter: expected --solver lspi"),
+        (["--option", "trees=3"], "--option: solver 'lspi': expected options among ['stop']"),
+        (["--option", "ridge=3"], "expected LSPI's ridge as solve's own argument"),
+        (["--lspi-max-iter", "0"], "--lspi-max-iter: expected an integer >= 1"),
+        (["--ridge", "-1"], "--ridge: expected a finite number >= 0"),
+    ],
+)
+def test_cli_solve_refuses_bad_options_before_work_leaving_nothing(files, tmp_path, extra, words):
+    reward, data = files
+    res = invoke("solve", reward, data, *extra, "--no-progress", "--out", tmp_path / "n" / "o")
+    assert res.exit_code == 2, res.output
+    errors = [line for line in res.output.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and words in errors[0], res.output
+    assert "reward:" not in res.output  # nothing loaded
+    assert not (tmp_path / "n").exists()
