@@ -17,6 +17,7 @@ import lstdmu
 from lstdmu.data import Transitions, concatenate
 from lstdmu.features import StateAction, Tabular
 from lstdmu.irl import (
+    CSI,
     MWAL,
     SCIRL,
     ApprenticeshipLearner,
@@ -197,6 +198,23 @@ def test_a_fit_resumed_with_a_larger_max_iter_goes_on(problem, tmp_path, monkeyp
     assert calls[0] == 3  # iterations 3, 4 and 5 only
     want = ApprenticeshipLearner.from_problem(problem, max_iter=5, eps=0.0).fit(problem.expert)
     assert_same_learners(longer, want)
+
+
+@pytest.mark.parametrize("cls", [SCIRL, CSI])
+def test_a_state_action_or_self_loop_solve_is_replayed(problem, tmp_path, cls):
+    """With the kernel solver SCIRL's and CSI's solves go through it (``solve_self_loop``,
+    ``solve_state_action``, a theta of its own length): saved, and replayed."""
+    kernel = BatchProblem(expert=problem.expert, data=problem.data, phi=problem.phi,
+                          psi_sa=problem.psi_sa, gamma=0.9, solver="kernel")  # fmt: skip
+    options = {"n_iter": 3} if cls is SCIRL else {}
+    first: list[FitStep] = []
+    whole = fit(cls.from_problem(kernel, **options), kernel, tmp_path / "r", on_step=first.append)
+    again: list[FitStep] = []
+    resumed = fit(cls.from_problem(kernel, **options), kernel, tmp_path / "r", on_step=again.append)
+    assert first and not any(s.replayed for s in first)
+    assert len(again) == len(first) and all(s.replayed for s in again)
+    assert_same_learners(resumed, whole)
+    assert_same_learners(whole, cls.from_problem(kernel, **options).fit(kernel.expert))
 
 
 def test_learners_without_steps_are_fitted_again_to_the_same_result(problem, tmp_path):

@@ -206,13 +206,14 @@ class Checkpoint:
                 rec["mu"] = _vector(raw.get("mu"), self.n_features, i, "mu")
             if raw.get("theta") is None and i > 0:
                 raise CheckpointError(f"iteration {i}: theta: expected a vector after pi^(0)")
-            if raw.get("theta") is not None:
-                rec["theta"] = _vector(raw["theta"], self.n_features, i, "theta")
             call = raw.get("call", "solve")
             if call not in _REPLAYED:
                 raise CheckpointError(
                     f"iteration {i}: call: expected one of {_REPLAYED}, got {call!r}"
                 )
+            if raw.get("theta") is not None:  # a state-action reward's: its own length
+                n = self.n_features if call != "solve_state_action" else None
+                rec["theta"] = _vector(raw["theta"], n, i, "theta")
             saved.append(rec)
         return saved
 
@@ -259,13 +260,13 @@ class Checkpoint:
         self.truncate(0)
 
 
-def _vector(value: Any, n: int, i: int, what: str) -> np.ndarray:
+def _vector(value: Any, n: int | None, i: int, what: str) -> np.ndarray:
     try:
         x = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         x = None
-    if x is None or x.shape != (n,):
-        raise CheckpointError(f"iteration {i}: {what}: expected {n} numbers")
+    if x is None or x.ndim != 1 or (n is not None and x.shape != (n,)):
+        raise CheckpointError(f"iteration {i}: {what}: expected {n or 'a list of'} numbers")
     return x
 
 
