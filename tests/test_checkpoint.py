@@ -310,3 +310,21 @@ def test_a_checkpoint_written_by_main_resumes(tmp_path):
     assert fresh.exit_code == 0, fresh.output
     assert "resuming" not in fresh.output
     assert_same_folders(tmp_path / "run", tmp_path / "fresh")
+
+
+def test_a_solver_seed_names_the_run_and_a_generator_cannot(problem, tmp_path):
+    def seeded(rng):
+        return BatchProblem(expert=problem.expert, data=problem.data, phi=problem.phi,
+                            psi_sa=problem.psi_sa, gamma=0.9, solver="kernel",
+                            solver_options={"rng": rng})  # fmt: skip
+
+    def learner(p):
+        return ApprenticeshipLearner.from_problem(p, max_iter=1, eps=0.0)
+
+    fit(learner(seeded(0)), seeded(0), tmp_path / "r")
+    with pytest.raises(CheckpointError, match="other data or settings"):
+        fit(learner(seeded(1)), seeded(1), tmp_path / "r")
+    gen = seeded(np.random.default_rng(0))
+    with pytest.raises(lstdmu.DataError, match="a seed, not a Generator"):
+        fit(learner(gen), gen, tmp_path / "new" / "r")
+    assert not (tmp_path / "new").exists()

@@ -98,9 +98,18 @@ def settings_digest(expert: Any, data: Any, psi_sa: Any, settings: Mapping[str, 
             if value is not None:
                 h.update(name.encode())
                 h.update(np.ascontiguousarray(value).tobytes())
-    h.update(json.dumps(kept, sort_keys=True).encode())
+    h.update(json.dumps(kept, sort_keys=True, default=_unnamed).encode())
     h.update(json.dumps(_flat_description(psi_sa), sort_keys=True).encode())
     return h.hexdigest()
+
+
+def _unnamed(value: Any) -> Any:
+    """A setting JSON cannot write cannot name a checkpoint (a Generator's state is no
+    seed): refused rather than hashed by its type alone."""
+    raise DataError(
+        f"settings: expected JSON values to name a checkpointed run (a seed, not a "
+        f"Generator), got a {type(value).__name__}"
+    )
 
 
 def _flat_description(features: Any) -> Any:
