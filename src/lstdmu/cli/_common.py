@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import json
+import math
 import os
 import tempfile
 from collections.abc import Callable, Iterator
@@ -26,6 +28,7 @@ __all__ = [
     "describe_os_error",
     "fail",
     "make_env",
+    "parse_options",
     "print_warnings",
     "say",
     "step_progress",
@@ -200,3 +203,26 @@ def step_progress(name: str, enabled: bool) -> Iterator[tuple[Any, Any, Callable
             bar.update(task, total=step.total, completed=step.index + 1, error=error, t=t)
 
         yield bar, task, on_step
+
+
+def parse_options(values: list[str]) -> dict[str, Any]:
+    """``--option KEY=VALUE`` (repeatable): the value as a JSON scalar (``3``, ``0.5``,
+    ``true``, ``null``, ``"text"``), else as the text itself."""
+    out: dict[str, Any] = {}
+    for item in values:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key.isidentifier():
+            fail(f"--option: expected KEY=VALUE with KEY a name, got {item!r}")
+        try:
+            value = json.loads(text)
+        except ValueError:
+            value = text
+        if isinstance(value, list | dict):
+            fail(f"--option {key}: expected a number, true, false, null or text, got {text!r}")
+        if isinstance(value, float) and not math.isfinite(value):
+            fail(f"--option {key}: expected a finite number, got {text!r}")
+        if key in out:
+            fail(f"--option {key}: expected once, got twice")
+        out[key] = value
+    return out

@@ -12,7 +12,6 @@ every option is checked before any work, and every algorithm's options pass thro
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +22,15 @@ import typer
 
 from ..features.spec import SPEC_HELP
 from . import app
-from ._common import console, describe_os_error, fail, make_env, step_progress, warn
+from ._common import (
+    console,
+    describe_os_error,
+    fail,
+    make_env,
+    parse_options,
+    step_progress,
+    warn,
+)
 
 SLOW_FEATURES = 1000  # state-action features above which an LSPI iteration takes seconds
 HORIZON_SHARE = 0.25  # warn when 1/(1-gamma) is below this share of the median episode
@@ -366,29 +373,6 @@ _warn = warn
 
 
 # ------------------------------------------------------------------ options
-def parse_options(values: list[str]) -> dict[str, Any]:
-    """``--option KEY=VALUE`` (repeatable): the value as a JSON scalar (``3``, ``0.5``,
-    ``true``, ``null``, ``"text"``), else as the text itself."""
-    out: dict[str, Any] = {}
-    for item in values:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or not key.isidentifier():
-            fail(f"--option: expected KEY=VALUE with KEY a name, got {item!r}")
-        try:
-            value = json.loads(text)
-        except ValueError:
-            value = text
-        if isinstance(value, list | dict):
-            fail(f"--option {key}: expected a number, true, false, null or text, got {text!r}")
-        if isinstance(value, float) and not math.isfinite(value):
-            fail(f"--option {key}: expected a finite number, got {text!r}")
-        if key in out:
-            fail(f"--option {key}: expected once, got twice")
-        out[key] = value
-    return out
-
-
 def _shorthands(cls: type) -> set[str]:
     """The shorthands the algorithm takes: those its ``from_problem`` names itself."""
     import inspect
@@ -452,9 +436,6 @@ def resolve_options(
     if options:
         settings["options"] = dict(options)
     return settings, learner_options
-
-
-_warn = warn
 
 
 # ------------------------------------------------------------------ the run

@@ -20,7 +20,14 @@ import typer
 
 from ..features.spec import SPEC_HELP
 from . import app
-from ._common import check_output_dir, console, describe_os_error, fail, step_progress
+from ._common import (
+    check_output_dir,
+    console,
+    describe_os_error,
+    fail,
+    parse_options,
+    step_progress,
+)
 
 
 def load_data(paths: list[str], env_id: str | None, n_actions: int | None) -> tuple[Any, int, Any]:
@@ -111,7 +118,6 @@ def solve_command(
     from ..irl.output import OutputFolder
     from ..irl.solving import SOLVERS, check_options, reward_gamma, solve
     from ..policies.serialize import load_reward
-    from .learn import parse_options
 
     if solver not in SOLVERS:
         fail(f"--solver: expected one of {list(SOLVERS)}, got {solver!r}")
