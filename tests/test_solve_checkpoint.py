@@ -227,3 +227,15 @@ def test_cli_solve_refuses_bad_options_before_work_leaving_nothing(files, tmp_pa
     assert len(errors) == 1 and words in errors[0], res.output
     assert "reward:" not in res.output  # nothing loaded
     assert not (tmp_path / "n").exists()
+
+
+def test_cli_solve_stopped_by_ctrl_c_keeps_nothing_and_says_so(files, tmp_path, monkeypatch):
+    def stopped(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(solving, "_solve", stopped)
+    reward, data = files
+    res = invoke("solve", reward, data, "--no-progress", "--out", tmp_path / "n" / "o")
+    assert res.exit_code == 130, res.output
+    assert "interrupted: the solve was not finished, nothing kept" in res.output
+    assert not (tmp_path / "n").exists()
