@@ -29,6 +29,7 @@ from lstdmu.irl import (
 )
 from lstdmu.irl.checkpoint import settings_digest
 from lstdmu.irl.solvers import KernelSolver
+from lstdmu.policies.serialize import load_policy
 from tests.helpers import grid_data
 
 DATA = Path(__file__).parent / "data"
@@ -104,8 +105,10 @@ def folder_contents(folder: Path) -> dict[str, object]:
     return out
 
 
-def assert_same_folders(a: Path, b: Path) -> None:
+def assert_same_folders(a: Path, b: Path, skip: tuple[str, ...] = ()) -> None:
     fa, fb = folder_contents(a), folder_contents(b)
+    fa = {k: v for k, v in fa.items() if not k.startswith(skip)}
+    fb = {k: v for k, v in fb.items() if not k.startswith(skip)}
     assert sorted(fa) == sorted(fb)
     for name, x in fa.items():
         y = fb[name]
@@ -309,7 +312,18 @@ def test_a_checkpoint_written_by_main_resumes(tmp_path):
     fresh = _cli("learn", *args, "--out", tmp_path / "fresh")
     assert fresh.exit_code == 0, fresh.output
     assert "resuming" not in fresh.output
-    assert_same_folders(tmp_path / "run", tmp_path / "fresh")
+    # the saved policy files keep main's file format: compared as policies, the rest as is
+    assert_same_folders(tmp_path / "run", tmp_path / "fresh", skip=("policies", "checkpoint"))
+    records = [
+        json.loads((tmp_path / run / "checkpoint.json").read_text())["iterations"]
+        for run in ("run", "fresh")
+    ]
+    for x, y in zip(*records, strict=True):
+        assert {**x, "policy_sha256": None} == {**y, "policy_sha256": None}
+        assert_same_actions(
+            load_policy(tmp_path / "run" / "policies" / x["policy_file"]),
+            load_policy(tmp_path / "fresh" / "policies" / y["policy_file"]),
+        )
 
 
 def test_a_solver_seed_names_the_run_and_a_generator_cannot(problem, tmp_path):
