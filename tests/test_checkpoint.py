@@ -261,12 +261,17 @@ def test_fit_without_a_folder_reports_every_iteration(problem):
 
 
 def test_the_digest_hashes_the_flat_description(problem, monkeypatch):
-    """Descriptions in the ``{"type", "params"}`` form hash as the flat ones did."""
+    """Descriptions in the ``{"type", "params"}`` form hash as the flat ones did (the
+    registry's ``flat_form``; a stand-in where the registry has none yet)."""
     from lstdmu import registry
 
-    settings = {"algorithm": "abbeel-ng", "gamma": 0.9}
-    before = settings_digest(problem.expert, problem.data, problem.psi_sa, settings)
-    flat = problem.psi_sa.describe()
+    def own_flat_form(desc):
+        if isinstance(desc, dict) and set(desc) == {"type", "params"}:
+            return {
+                "type": desc["type"],
+                **{k: own_flat_form(v) for k, v in desc["params"].items()},
+            }
+        return desc
 
     def nested(d):
         if isinstance(d, dict) and "type" in d:
@@ -276,14 +281,15 @@ def test_the_digest_hashes_the_flat_description(problem, monkeypatch):
             }
         return d
 
-    def flat_form(desc):
-        if isinstance(desc, dict) and set(desc) == {"type", "params"}:
-            return {"type": desc["type"], **{k: flat_form(v) for k, v in desc["params"].items()}}
-        return desc
-
-    monkeypatch.setattr(type(problem.psi_sa), "describe", lambda self: nested(flat))
+    flat_form = getattr(registry, "flat_form", None) or own_flat_form
     monkeypatch.setattr(registry, "flat_form", flat_form, raising=False)
+    flat = flat_form(problem.psi_sa.describe())
     assert nested(flat) != flat
+    settings = {"algorithm": "abbeel-ng", "gamma": 0.9}
+    cls = type(problem.psi_sa)
+    monkeypatch.setattr(cls, "describe", lambda self: flat)
+    before = settings_digest(problem.expert, problem.data, problem.psi_sa, settings)
+    monkeypatch.setattr(cls, "describe", lambda self: nested(flat))
     assert settings_digest(problem.expert, problem.data, problem.psi_sa, settings) == before
     settings["gamma"] = 0.95
     assert settings_digest(problem.expert, problem.data, problem.psi_sa, settings) != before
