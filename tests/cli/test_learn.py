@@ -317,8 +317,8 @@ def test_every_registered_algorithm_learns_from_the_command_line(grid_files, tmp
 
     assert algorithm in ALGORITHMS
     paths, _ = grid_files
-    res = _learn(paths["expert.npz"], tmp_path / "o", "--other", paths["random.npz"],
-                 "--algorithm", algorithm)
+    res = invoke("learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress",
+                 "--out", tmp_path / "o", "--other", paths["random.npz"], "--algorithm", algorithm)
     assert res.exit_code == 0, res.output
     policy = load_policy(tmp_path / "o" / "policy.json")
     reward = load_reward(tmp_path / "o" / "reward.json")
@@ -350,7 +350,7 @@ def finished_run(grid_files, tmp_path_factory):
 
 def _reseal(state):
     """The content digest recomputed, as someone editing the file on purpose would."""
-    from lstdmu.cli.learn import _sha256_json
+    from lstdmu.irl.checkpoint import _sha256_json
 
     body = {k: v for k, v in state.items() if k != "content_sha256"}
     return {**body, "content_sha256": _sha256_json(body)}
@@ -633,7 +633,8 @@ def test_summary_names_the_estimator_rule_and_options_used(grid_files, finished_
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["estimator"] == "lstd" and summary["select"] == "first"
     assert summary["algorithm_options"]["max_iter"] == 2
-    res = _grid_learn(paths, tmp_path / "s", "--algorithm", "scirl")
+    res = invoke("learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress",
+                 "--out", tmp_path / "s", "--algorithm", "scirl")
     assert res.exit_code == 0, res.output
     options = json.loads((tmp_path / "s" / "summary.json").read_text())["algorithm_options"]
     assert options["missing_next"] == "drop" and options["gamma"] == 0.9
@@ -655,3 +656,47 @@ def test_the_solver_is_chosen_on_the_command_line(grid_files, tmp_path):
     assert _error_lines(res) == ["error: --solver: expected one of ['fqi', 'kernel', 'lspi'], "
                                  "got 'qlearning'"]  # fmt: skip
     assert not (tmp_path / "bad").exists()
+
+
+# ------------------------------------------------ --option: every algorithm's options
+@pytest.mark.parametrize(
+    ("algorithm", "option", "words"),
+    [
+        ("mwal", "bogus=1", "--option bogus: expected one of mwal's options ['n_iter', "),
+        ("abbeel-ng", "n_iter=3", "--option n_iter: expected one of abbeel-ng's options"),
+        ("mwal", "n_iter=abc", "option 'n_iter' of mwal: expected int, got 'abc' (str)"),
+        ("mwal", "n_iter=2.5", "option 'n_iter' of mwal: expected int, got 2.5 (float)"),
+        ("abbeel-ng", "record_picks=1", "expected bool, got 1 (int)"),
+        ("bc", "seed=x", "option 'seed' of bc: expected int, got 'x' (str)"),
+        ("mwal", "n_iter", "--option: expected KEY=VALUE"),
+    ],
+)
+def test_a_bad_option_is_refused_before_work_and_leaves_nothing(
+    grid_files, tmp_path, algorithm, option, words
+):
+    paths, _ = grid_files
+    out = tmp_path / "new" / "out"
+    res = invoke("learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress",
+                 "--out", out, "--algorithm", algorithm, "--option", option)  # fmt: skip
+    assert res.exit_code == 2, res.output
+    assert len(_error_lines(res)) == 1 and words in _error_lines(res)[0], res.output
+    assert "expert:" not in res.output  # nothing loaded
+    assert not (tmp_path / "new").exists()
+
+
+def test_options_reach_the_algorithm_and_are_part_of_the_checkpoint(grid_files, tmp_path):
+    paths, _ = grid_files
+    args = ["learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress",
+            "--algorithm", "mwal", "--out", tmp_path / "m"]  # fmt: skip
+    res = invoke(*args, "--option", "n_iter=3", "--option", "terminal=absorbing")
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "m" / "summary.json").read_text())
+    assert summary["options"] == {"n_iter": 3, "terminal": "absorbing"}
+    assert summary["algorithm_options"]["n_iter"] == 3
+    assert summary["algorithm_options"]["terminal"] == "absorbing"
+    ckpt = json.loads((tmp_path / "m" / "checkpoint.json").read_text())
+    assert len(ckpt["iterations"]) == 3  # one solve per round
+    again = invoke(*args, "--option", "n_iter=3", "--option", "terminal=absorbing")
+    assert again.exit_code == 0 and "resuming: 3 iterations" in again.output, again.output
+    other = invoke(*args, "--option", "n_iter=3")  # another game: another run's folder
+    assert other.exit_code == 2 and "other data or settings" in other.output, other.output

@@ -37,6 +37,7 @@ from .abbeel_ng import (
     run_apprenticeship_batch,
 )
 from .base import Algorithm, BatchProblem, FeatureExpectationEstimator, MDPSolver
+from .checkpoint import CheckpointError, FitStep, ResumableFit, fit, fit_resumable
 from .csi import CSI, StateActionReward
 from .estimators import (
     DEFAULT_ESTIMATOR,
@@ -91,9 +92,11 @@ __all__ = [
     "ApprenticeshipResult",
     "BatchProblem",
     "CSI",
+    "CheckpointError",
     "EstimateRule",
     "ExactEstimator",
     "FQISolver",
+    "FitStep",
     "FeatureExpectationEstimator",
     "FirstRule",
     "IterationRecord",
@@ -106,6 +109,7 @@ __all__ = [
     "MixturePolicy",
     "MixtureRule",
     "OPERule",
+    "ResumableFit",
     "SelectionContext",
     "MonteCarloEstimator",
     "SCIRL",
@@ -116,6 +120,8 @@ __all__ = [
     "ValueIterationSolver",
     "action_agreement",
     "attach_truth",
+    "fit",
+    "fit_resumable",
     "get_rule",
     "make_estimator",
     "make_solver",
