@@ -32,7 +32,7 @@ from lstdmu.irl.solvers import KernelSolver
 from lstdmu.policies.serialize import load_policy
 from tests.helpers import grid_data
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 # a ridge of 0.1 on 25 one-hot features is large; it is the same in every fit compared
 pytestmark = pytest.mark.filterwarnings("ignore::lstdmu.RidgeDominatesWarning")
 
