@@ -179,8 +179,9 @@ def _evaluate(policy_file: Path, tmp_path: Path, *extra: str):
 def test_learn_with_the_users_map_then_evaluate(expert, tmp_path, algorithm):
     out = tmp_path / "o"
     argv = ["learn", str(expert), "--env", "CartPole-v1", "--features", "tests.test_plugins:Squash",
-            "--algorithm", algorithm, "--max-iter", "2", "--lspi-max-iter", "3", "--no-progress",
-            "--out", str(out)]  # fmt: skip
+            "--algorithm", algorithm, "--no-progress", "--out", str(out)]  # fmt: skip
+    if algorithm == "abbeel-ng":
+        argv += ["--max-iter", "2", "--lspi-max-iter", "3"]
     r = runner.invoke(app, argv)
     assert r.exit_code == 0, r.output
     doc = json.loads((out / "policy.json").read_text())
@@ -198,6 +199,25 @@ def test_learn_with_the_users_map_then_evaluate(expert, tmp_path, algorithm):
     got = _evaluate(out / "policy.json", tmp_path, "--import", "tests.test_plugins")
     want = lstdmu.compare({"policy": policy}, "CartPole-v1", 3, 1)["policy"]
     np.testing.assert_array_equal(got.returns, want.returns)
+
+
+def test_the_algorithms_own_option_from_the_cli(expert, tmp_path):
+    """``--option margin=...`` reaches LeanLearner.from_problem; an option it lacks is one
+    error line naming the ones it has, before any work."""
+    out = tmp_path / "o"
+    base = ["learn", str(expert), "--env", "CartPole-v1", "--features", "tests.test_plugins:Squash",
+            "--algorithm", "lean", "--no-progress"]  # fmt: skip
+    r = runner.invoke(app, [*base, "--option", "margin=1e9", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    policy = load_policy(out / "policy.json")
+    assert isinstance(policy, Lean) and policy.margin == 1e9
+    x = lio.load(expert).observations
+    assert (policy(x) == 0).all()
+    bad = runner.invoke(app, [*base, "--option", "width=3", "--out", str(tmp_path / "bad")])
+    assert bad.exit_code == 2, bad.output
+    text = " ".join(bad.output.split())
+    assert text.startswith("error:") and "width" in text and "margin" in text
+    assert not (tmp_path / "bad").exists()
 
 
 def test_a_plain_callable_is_refused_by_learn_before_any_work(expert, tmp_path):
