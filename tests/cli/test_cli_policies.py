@@ -232,3 +232,48 @@ def test_learn_bc_refuses_irl_only_options(tmp_path):
     r = runner.invoke(app, ["learn", str(path), "--algorithm", "bcx", "--out", str(tmp_path)])
     one_error_line(r, "'bc'")
     assert not (tmp_path / "o").exists()
+
+
+def test_learn_bc_takes_its_own_options(tmp_path):
+    """``--option`` reaches behaviour cloning's constructor (its C grid, its folds) through
+    ``from_problem``, as any registered algorithm's; the MDP's options are refused."""
+    import gymnasium as gym
+
+    from lstdmu.features.spec import parse_features
+    from lstdmu.irl import ALGORITHMS, BatchProblem
+    from lstdmu.irl.bc import BehaviourCloning
+
+    data = lstdmu.collect("CartPole-v1", "random", n_episodes=4, seed=3)
+    path = lio.save(data, tmp_path / "expert.npz")
+    out = tmp_path / "bc"
+    base = ["learn", str(path), "--algorithm", "bc", "--env", "CartPole-v1", "--features",
+            "rbf:2", "--no-progress"]  # fmt: skip
+    r = runner.invoke(app, [*base, "--option", "Cs=3", "--option", "folds=transitions",
+                            "--option", "n_splits=3", "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["options"] == {"Cs": 3, "folds": "transitions", "n_splits": 3}
+    assert summary["algorithm_options"]["folds"] == "transitions"
+    grid = np.logspace(-2, 3, 3)
+    assert np.isclose(grid, summary["algorithm_options"]["C"]).any()
+    obs = np.concatenate([data.observations, data.next_observations])
+    space = gym.make("CartPole-v1").observation_space
+    phi = parse_features("rbf:2", obs, observation_space=space)
+    want = BehaviourCloning(phi, n_actions=2, Cs=3, folds="transitions", n_splits=3).fit(data)
+    assert summary["algorithm_options"]["C"] == want.C_
+    policy = load_policy(out / "policy.json")
+    np.testing.assert_array_equal(policy(data.observations), want.policy_(data.observations))
+    # the same learner in Python, from the registry
+    problem = BatchProblem(expert=data, data=data, phi=phi,
+                           psi_sa=lstdmu.features.StateAction(phi, 2), gamma=0.9)  # fmt: skip
+    built = ALGORITHMS["bc"].from_problem(problem, Cs=3, folds="transitions", n_splits=3)
+    assert built.get_params(deep=False) == want.get_params(deep=False)
+
+    for extra, expected in (
+        (["--gamma", "0.5"], "--gamma: expected no options of the MDP (bc solves none"),
+        (["--option", "Cs=2.5"], "option 'Cs' of bc: expected int, got 2.5 (float)"),
+        (["--option", "c_max=1"], "--option c_max: expected one of bc's options"),
+    ):
+        bad = runner.invoke(app, [*base, *extra, "--out", str(tmp_path / "bad")])
+        one_error_line(bad, expected)
+    assert not (tmp_path / "bad").exists()

@@ -7,8 +7,8 @@ from lstdmu.data import Transitions
 from lstdmu.errors import DataError
 from lstdmu.features import RBF, Tabular, grid, pendulum_features
 from lstdmu.features import grid as points
-from lstdmu.irl import action_agreement
-from lstdmu.irl.bc import BASELINES, BehaviourCloning, ClonedPolicy
+from lstdmu.irl import ALGORITHMS, action_agreement
+from lstdmu.irl.bc import BehaviourCloning, ClonedPolicy
 from tests.helpers import pendulum_data
 
 
@@ -42,7 +42,7 @@ def test_recovers_the_grid_expert_on_one_hot_features(grid, folds):
     np.testing.assert_allclose(p.sum(axis=1), 1.0)
     never = np.setdiff1d(np.arange(4), np.unique(grid.pi_star[:24]))
     assert np.all(p[:, never] == 0) and np.all(np.isneginf(q[:, never]))
-    assert bc.C_ > 0 and BASELINES["bc"] is BehaviourCloning
+    assert bc.C_ > 0 and ALGORITHMS["bc"] is BehaviourCloning
 
 
 def test_a_single_action_is_an_error():

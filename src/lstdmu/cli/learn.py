@@ -56,7 +56,7 @@ METHODS = ("projection", "max_margin")
 #: where the algorithm's ``from_problem`` names them, refused elsewhere.
 SHORTHANDS = ("method", "eps", "max_iter", "estimator", "select")
 #: Options of the batch problem (its LSTD systems and MDP solver): refused for a learner
-#: that solves no MDP (one without ``from_problem``, behaviour cloning).
+#: that solves no MDP (``solves_mdp = False``: behaviour cloning).
 PROBLEM_OPTIONS = {"gamma": 0.9, "ridge": 0.1, "lspi_eps": 0.1, "lspi_max_iter": 20,
                    "solver": "lspi"}  # fmt: skip
 
@@ -203,8 +203,8 @@ def learn(
     algorithm: Annotated[
         str,
         typer.Option(
-            help="An algorithm of lstdmu.irl.ALGORITHMS, or bc (behaviour cloning on the "
-            "features: a policy.json, no reward)."
+            help="An algorithm of lstdmu.irl.ALGORITHMS (bc: behaviour cloning on the "
+            "features, a policy.json and no reward)."
         ),
     ] = "abbeel-ng",
     option: Annotated[
@@ -289,7 +289,6 @@ def learn(
     """
     from ..errors import LstdmuError
     from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES, SOLVERS
-    from ..irl.bc import BASELINES
     from ..irl.output import OutputFolder
 
     _check_numbers(
@@ -301,7 +300,7 @@ def learn(
         lspi_max_iter=lspi_max_iter,
         n_actions=n_actions,
     )
-    known = {**ALGORITHMS, **BASELINES}
+    known = dict(ALGORITHMS)
     if algorithm not in known:
         fail(f"--algorithm: expected one of {sorted(known)}, got {algorithm!r}")
     if estimator is not None and estimator not in ESTIMATORS:
@@ -389,7 +388,7 @@ def resolve_options(
     """``(settings, learner options)``: the shorthands and problem options given, checked
     against what the algorithm takes; ``--option``'s keys against its options."""
     from ..errors import DataError
-    from ..irl.base import algorithm_options, check_algorithm_options
+    from ..irl.base import algorithm_options, check_algorithm_options, solves_mdp
 
     allowed = algorithm_options(cls)
     takes = _shorthands(cls)
@@ -401,7 +400,7 @@ def resolve_options(
         label = " and ".join(f"--{n.replace('_', '-')}" for n in refused)
         takers = [n for n, c in known.items() if set(refused) <= _shorthands(c)]
         fail(f"{label}: expected --algorithm {' or '.join(takers) or '(none)'}, got {algorithm!r}")
-    solves = getattr(cls, "from_problem", None) is not None
+    solves = solves_mdp(cls)
     problem_given = [n for n in PROBLEM_OPTIONS if given.get(n) is not None]
     if not solves and problem_given:
         names = ", ".join(f"--{n.replace('_', '-')}" for n in problem_given)
@@ -454,10 +453,9 @@ def _learn(
     """The run itself, with ``out`` held."""
     from ..irl import ALGORITHMS, BatchProblem
     from ..irl.base import learner_from_problem
-    from ..irl.bc import BASELINES
     from ..irl.output import estimator_name, learner_options
 
-    cls = {**ALGORITHMS, **BASELINES}[settings["algorithm"]]
+    cls = ALGORITHMS[settings["algorithm"]]
     solves = "gamma" in settings
     auto = "auto_seed" in settings
     batch = load_batch(expert, others, None if auto else features, env, n_actions)

@@ -7,7 +7,8 @@ The package is laid out by its axes of variation (contracts in :mod:`.base`):
   al. 2011), :mod:`.scirl` (structured classification, Klein et al. 2012),
   :mod:`.csi` (cascaded supervised IRL, Klein et al. 2013), :mod:`.mwal`
   (multiplicative weights, Syed & Schapire 2007), :mod:`.lpal` (the linear
-  program over occupancy measures, Syed, Bowling & Schapire 2008);
+  program over occupancy measures, Syed, Bowling & Schapire 2008), and the baseline
+  :mod:`.bc` (behaviour cloning: a policy from the expert's actions, no reward);
 - feature-expectation estimators: :mod:`.estimators` (LSTD-mu, the kNN averager, Monte
   Carlo, exact; ``ESTIMATORS`` names the batch ones);
 - MDP solvers: :mod:`.solvers` (LSPI, fitted Q-iteration, the kernel solver, value
@@ -37,6 +38,7 @@ from .abbeel_ng import (
     run_apprenticeship_batch,
 )
 from .base import Algorithm, BatchProblem, FeatureExpectationEstimator, MDPSolver
+from .bc import BehaviourCloning
 from .checkpoint import CheckpointError, FitStep, ResumableFit, fit, fit_resumable
 from .csi import CSI, StateActionReward
 from .estimators import (
@@ -91,6 +93,7 @@ __all__ = [
     "ApprenticeshipLearner",
     "ApprenticeshipResult",
     "BatchProblem",
+    "BehaviourCloning",
     "CSI",
     "CheckpointError",
     "EstimateRule",

@@ -35,6 +35,7 @@ __all__ = [
     "algorithm_options",
     "check_algorithm_options",
     "learner_from_problem",
+    "solves_mdp",
 ]
 
 
@@ -191,7 +192,9 @@ class Algorithm(Protocol):
     Registered algorithms (``lstdmu.irl.ALGORITHMS``) also build themselves from a
     :class:`BatchProblem`: ``from_problem(problem, **options)`` (``options`` are the
     algorithm's own keyword parameters), which is how ``lstdmu learn --algorithm``
-    and the benchmarks construct them.
+    and the benchmarks construct them. One that solves no MDP (behaviour cloning) says
+    so with a class attribute ``solves_mdp = False``: the problem's discount, ridge and
+    solver are then no options of it (:func:`solves_mdp`).
     """
 
     def fit(self, expert_data: Transitions | None, *, expert_policy: Any = None) -> Algorithm:
@@ -249,7 +252,15 @@ def _option_parameters(cls: type) -> dict[str, Any]:
     else:
         skip = {"verbose", "n_actions"}
     found = keywords(cls.__init__, skip)
-    return {name: p for name, p in found.items() if _scalar_annotation(p.annotation)}
+    return {name: p for name, p in found.items() if _plain(p)}
+
+
+def _plain(param: Any) -> bool:
+    """An option the command line can give: of plain type, or with a plain default (an
+    ``int | grid`` such as behaviour cloning's ``Cs`` takes an int there)."""
+    default = param.default
+    plain_default = default is not None and isinstance(default, bool | int | float | str)
+    return _scalar_annotation(param.annotation) or plain_default
 
 
 def algorithm_options(cls: type) -> dict[str, Any]:
@@ -257,8 +268,10 @@ def algorithm_options(cls: type) -> dict[str, Any]:
     own keyword parameters, or (when it passes ``**options`` on to the constructor) the
     constructor's keyword parameters of plain types (``bool``, ``int``, ``float``,
     ``str``, None) that ``from_problem`` does not set itself. ``verbose`` is left out
-    (progress is the caller's). A learner without ``from_problem`` (behaviour cloning):
-    its constructor's, after the features and ``n_actions``."""
+    (progress is the caller's); so is a parameter of another type unless its default is
+    plain (behaviour cloning's ``Cs``, an int or a grid, is an option; its default's
+    type is what the command line may give). A learner without ``from_problem``: its
+    constructor's, after the features and ``n_actions``."""
     return {name: p.default for name, p in _option_parameters(cls).items()}
 
 
@@ -309,9 +322,15 @@ def check_algorithm_options(name: str, cls: type, options: Mapping[str, Any]) ->
         )
 
 
+def solves_mdp(cls: type) -> bool:
+    """Whether the algorithm solves MDPs (its class attribute ``solves_mdp``, True unless
+    it says otherwise): one that does not takes no discount, ridge or solver."""
+    return bool(getattr(cls, "solves_mdp", True))
+
+
 def learner_from_problem(cls: type, problem: BatchProblem, **options: Any) -> Any:
-    """``cls.from_problem(problem, **options)``; a learner without it (behaviour
-    cloning) is built on the problem's reward features and actions."""
+    """``cls.from_problem(problem, **options)``; a learner without it is built on the
+    problem's reward features and actions (``cls(phi, n_actions=..., **options)``)."""
     from_problem = getattr(cls, "from_problem", None)
     if from_problem is not None:
         return from_problem(problem, **options)

@@ -5,15 +5,18 @@ expert's actions on the same features as the apprenticeship learner (a lstdmu
 feature map of the observations), its inverse regularisation ``C`` chosen by
 cross-validation on the expert's data only (``LogisticRegressionCV``; folds by episode
 where there are enough episodes, so that a fold's states are not next to its training
-states). Its ``policy_`` is a policy like any other. ``BASELINES`` names it.
+states). Its ``policy_`` is a policy like any other. It is the registered algorithm
+``"bc"`` (``lstdmu learn --algorithm bc``, options by ``--option KEY=VALUE``); it solves
+no MDP (``solves_mdp = False``: the discount, ridge and solver of a problem are unused).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .. import registry
 from .._params import progress
 from ..data import Transitions
 from ..errors import DataError
@@ -21,8 +24,10 @@ from ..features.maps import FeatureMap, as_feature_map
 from ..policies.cloned import ClonedPolicy, LogisticModel
 from .learner import LearnerMixin
 
-__all__ = ["BASELINES", "BehaviourCloning", "ClonedPolicy", "LogisticModel"]
+if TYPE_CHECKING:
+    from .base import BatchProblem
 
+__all__ = ["BehaviourCloning", "ClonedPolicy", "LogisticModel"]
 
 
 def _current_defaults() -> dict[str, Any]:
@@ -40,6 +45,7 @@ def _current_defaults() -> dict[str, Any]:
     return out
 
 
+@registry.register("algorithm", "bc")
 class BehaviourCloning(LearnerMixin):
     """Multinomial logistic regression of the expert's actions on ``features(s)``.
 
@@ -85,6 +91,9 @@ class BehaviourCloning(LearnerMixin):
     model_ : the fitted scikit-learn pipeline
     """
 
+    #: It learns from the expert's actions alone: a problem's MDP options do not apply.
+    solves_mdp = False
+
     def __init__(
         self,
         features: FeatureMap | Any,
@@ -105,6 +114,13 @@ class BehaviourCloning(LearnerMixin):
         self.large = large
         self.n_splits, self.folds, self.max_iter, self.seed = n_splits, folds, max_iter, seed
         self.scoring = scoring
+
+    @classmethod
+    def from_problem(cls, problem: BatchProblem, **options: Any) -> BehaviourCloning:
+        """Behaviour cloning on the problem's reward features and actions; ``options`` are
+        the constructor's (``Cs``, ``folds``, ``n_splits``, ...). Only the problem's expert
+        data is used (by ``fit``)."""
+        return cls(problem.phi, n_actions=problem.psi_sa.n_actions, **options)
 
     def _splits(self, data: Transitions, y: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         from sklearn.model_selection import GroupKFold, StratifiedKFold
@@ -164,8 +180,9 @@ class BehaviourCloning(LearnerMixin):
             )
         return np.logspace(np.log10(low), np.log10(high), int(self.Cs))
 
-    def fit(self, expert_data: Transitions) -> BehaviourCloning:
-        """Fit on the expert's transitions (their observations and actions); returns self."""
+    def fit(self, expert_data: Transitions, *, expert_policy: Any = None) -> BehaviourCloning:
+        """Fit on the expert's transitions (their observations and actions); returns self.
+        ``expert_policy`` is not used (the contract of :class:`lstdmu.irl.Algorithm`)."""
         from sklearn.linear_model import LogisticRegressionCV
         from sklearn.pipeline import make_pipeline
         from sklearn.preprocessing import StandardScaler
@@ -203,6 +220,3 @@ class BehaviourCloning(LearnerMixin):
         self.C_ = float(np.ravel(model[-1].C_)[0])
         self.policy_ = ClonedPolicy(model, features, model[-1].classes_, n_actions)
         return self
-
-
-BASELINES: dict[str, type] = {"bc": BehaviourCloning}
