@@ -247,3 +247,61 @@ def test_evaluate_knows_the_users_type_only_with_import(tmp_path):
     r = subprocess.run([*argv, "--import", "no_such_module_lstdmu"], capture_output=True,
                        text=True, env=env, cwd=tmp_path, check=False)  # fmt: skip
     assert r.returncode == 2 and "could not import 'no_such_module_lstdmu'" in r.stderr
+
+
+def _fresh_cli(tmp_path: Path, *argv: str) -> subprocess.CompletedProcess:
+    """``lstdmu ARGV`` in a new process, where only ``--import`` makes the user's types known."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(ROOT)]),
+           "OPENBLAS_NUM_THREADS": "1"}  # fmt: skip
+    return subprocess.run([sys.executable, "-m", "lstdmu.cli", *argv], capture_output=True,
+                          text=True, env=env, cwd=tmp_path, check=False)  # fmt: skip
+
+
+def test_learn_then_solve_with_import_then_evaluate(expert, tmp_path):
+    """The user's map end to end: learn writes a reward on Squash, a fresh ``lstdmu solve``
+    loads it only with ``--import`` and solves it as :func:`lstdmu.solve` does, and
+    ``evaluate --import`` runs the solved policy."""
+    learnt = tmp_path / "learnt"
+    r = runner.invoke(app, ["learn", str(expert), "--env", "CartPole-v1", "--features",
+                            "tests.test_plugins:Squash", "--algorithm", "lean", "--no-progress",
+                            "--out", str(learnt)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    batch = lstdmu.collect("CartPole-v1", "random", n_episodes=6, seed=2)
+    other = lio.save(batch, tmp_path / "random.npz")
+    argv = ["solve", str(learnt / "reward.json"), str(other), "--env", "CartPole-v1",
+            "--no-progress", "--out", "solved"]  # fmt: skip
+    bare = _fresh_cli(tmp_path, *argv)
+    assert bare.returncode == 2, bare.stderr
+    assert "expected a feature type in" in bare.stderr and "got 'Squash'" in bare.stderr
+    assert "--import MODULE" in bare.stderr and "Traceback" not in bare.stderr
+    assert not (tmp_path / "solved" / "policy.json").exists()
+    bad = _fresh_cli(tmp_path, *argv, "--import", "no_such_module_lstdmu")
+    assert bad.returncode == 2 and "could not import 'no_such_module_lstdmu'" in bad.stderr
+    done = _fresh_cli(tmp_path, *argv, "--import", "tests.test_plugins")
+    assert done.returncode == 0, done.stderr
+    solved = load_policy(tmp_path / "solved" / "policy.json")
+    assert isinstance(solved.psi_sa.base, Squash)
+    want = lstdmu.solve(load_reward(learnt / "reward.json"), batch).policy
+    x = batch.observations
+    np.testing.assert_array_equal(solved.q_values(x), want.q_values(x))
+    got = _evaluate(tmp_path / "solved" / "policy.json", tmp_path, "--import", "tests.test_plugins")
+    ref_eval = lstdmu.compare({"policy": want}, "CartPole-v1", 3, 1)["policy"]
+    np.testing.assert_array_equal(got.returns, ref_eval.returns)
+
+
+def test_collect_with_the_users_policy_file_needs_import(tmp_path):
+    lean = Lean(np.array([0.0, 0.0, 1.0, 0.5]))
+    path = save_policy(lean, tmp_path / "lean")
+    argv = ["collect", "CartPole-v1", "--policy", str(path), "--episodes", "2", "--seed", "4",
+            "--out", "lean.npz"]  # fmt: skip
+    bare = _fresh_cli(tmp_path, *argv)
+    assert bare.returncode == 2, bare.stderr
+    assert "expected a policy type in" in bare.stderr and "got 'Lean'" in bare.stderr
+    assert not (tmp_path / "lean.npz").exists()
+    done = _fresh_cli(tmp_path, *argv, "--import", "tests.test_plugins")
+    assert done.returncode == 0, done.stderr
+    got = lio.load(tmp_path / "lean.npz")
+    want = lstdmu.collect("CartPole-v1", lean, n_episodes=2, seed=4)
+    np.testing.assert_array_equal(got.actions, want.actions)
+    np.testing.assert_array_equal(got.observations, want.observations)
+    np.testing.assert_array_equal(got.actions, lean(got.observations))

@@ -136,7 +136,7 @@ def get(kind: str, name: Any, where: str | None = None) -> Any:
     raise DataError(
         f"{label}: expected {_article(kind)} {kind} type in {list(names(kind))}, got "
         f"{name!r:.80} (a type of one's own is known once the module that registers it is "
-        "imported: lstdmu evaluate --import MODULE)"
+        "imported: --import MODULE on the command line)"
     )
 
 

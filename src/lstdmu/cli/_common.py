@@ -27,6 +27,7 @@ __all__ = [
     "console",
     "describe_os_error",
     "fail",
+    "import_modules",
     "make_env",
     "parse_options",
     "print_warnings",
@@ -226,3 +227,17 @@ def parse_options(values: list[str]) -> dict[str, Any]:
             fail(f"--option {key}: expected once, got twice")
         out[key] = value
     return out
+
+
+def import_modules(modules: list[str] | None) -> None:
+    """``--import MODULE`` (repeatable): import the user's modules, so that the types they
+    register load; one that does not import is one ``error:`` line."""
+    if not modules:
+        return
+    from ..errors import DataError
+    from ..registry import import_modules as run
+
+    try:
+        run(modules, "--import")
+    except DataError as exc:
+        fail(exc)

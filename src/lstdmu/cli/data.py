@@ -219,6 +219,15 @@ def collect(
         str | None,
         typer.Option(help='JSON options for every reset, e.g. \'{"low": -1.2, "high": 0.5}\'.'),
     ] = None,
+    import_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--import",
+            metavar="MODULE",
+            help="Import MODULE first, so the feature maps and policy types it registers "
+            "load (a --policy file of your own types); repeatable.",
+        ),
+    ] = None,
 ) -> None:
     """Record transitions from ENV_ID with a policy and save them to OUT (with a progress bar)."""
     from rich.progress import (
@@ -255,6 +264,9 @@ def collect(
     _check_dataset_out(out, "--out")
     if episodes is None and transitions is None:
         episodes = 10
+    from ._common import import_modules
+
+    import_modules(import_)  # before the policy file names the types they register
     pol = _policy(policy)
     env = _make_env(env_id, num_envs, vectorization, max_episode_steps)
     try:

@@ -25,6 +25,7 @@ from ._common import (
     console,
     describe_os_error,
     fail,
+    import_modules,
     parse_options,
     step_progress,
 )
@@ -103,6 +104,16 @@ def solve_command(
         bool, typer.Option(help="Discard the checkpoint in OUT and solve again.")
     ] = False,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    import_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--import",
+            metavar="MODULE",
+            help="Import MODULE first (from the current folder or the environment), so the "
+            "feature maps and reward types it registers load; repeatable. A saved file never "
+            "names a module to import.",
+        ),
+    ] = None,
 ) -> None:
     """Optimise a learnt reward on a batch of (new) dynamics: policy.json, reward.json and
     summary.json in OUT.
@@ -142,6 +153,7 @@ def solve_command(
     except LstdmuError as exc:
         fail(f"--option: {exc}")
     check_output_dir(out)
+    import_modules(import_)
     folder = OutputFolder(out)
     try:
         folder.check()
