@@ -129,6 +129,7 @@ def test_the_users_types_save_load_and_behave_the_same(tmp_path):
     phi = Squash(4, 0.5)
     psi_sa = StateAction(phi, 2)
     assert phi.describe() == {"type": "Squash", "params": {"dims": 4, "scale": 0.5}}
+    assert repr(phi) == "Squash(dims=4, scale=0.5)"  # its parameters, as learn prints it
     greedy = GreedyPolicy(np.random.default_rng(1).normal(size=psi_sa.n_features), psi_sa)
     back = load_policy(save_policy(greedy, tmp_path / "g"))
     assert isinstance(back.psi_sa.base, Squash) and back.psi_sa.base.scale == 0.5
@@ -184,6 +185,7 @@ def test_learn_with_the_users_map_then_evaluate(expert, tmp_path, algorithm):
         argv += ["--max-iter", "2", "--lspi-max-iter", "3"]
     r = runner.invoke(app, argv)
     assert r.exit_code == 0, r.output
+    assert "5 reward features (Squash(dims=4, scale=1))" in " ".join(r.output.split())
     doc = json.loads((out / "policy.json").read_text())
     squash = {"type": "Squash", "params": {"dims": 4, "scale": 1.0}}
     if algorithm == "lean":

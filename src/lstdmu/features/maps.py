@@ -65,6 +65,17 @@ class FeatureMap:
     def _dense(self, observations: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def __repr__(self) -> str:
+        # a user's map: its parameters (what `lstdmu learn` prints), not an address
+        try:
+            params = self.to_params()
+        except Exception:  # noqa: BLE001 - a map that cannot describe itself
+            return object.__repr__(self)
+        from .._params import short
+
+        args = ", ".join(f"{k}={short(v)}" for k, v in params.items())
+        return f"{type(self).__name__}({args})"
+
     # ------------------------------------------------ as data (lstdmu.registry)
     def describe(self) -> dict[str, Any]:
         """``{"type": NAME, "params": {...}}``, from which :func:`from_description` rebuilds
