@@ -31,7 +31,14 @@ from lstdmu.irl.learner import LearnerMixin
 from lstdmu.policies import GreedyPolicy
 from lstdmu.policies.base import Policy
 from lstdmu.policies.rewards import LinearReward
-from lstdmu.policies.serialize import array, load_policy, load_reward, ref, save_policy
+from lstdmu.policies.serialize import (
+    array,
+    load_policy,
+    load_reward,
+    ref,
+    save_policy,
+    save_reward,
+)
 from lstdmu.registry import register
 
 runner = CliRunner()
@@ -307,3 +314,34 @@ def test_collect_with_the_users_policy_file_needs_import(tmp_path):
     np.testing.assert_array_equal(got.actions, want.actions)
     np.testing.assert_array_equal(got.observations, want.observations)
     np.testing.assert_array_equal(got.actions, lean(got.observations))
+
+
+@register("feature")
+class BoxedSquash(Squash):
+    """Squash that says where its observations lie: ``lstdmu show`` draws over that box."""
+
+    def observation_box(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.full(self.dims, -3.0), np.full(self.dims, 3.0)
+
+
+def test_show_draws_over_the_box_the_users_map_gives(tmp_path):
+    import gymnasium as gym
+
+    from lstdmu.cli.show import state_grid
+
+    space = gym.make("CartPole-v1").observation_space  # dimensions 1 and 3 unbounded
+    theta = np.array([0.0, 1.0, 0.0, 0.0, 0.0])
+    boxed = LinearReward(theta, BoxedSquash(), gamma=0.9)
+    g = state_grid(boxed, space, resolution=5)
+    np.testing.assert_array_equal(np.unique(g.observations[:, 1]), np.linspace(-3, 3, 5))
+    np.testing.assert_array_equal(np.unique(g.observations[:, 0]),
+                                  np.linspace(space.low[0], space.high[0], 5))  # fmt: skip
+    assert (g.observations[:, 3] == 0.0).all()  # fixed at the middle of the box
+    with pytest.raises(ValueError, match="give --data"):  # a map that says nothing
+        state_grid(LinearReward(theta, Squash(), gamma=0.9), space, resolution=5)
+    out = tmp_path / "r.png"
+    path = save_reward(boxed, tmp_path / "boxed")
+    r = runner.invoke(app, ["show", str(path), "--env", "CartPole-v1", "--import",
+                            "tests.test_plugins", "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert out.stat().st_size > 0

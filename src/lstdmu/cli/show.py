@@ -51,22 +51,6 @@ class StateGrid:
         return Panel(title, v, self.extent, self.xlabel, self.ylabel)
 
 
-def _feature_box(desc: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
-    """The box a feature description covers (Fourier's, RBF centres' with one width)."""
-    from ..registry import params_of
-
-    kind, params = params_of(desc, "features")
-    if kind in ("StateAction", "ScaledFeatures"):
-        return _feature_box(params["base"])
-    if kind == "Fourier":
-        return np.asarray(params["low"], float), np.asarray(params["high"], float)
-    if kind == "RBF":
-        c, s = np.asarray(params["centers"], float), np.asarray(params["sigma"], float)
-        c = c.reshape(len(c), -1)
-        return c.min(axis=0) - s.reshape(-1)[: c.shape[1]].min(), c.max(axis=0) + s.min()
-    return None
-
-
 def _reward_features(reward: Any) -> Any:
     return reward.psi_sa.base if hasattr(reward, "psi_sa") else reward.phi
 
@@ -108,7 +92,7 @@ def state_grid(
         raise ValueError(f"--dims: expected two different dimensions, got {i},{j}")
     low = np.asarray(obs_space.low, float).copy()
     high = np.asarray(obs_space.high, float).copy()
-    box = _feature_box(_reward_features(reward).describe())
+    box = _reward_features(reward).observation_box()  # None: the map says nothing
     for k in range(d):
         if np.isfinite(low[k]) and np.isfinite(high[k]):
             continue

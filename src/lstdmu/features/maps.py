@@ -65,6 +65,12 @@ class FeatureMap:
     def _dense(self, observations: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def observation_box(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The box of observations the map is laid over, ``(low, high)`` of shape ``(d,)``,
+        or None (the default: it says nothing). ``lstdmu show`` draws a reward over it where
+        the observation space is unbounded; a map of one's own may override it."""
+        return None
+
     def __repr__(self) -> str:
         # a user's map: its parameters (what `lstdmu learn` prints), not an address
         try:
@@ -288,6 +294,12 @@ class RBF(FeatureMap):
         lo, hi = _data_range(observations, "RBF.from_data")
         return cls.from_bounds(lo, hi, n_per_dim, sigma=sigma, bias=bias)
 
+    def observation_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The centres' box, widened by the smallest width on each side."""
+        return self.centers.min(axis=0) - self.sigma.min(), self.centers.max(
+            axis=0
+        ) + self.sigma.min()
+
     def __repr__(self) -> str:
         return (
             f"RBF({self.centers.shape[0]} centres in {self.centers.shape[1]}-d, bias={self.bias})"
@@ -453,6 +465,10 @@ class StateAction:
         k = described_size(params.get("base"), f"{where}.base")
         return k * _int(params, "n_actions", where, 1)
 
+    def observation_box(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The box of its base's observations (:meth:`FeatureMap.observation_box`)."""
+        return self.base.observation_box()
+
     def __repr__(self) -> str:
         return f"StateAction({self.base!r}, {self.n_actions})"
 
@@ -500,6 +516,10 @@ class ScaledFeatures(FeatureMap):
             if not isinstance(value, list) or len(value) != n:
                 raise DataError(f"{where}: field {key!r}: expected a list of {n} numbers")
         return n
+
+    def observation_box(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The box of its base's observations (:meth:`FeatureMap.observation_box`)."""
+        return self.base.observation_box()
 
     def __repr__(self) -> str:
         return f"ScaledFeatures({self.base!r})"
@@ -638,6 +658,10 @@ class Fourier(FeatureMap):
                 f"features, got (order + 1)^d = ({order} + 1)^{len(low)} = {n}"
             )
         return n
+
+    def observation_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Its bounds: where the basis scales observations to ``[0, 1]``."""
+        return self.low.copy(), self.high.copy()
 
     def __repr__(self) -> str:
         return f"Fourier(order={self.order}, d={len(self.low)}, {self.n_features} features)"
