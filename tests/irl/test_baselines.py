@@ -163,3 +163,12 @@ def test_default_search_is_cheaper_on_large_data():
                                [1e-2, 1e-1, 1])  # fmt: skip
     with pytest.raises(DataError, match="c_range"):
         BehaviourCloning(Tabular(25), c_range=(1, 0))._grid()
+
+
+def test_baselines_is_a_deprecated_view_of_the_registry():
+    import lstdmu.irl.bc as bc
+
+    with pytest.warns(DeprecationWarning, match=r"ALGORITHMS\['bc'\]"):
+        assert bc.BASELINES == {"bc": BehaviourCloning}
+    with pytest.raises(AttributeError, match="NOPE"):
+        bc.NOPE  # noqa: B018

@@ -220,3 +220,21 @@ class BehaviourCloning(LearnerMixin):
         self.C_ = float(np.ravel(model[-1].C_)[0])
         self.policy_ = ClonedPolicy(model, features, model[-1].classes_, n_actions)
         return self
+
+
+def __getattr__(name: str) -> Any:
+    # BASELINES (name -> class) went: bc is in lstdmu.irl.ALGORITHMS; kept one release
+    if name == "BASELINES":
+        import warnings
+
+        from .base import solves_mdp
+
+        warnings.warn(
+            "lstdmu.irl.bc.BASELINES goes in the next release; behaviour cloning is "
+            "lstdmu.irl.ALGORITHMS['bc']",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        table = registry.table("algorithm")
+        return {n: cls for n, cls in table.items() if not solves_mdp(cls)}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
