@@ -273,6 +273,7 @@ def test_learn_bc_takes_its_own_options(tmp_path):
         (["--gamma", "0.5"], "--gamma: expected no options of the MDP (bc solves none"),
         (["--option", "Cs=2.5"], "option 'Cs' of bc: expected int, got 2.5 (float)"),
         (["--option", "c_max=1"], "--option c_max: expected one of bc's options"),
+        (["--max-iter", "5"], "got 'bc' (bc's own max_iter: --option max_iter=VALUE)"),
     ):
         bad = runner.invoke(app, [*base, *extra, "--out", str(tmp_path / "bad")])
         one_error_line(bad, expected)

@@ -399,7 +399,12 @@ def resolve_options(
             refused = [n for n in SHORTHANDS if n in pair]
         label = " and ".join(f"--{n.replace('_', '-')}" for n in refused)
         takers = [n for n, c in known.items() if set(refused) <= _shorthands(c)]
-        fail(f"{label}: expected --algorithm {' or '.join(takers) or '(none)'}, got {algorithm!r}")
+        own = [n for n in refused if n in allowed]  # an option of its own of that name
+        hint = "".join(f" ({algorithm}'s own {n}: --option {n}=VALUE)" for n in own)
+        fail(
+            f"{label}: expected --algorithm {' or '.join(takers) or '(none)'}, got "
+            f"{algorithm!r}{hint}"
+        )
     solves = solves_mdp(cls)
     problem_given = [n for n in PROBLEM_OPTIONS if given.get(n) is not None]
     if not solves and problem_given:
