@@ -345,3 +345,21 @@ def test_show_draws_over_the_box_the_users_map_gives(tmp_path):
                             "tests.test_plugins", "--out", str(out)])  # fmt: skip
     assert r.exit_code == 0, r.output
     assert out.stat().st_size > 0
+
+
+def test_learn_knows_the_users_algorithm_only_with_import(expert, tmp_path):
+    """In a new process the user's algorithm is a name ``learn`` knows once ``--import``
+    names its module; its own option then reaches it."""
+    argv = ["learn", str(expert), "--env", "CartPole-v1", "--features", "rbf:2", "--algorithm",
+            "lean", "--option", "margin=1e9", "--no-progress", "--out", "o"]  # fmt: skip
+    bare = _fresh_cli(tmp_path, *argv)
+    assert bare.returncode == 2, bare.stderr
+    text = " ".join(bare.stderr.split())
+    assert text.startswith("error: --algorithm: expected one of ['abbeel-ng', 'bc',")
+    assert "got 'lean'" in text and "--import MODULE" in text
+    assert not (tmp_path / "o").exists()
+    done = _fresh_cli(tmp_path, *argv, "--import", "tests.test_plugins")
+    assert done.returncode == 0, done.stderr
+    doc = json.loads((tmp_path / "o" / "policy.json").read_text())
+    assert doc["policy"]["type"] == "Lean" and doc["policy"]["params"]["margin"] == 1e9
+    assert load_reward(tmp_path / "o" / "reward.json").phi.describe()["type"] == "RBF"

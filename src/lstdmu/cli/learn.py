@@ -26,6 +26,7 @@ from ._common import (
     console,
     describe_os_error,
     fail,
+    import_modules,
     make_env,
     parse_options,
     step_progress,
@@ -273,6 +274,16 @@ def learn(
         ),
     ] = False,
     auto_seed: Annotated[int, typer.Option(help="Seed of --auto's folds.")] = 0,
+    import_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--import",
+            metavar="MODULE",
+            help="Import MODULE first (from the current folder or the environment), so the "
+            "algorithms, estimators, selection rules and feature maps it registers are known "
+            "by name; repeatable.",
+        ),
+    ] = None,
 ) -> None:
     """Apprenticeship learning from a batch: reward, policy and every iteration, in OUT.
 
@@ -291,6 +302,7 @@ def learn(
     from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES, SOLVERS
     from ..irl.output import OutputFolder
 
+    import_modules(import_)  # the user's registered types, before any name is checked
     _check_numbers(
         gamma=gamma,
         ridge=ridge,
@@ -302,7 +314,10 @@ def learn(
     )
     known = dict(ALGORITHMS)
     if algorithm not in known:
-        fail(f"--algorithm: expected one of {sorted(known)}, got {algorithm!r}")
+        fail(
+            f"--algorithm: expected one of {sorted(known)}, got {algorithm!r} (an algorithm of "
+            "one's own is known once --import MODULE names the module that registers it)"
+        )
     if estimator is not None and estimator not in ESTIMATORS:
         fail(f"--estimator: expected one of {sorted(ESTIMATORS)}, got {estimator!r}")
     if select is not None and select not in SELECTION_RULES:
