@@ -145,7 +145,8 @@ def policy_bomb(folder: Path, nbytes: int = 256 * 2**20) -> Path:
     json_path = save_policy(TabularPolicy(np.zeros(4, dtype=np.int64), n_actions=2),
                             folder / "bomb")  # fmt: skip
     doc = json.loads(json_path.read_text())
-    key = doc["policy"]["table"]["array"] if "policy" in doc else "table"
+    params = doc["policy"].get("params", doc["policy"])  # format 3 nests them
+    key = params["table"]["array"]
     header = _npy_header((nbytes // 8,), "<i8")
     data, crc, _ = _deflate([header, *_zeros(nbytes)])
     blob = zip_bytes([(f"{key}.npy", data, crc, len(header) + nbytes)])

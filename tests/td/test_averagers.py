@@ -334,7 +334,8 @@ def test_registry_and_names():
     assert isinstance(avg, AveragerEstimator) and avg.k == 3 and avg.n_actions == 3
     assert isinstance(make_estimator("lstd", phi=phi, psi_sa=sa, gamma=0.9, data=data),
                       LSTDEstimator)  # fmt: skip
-    with pytest.raises(DataError, match=r"expected one of \['averager', 'lstd'\], got 'knn'"):
+    known = r"expected an estimator type in \['averager', 'lstd'\], got 'knn'"
+    with pytest.raises(DataError, match=known):
         make_estimator("knn", phi=phi, psi_sa=sa, gamma=0.9, data=data)
 
 
