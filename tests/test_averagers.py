@@ -396,3 +396,104 @@ def test_greedy_policies_reuse_the_query_states_features():
     plain = [est.policy(lambda o, p=p: p(o)) for p in policies]
     for a, b in zip(fast, plain, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def _adjoint_case(seed: int, n: int = 400, gamma_alive: float = 0.95):
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, 2))
+    a = rng.integers(3, size=n)
+    cells = knn_averages(x, a, x + 0.05 * rng.normal(size=(n, 2)), n_actions=3, k=5)
+    probs = np.eye(3)[rng.integers(3, size=n)]
+    alive = rng.random(n) < gamma_alive
+    u = policy_operator(cells, probs, alive)
+    t = rng.normal(size=(n, 4))
+    w = rng.dirichlet(np.ones(n))
+    return t, u, cells.matrix, w
+
+
+def _plain_adjoint_iteration(t, u, m, w, gamma, tol):
+    """The adjoint iteration as first written: P^T in CSR, fresh arrays."""
+    p_t = (u @ m).T.tocsr()
+    z = w.copy()
+    stop = tol * (1.0 - gamma) / (gamma * np.abs(t).max())
+    for _ in range(100_000):
+        new = w + gamma * (p_t @ z)
+        delta = float(np.abs(new - z).sum())
+        z = new
+        if delta <= stop:
+            break
+    return z @ t
+
+
+@pytest.mark.parametrize("gamma", [0.5, 0.9, 0.99])
+def test_adjoint_iteration_equals_the_plain_loop_bit_for_bit(gamma):
+    """P^T as the CSC view of P and reused buffers: the same numbers as the plain loop."""
+    t, u, m, w = _adjoint_case(1)
+    got = averager_start_value(t, u, m, w, gamma, solver="iterate", tol=1e-10)
+    np.testing.assert_array_equal(got, _plain_adjoint_iteration(t, u, m, w, gamma, 1e-10))
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.integers(0, 10_000),
+    st.sampled_from([0.0, 0.5, 0.9, 0.99, 0.999]),
+    st.sampled_from([1.0, 0.99, 0.7]),
+    st.sampled_from([1e-6, 1e-10]),
+)
+def test_krylov_meets_the_iterations_error_bound(seed, gamma, alive, tol):
+    """BiCGSTAB's answer is within tol (times max|T|, as the iteration's stop) of the LU's,
+    with and without terminations, up to gamma 0.999."""
+    t, u, m, w = _adjoint_case(seed, n=300, gamma_alive=alive)
+    exact_value = averager_start_value(t, u, m, w, gamma, solver="lu")
+    got = averager_start_value(t, u, m, w, gamma, solver="krylov", tol=tol)
+    # the LU's own rounding on top of the certified bound
+    assert np.abs(got - exact_value).max() <= tol * np.abs(t).max() + 1e-12
+
+
+def test_krylov_without_a_certificate_is_finished_by_the_iteration(monkeypatch):
+    """When BiCGSTAB cannot certify its residual, the iteration finishes from its answer."""
+    from lstdmu.td import averagers
+
+    t, u, m, w = _adjoint_case(2)
+    real = averagers._bicgstab
+    calls = []
+
+    def broken(p_t, b, gamma, stop):
+        calls.append(stop)
+        return b * 3.0, False  # a poor start, not certified
+
+    monkeypatch.setattr(averagers, "_bicgstab", broken)
+    got = averager_start_value(t, u, m, w, 0.99, solver="krylov", tol=1e-10)
+    want = averager_start_value(t, u, m, w, 0.99, solver="lu")
+    assert calls
+    assert np.abs(got - want).max() <= 1e-10 * np.abs(t).max() + 1e-12
+    # an exhausted budget is reported as not certified
+    p_t = (u @ m).tocsr().T
+    _, certified = real(p_t, w, 0.99, 1e-14, max_products=3)
+    assert not certified
+
+
+def test_auto_chooses_by_the_expected_number_of_iterations(monkeypatch):
+    """Above LU_MAX_ROWS: the iteration when few products are expected (small gamma, many
+    terminations), BiCGSTAB when many (gamma near 1, few terminations)."""
+    from lstdmu.td import averagers
+
+    assert averagers.expected_iterations(0.5, 1.0) < averagers.ITERATE_MAX_EXPECTED
+    assert averagers.expected_iterations(0.99, 1.0) > 2000
+    assert averagers.expected_iterations(0.99, 0.5) < averagers.ITERATE_MAX_EXPECTED
+    assert averagers.expected_iterations(0.0, 1.0) == 1.0
+    monkeypatch.setattr(averagers, "LU_MAX_ROWS", 10)
+    used = []
+    real = averagers._bicgstab
+    monkeypatch.setattr(
+        averagers, "_bicgstab", lambda *a, **k: used.append("krylov") or real(*a, **k)
+    )
+    t, u, m, w = _adjoint_case(3, gamma_alive=1.0)
+    for gamma, want in ((0.5, []), (0.99, ["krylov"])):
+        used.clear()
+        got = averager_start_value(t, u, m, w, gamma, tol=1e-10)
+        assert used == want
+        lu = averager_start_value(t, u, m, w, gamma, solver="lu")
+        assert np.abs(got - lu).max() <= 1e-10 * np.abs(t).max() + 1e-12
+    with pytest.raises(DataError, match="'krylov'.*got 'cg'"):
+        averager_start_value(t, u, m, w, 0.9, solver="cg")

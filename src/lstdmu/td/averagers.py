@@ -346,15 +346,22 @@ def averager_start_value(
     states' policy-weighted cells, shape ``(n,)``). Rather than ``mu`` itself (``p``
     right-hand sides), solve ``(I - gamma P_pi)^T z = w`` (one) and return ``z^T T``:
     the same number, ``p`` times cheaper (hundreds of reward features, RBF grids).
-    ``solver``, ``tol`` as :func:`averager_fixed_point` (iterating ``z <- w + gamma
-    P^T z``, a ``gamma``-contraction in the l1 norm, until ``||dz||_1 gamma / (1 -
-    gamma) max|T| <= tol``).
+
+    ``solver``: ``"lu"`` and ``"iterate"`` as :func:`averager_fixed_point` (iterating
+    ``z <- w + gamma P^T z``, a ``gamma``-contraction in the l1 norm, until ``||dz||_1
+    gamma / (1 - gamma) max|T| <= tol``); ``"krylov"``: BiCGSTAB on the same system,
+    accepted when its true residual certifies ``||r||_1 max|T| / (1 - gamma) <= tol``
+    (``||(I - gamma P^T)^{-1}||_1 <= 1 / (1 - gamma)``), else finished by the iteration:
+    the same bound on the error as ``"iterate"``, in far fewer products when the
+    iteration would need many. ``"auto"``: LU up to ``LU_MAX_ROWS`` unknowns, else by
+    :func:`expected_iterations`: the iteration up to ``ITERATE_MAX_EXPECTED`` of them,
+    BiCGSTAB beyond.
     """
     t = np.asarray(targets, dtype=np.float64)
     w = np.asarray(start_weights, dtype=np.float64).ravel()
     n, n_cells = operator.shape
-    if solver not in ("auto", "lu", "iterate"):
-        raise DataError(f"solver: expected 'auto', 'lu' or 'iterate', got {solver!r}")
+    if solver not in ("auto", "lu", "iterate", "krylov"):
+        raise DataError(f"solver: expected 'auto', 'lu', 'iterate' or 'krylov', got {solver!r}")
     if solver == "lu" or (solver == "auto" and min(n, n_cells) <= LU_MAX_ROWS):
         if n_cells < n:  # mu = T + gamma U (I - gamma M U)^{-1} M T
             a = sp.identity(n_cells, format="csc") - gamma * (cells @ operator).tocsc()
@@ -362,22 +369,110 @@ def averager_start_value(
             return w @ t + gamma * (y @ (cells @ t))
         a = sp.identity(n, format="csc") - gamma * (operator @ cells).tocsc()
         return _lu_solve(a, w, trans="T") @ t
-    p_t = (operator @ cells).T.tocsr()
-    z = w.copy()
+    # P^T as the CSC view of P's CSR: the same sums in the same order as P^T in CSR
+    # (bit for bit), 2-3x faster (no scattered writes, no conversion)
+    p_t = (operator @ cells).tocsr().T
     scale = max(float(np.abs(t).max()) if t.size else 0.0, 1e-300)
     stop = float(tol) * (1.0 - gamma) / (max(gamma, 1e-300) * scale)
+    if solver == "auto":
+        alive = float(np.mean(operator.getnnz(axis=1) > 0)) if n else 0.0
+        slow = expected_iterations(gamma, alive, tol) > ITERATE_MAX_EXPECTED
+        solver = "krylov" if slow else "iterate"
+    z = None
+    if solver == "krylov":
+        # the residual that certifies the same error bound as the iteration's stop
+        z, certified = _bicgstab(p_t, w, gamma, float(tol) * (1.0 - gamma) / scale)
+        if certified:
+            return z @ t
+    return _adjoint_iterate(p_t, w, gamma, stop, w.copy() if z is None else z) @ t
+
+
+#: above ``LU_MAX_ROWS`` unknowns, "auto" iterates when the iteration is expected to need
+#: at most this many products, else BiCGSTAB (measured: benchmarks/averager.py --solvers)
+ITERATE_MAX_EXPECTED = 100
+
+
+def expected_iterations(gamma: float, alive: float, tol: float = 1e-10) -> float:
+    """About how many products ``z <- w + gamma P^T z`` take to reach ``tol``: the error
+    shrinks by about ``gamma * alive`` per product (``alive``: the share of transitions
+    that bootstrap, rows of ``P`` that sum to 1; the others leak), so about ``log(tol) /
+    log(gamma alive)``."""
+    rate = float(gamma) * float(alive)
+    if rate <= 0.0:
+        return 1.0
+    if rate >= 1.0:
+        return float("inf")
+    return max(1.0, np.log(max(float(tol), 1e-300)) / np.log(rate))
+
+
+def _adjoint_iterate(p_t, w: np.ndarray, gamma: float, stop: float, z: np.ndarray) -> np.ndarray:
+    """``z <- w + gamma P^T z`` from ``z`` until ``||dz||_1 <= stop`` (buffers reused;
+    the same operations, so the same numbers, as fresh arrays)."""
+    new, diff = np.empty_like(w), np.empty_like(w)
     for _ in range(100_000):
-        new = w + gamma * (p_t @ z)
-        delta = float(np.abs(new - z).sum())
-        z = new
+        np.multiply(p_t @ z, gamma, out=new)
+        np.add(w, new, out=new)
+        np.subtract(new, z, out=diff)
+        delta = float(np.abs(diff, out=diff).sum())
+        z, new = new, z
         if delta <= stop:
             break
-    return z @ t
+    return z
 
 
-def feature_bounds(
-    phi_values: np.ndarray, gamma: float
-) -> tuple[np.ndarray, np.ndarray]:
+def _bicgstab(
+    p_t, b: np.ndarray, gamma: float, stop: float, max_products: int = 20_000
+) -> tuple[np.ndarray, bool]:
+    """BiCGSTAB (van der Vorst 1992) on ``(I - gamma P^T) z = b`` from ``z = b``, until
+    the recurrence's residual is below ``stop`` in the l1 norm, then checked on the true
+    residual (restarted from there, at most 3 times). Returns ``(z, certified)``."""
+
+    def apply(y: np.ndarray) -> np.ndarray:
+        return y - gamma * (p_t @ y)
+
+    x = b.copy()
+    products = 0
+    for _ in range(4):
+        r = b - apply(x)
+        products += 1
+        if float(np.abs(r).sum()) <= stop:
+            return x, True
+        r_hat = r.copy()
+        rho = alpha = omega = 1.0
+        v = np.zeros_like(b)
+        p = np.zeros_like(b)
+        while products < max_products:
+            rho_new = float(r_hat @ r)
+            if rho_new == 0.0 or omega == 0.0:
+                break  # breakdown: restart from x
+            beta = (rho_new / rho) * (alpha / omega)
+            p = r + beta * (p - omega * v)
+            v = apply(p)
+            products += 1
+            denom = float(r_hat @ v)
+            if denom == 0.0:
+                break
+            alpha = rho_new / denom
+            s = r - alpha * v
+            if float(np.abs(s).sum()) <= stop:
+                x = x + alpha * p
+                break
+            tv = apply(s)
+            products += 1
+            tt = float(tv @ tv)
+            omega = float(tv @ s) / tt if tt > 0.0 else 0.0
+            x = x + alpha * p + omega * s
+            r = s - omega * tv
+            rho = rho_new
+            if float(np.abs(r).sum()) <= stop or not np.isfinite(rho):
+                break
+        if not np.all(np.isfinite(x)):
+            return b.copy(), False
+    r = b - apply(x)
+    return x, float(np.abs(r).sum()) <= stop
+
+
+def feature_bounds(phi_values: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray]:
     """Per component, the interval every feature expectation lies in: with ``m``, ``M`` the
     minimum and maximum of the feature over ``phi_values`` (n, p), a discounted sum
     ``sum_t gamma^t phi(s_t)`` has weights totalling between 1 and ``1 / (1 - gamma)``,

@@ -1,0 +1,142 @@
+"""``lstdmu learn`` on Acrobot user data (issue 19): time, profile, before and after.
+
+The data: 10 episodes of the quality benchmark's scripted Acrobot expert
+(:func:`benchmarks.quality.control.acrobot_expert`, seed 0) as the expert file, and
+random-action Acrobot-v1 transitions (seed 1) as ``--other``, 30,849 in all; ``rbf:2``
+(65 state, 195 state-action features), gamma 0.99, eps 0.1 absolute (``stop``), at
+most ``--iters`` iterations, the default estimator (the averager) and rule.
+
+``python -m benchmarks.learn_acrobot --iters 40`` times the Python path of ``learn``
+(``ApprenticeshipLearner.from_problem`` on the CLI's batch); ``--profile`` prints a
+cProfile of one fit; ``--before OLD/src`` runs the same fit with another tree's
+``lstdmu`` in turn with this one (a fresh process per fit, ``--rounds`` rounds,
+medians), and checks that both found the same records.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+N_TOTAL = 30_849
+
+
+def make_data(folder: Path) -> tuple[Path, Path]:
+    """Write ``expert.npz`` and ``random.npz`` in ``folder`` (once; reused)."""
+    expert_path, other_path = folder / "expert.npz", folder / "random.npz"
+    if expert_path.exists() and other_path.exists():
+        return expert_path, other_path
+    import gymnasium as gym
+
+    import lstdmu
+    import lstdmu.io
+
+    from .quality.control import acrobot_expert
+
+    env = gym.make("Acrobot-v1")
+    expert = lstdmu.collect(env, acrobot_expert, n_episodes=10, seed=0)
+    other = lstdmu.collect(env, "random", n_transitions=N_TOTAL - len(expert), seed=1)
+    lstdmu.io.save(expert, expert_path)
+    lstdmu.io.save(other, other_path)
+    return expert_path, other_path
+
+
+def fit(folder: Path, iters: int, profile: bool = False) -> dict:
+    """One fit of ``learn``'s Python path; its time and what it found."""
+    from lstdmu.cli.learn import load_batch
+    from lstdmu.irl import ALGORITHMS, BatchProblem
+
+    expert_path, other_path = make_data(folder)
+    batch = load_batch(str(expert_path), [str(other_path)], "rbf:2", "Acrobot-v1", None)
+    problem = BatchProblem(
+        expert=batch.expert, data=batch.pool, phi=batch.phi, psi_sa=batch.psi_sa,
+        gamma=0.99, ridge=0.1, lspi_eps=0.1, lspi_max_iter=20, solver="lspi",
+    )  # fmt: skip
+    learner = ALGORITHMS["abbeel-ng"].from_problem(
+        problem, eps=0.1, stop="absolute", max_iter=iters
+    )
+    start = time.perf_counter()
+    if profile:
+        import cProfile
+        import pstats
+
+        prof = cProfile.Profile()
+        prof.runcall(learner.fit, batch.expert)
+        seconds = time.perf_counter() - start
+        pstats.Stats(prof).sort_stats("cumulative").print_stats(45)
+    else:
+        learner.fit(batch.expert)
+        seconds = time.perf_counter() - start
+    res = learner.result_
+    return {
+        "seconds": seconds,
+        "n": len(batch.pool),
+        "iterations": len(res.records),
+        "t": [float(r.t) for r in res.records],
+        "error": [float(r.estimated_error) for r in res.records],
+        "selected": res.selected,
+    }
+
+
+def _child(src: str, folder: Path, iters: int) -> dict:
+    code = (
+        "import json, sys; from pathlib import Path; from benchmarks.learn_acrobot import fit; "
+        f"print('RESULT', json.dumps(fit(Path({str(folder)!r}), {iters})))"
+    )
+    env = {**os.environ, "PYTHONPATH": f"{src}:{HERE.parent}", "OPENBLAS_NUM_THREADS": "1"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    ).stdout
+    line = [x for x in out.splitlines() if x.startswith("RESULT ")][-1]
+    return json.loads(line[len("RESULT ") :])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--iters", type=int, default=40)
+    ap.add_argument("--data", type=Path, default=None, help="folder of the data (default: temp)")
+    ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--before", default=None, help="another tree's src/ to compare with")
+    ap.add_argument("--rounds", type=int, default=1)
+    args = ap.parse_args(argv)
+    folder = args.data or Path(tempfile.mkdtemp(prefix="lstdmu-acrobot-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    make_data(folder)
+    print(f"load before {os.getloadavg()}", flush=True)
+    if args.before is None:
+        r = fit(folder, args.iters, profile=args.profile)
+        print(json.dumps({k: r[k] for k in ("seconds", "n", "iterations", "selected")}))
+        print(f"load after {os.getloadavg()}")
+        return 0
+    sides = {"before": args.before, "after": str(HERE.parent / "src")}
+    times: dict[str, list[float]] = {k: [] for k in sides}
+    found: dict[str, dict] = {}
+    for rnd in range(args.rounds):
+        for name, src in sides.items():
+            r = _child(src, folder, args.iters)
+            times[name].append(r["seconds"])
+            found[name] = r
+            print(f"round {rnd} {name}: {r['seconds']:.1f} s, {r['iterations']} records, "
+                  f"load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
+    med = {k: statistics.median(v) for k, v in times.items()}
+    same = all(found["before"][k] == found["after"][k] for k in ("t", "error", "selected"))
+    print(f"median before {med['before']:.1f} s, after {med['after']:.1f} s, "
+          f"after / before {med['after'] / med['before']:.3f}; same records: {same}")  # fmt: skip
+    if not same:
+        for k in ("t", "error"):
+            d = max(abs(a - b) for a, b in zip(found["before"][k], found["after"][k], strict=False))
+            print(f"  max |{k} before - after| = {d:.3g}")
+    print(f"load after {os.getloadavg()}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
