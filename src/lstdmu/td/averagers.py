@@ -425,51 +425,61 @@ def _bicgstab(
 ) -> tuple[np.ndarray, bool]:
     """BiCGSTAB (van der Vorst 1992) on ``(I - gamma P^T) z = b`` from ``z = b``, until
     the recurrence's residual is below ``stop`` in the l1 norm, then checked on the true
-    residual (restarted from there, at most 3 times). Returns ``(z, certified)``."""
+    residual (restarted from there, at most 3 times). Returns ``(z, certified)``.
+    In place on a few buffers: the vector work is comparable to the sparse products."""
+    tmp = np.empty_like(b)
 
-    def apply(y: np.ndarray) -> np.ndarray:
-        return y - gamma * (p_t @ y)
+    def apply(y: np.ndarray, out: np.ndarray) -> np.ndarray:
+        np.multiply(p_t @ y, -gamma, out=out)
+        out += y
+        return out
+
+    def l1(y: np.ndarray) -> float:
+        return float(np.abs(y, out=tmp).sum())
 
     x = b.copy()
+    r, v, p, s, tv = (np.empty_like(b) for _ in range(5))
     products = 0
     for _ in range(4):
-        r = b - apply(x)
+        np.subtract(b, apply(x, r), out=r)
         products += 1
-        if float(np.abs(r).sum()) <= stop:
+        if l1(r) <= stop:
             return x, True
         r_hat = r.copy()
         rho = alpha = omega = 1.0
-        v = np.zeros_like(b)
-        p = np.zeros_like(b)
+        v.fill(0.0)
+        p.fill(0.0)
         while products < max_products:
             rho_new = float(r_hat @ r)
             if rho_new == 0.0 or omega == 0.0:
                 break  # breakdown: restart from x
             beta = (rho_new / rho) * (alpha / omega)
-            p = r + beta * (p - omega * v)
-            v = apply(p)
+            p -= np.multiply(v, omega, out=tmp)  # p = r + beta (p - omega v)
+            p *= beta
+            p += r
+            apply(p, v)
             products += 1
             denom = float(r_hat @ v)
             if denom == 0.0:
                 break
             alpha = rho_new / denom
-            s = r - alpha * v
-            if float(np.abs(s).sum()) <= stop:
-                x = x + alpha * p
+            np.subtract(r, np.multiply(v, alpha, out=tmp), out=s)
+            if l1(s) <= stop:
+                x += np.multiply(p, alpha, out=tmp)
                 break
-            tv = apply(s)
+            apply(s, tv)
             products += 1
             tt = float(tv @ tv)
             omega = float(tv @ s) / tt if tt > 0.0 else 0.0
-            x = x + alpha * p + omega * s
-            r = s - omega * tv
+            x += np.multiply(p, alpha, out=tmp)
+            x += np.multiply(s, omega, out=tmp)
+            np.subtract(s, np.multiply(tv, omega, out=tmp), out=r)
             rho = rho_new
-            if float(np.abs(r).sum()) <= stop or not np.isfinite(rho):
+            if l1(r) <= stop or not np.isfinite(rho):
                 break
         if not np.all(np.isfinite(x)):
             return b.copy(), False
-    r = b - apply(x)
-    return x, float(np.abs(r).sum()) <= stop
+    return x, l1(b - apply(x, r)) <= stop
 
 
 def feature_bounds(phi_values: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray]:
