@@ -105,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", type=Path, default=None, help="folder of the data (default: temp)")
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--before", default=None, help="another tree's src/ to compare with")
+    ap.add_argument("--after", default=str(HERE.parent / "src"), help="this side's src/")
     ap.add_argument("--rounds", type=int, default=1)
     args = ap.parse_args(argv)
     folder = args.data or Path(tempfile.mkdtemp(prefix="lstdmu-acrobot-"))
@@ -116,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({k: r[k] for k in ("seconds", "n", "iterations", "selected")}))
         print(f"load after {os.getloadavg()}")
         return 0
-    sides = {"before": args.before, "after": str(HERE.parent / "src")}
+    sides = {"before": args.before, "after": args.after}
     times: dict[str, list[float]] = {k: [] for k in sides}
     found: dict[str, dict] = {}
     for rnd in range(args.rounds):
