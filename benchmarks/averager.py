@@ -14,6 +14,7 @@ solver iterates beyond ``LU_MAX_ROWS`` unknowns). Medians of ``--repeats`` runs.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -22,9 +23,10 @@ from lstdmu.data import Transitions
 from lstdmu.features import RBF, StateAction, grid, pendulum_features
 from lstdmu.irl import AveragerEstimator
 from lstdmu.policies import GreedyPolicy
+from lstdmu.td import averagers
 from lstdmu.td.averagers import LU_MAX_ROWS
 
-from ._common import median_time, pendulum_chunk
+from ._common import interleaved_medians, median_time, pendulum_chunk
 
 
 def _four_d(n: int, seed: int) -> Transitions:
@@ -120,24 +122,100 @@ def greedy_reuse(n: int, per_dim: int, repeats: int) -> dict:
             "before s": float(np.median(before)), "after s": float(np.median(after))}  # fmt: skip
 
 
+def solvers(n: int, repeats: int, lu_max: int) -> list[dict]:
+    """Issue 19: one greedy policy's evaluation by each solver of the adjoint system (the
+    sparse LU, the iteration, BiCGSTAB), in turn, at gamma 0.9 and 0.99, on the pendulum
+    and 4-d data with their terminations (about 3% and 5%) and with none; what "auto"
+    chooses above ``LU_MAX_ROWS`` (by :func:`~lstdmu.td.averagers.expected_iterations`) and
+    how far each answer is from the LU's (or BiCGSTAB's where the LU is not run: above
+    ``lu_max`` transitions). Medians."""
+    rbf = pendulum_features()[0]
+    rows = []
+    for kind in ("pendulum 2-d", "4-d"):
+        base = pendulum_chunk(n, 0) if kind.startswith("pendulum") else _four_d(n, 0)
+        n_a = 3 if kind.startswith("pendulum") else 2
+        for terms in ("as generated", "none"):
+            data = base
+            if terms == "none":
+                data = Transitions(
+                    observations=base.observations, actions=base.actions,
+                    next_observations=base.next_observations,
+                    terminations=np.zeros(n, bool), truncations=base.truncations,
+                )  # fmt: skip
+            share = float(np.mean(data.terminations))
+            w = np.random.default_rng(1).normal(size=10 * n_a)
+            policy = GreedyPolicy(w, StateAction(rbf, 3)) if n_a == 3 else _Greedy4(w, rbf)
+            for gamma in (0.9, 0.99):
+
+                def phi(s):
+                    return rbf(np.asarray(s)[:, :2])
+
+                ests = {}
+                for solver in ("lu", "iterate", "krylov", "auto"):
+                    if solver == "lu" and n > lu_max:
+                        continue
+                    est = AveragerEstimator(
+                        phi, gamma=gamma, data=data, start_observations=data.observations[:100],
+                        solver=solver,
+                    )  # fmt: skip
+                    if ests:  # the cells once per data set
+                        est.__dict__["prepared"] = next(iter(ests.values())).prepared
+                    ests[solver] = est
+                values = {k: e.policy(policy) for k, e in ests.items()}
+                times = interleaved_medians(
+                    {k: (lambda e=e, p=policy: e.policy(p)) for k, e in ests.items()},
+                    repeats, warmup=False,
+                )  # fmt: skip
+                ref = values.get("lu", values["krylov"])
+                alive = 1.0 - float(np.mean(data.terminations))
+                row = {
+                    "data": kind, "terminated": f"{share:.1%}", "gamma": gamma, "n": n,
+                    "expected iterations": averagers.expected_iterations(gamma, alive),
+                    "auto above LU_MAX_ROWS": "krylov"
+                    if averagers.expected_iterations(gamma, alive) > averagers.ITERATE_MAX_EXPECTED
+                    else "iterate",
+                    **{f"{k} s": v for k, v in times.items()},
+                    **{f"|{k} - ref|": float(np.abs(values[k] - ref).max()) for k in values},
+                }  # fmt: skip
+                rows.append(row)
+                print(row, flush=True)
+    return rows
+
+
+def _table(rows: list[dict], cols: list[str]) -> None:
+    print("\n| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))
+    for r in rows:
+        cells = [r.get(c, "") for c in cols]
+        print("| " + " | ".join(f"{c:.3g}" if isinstance(c, float) else str(c)
+                                for c in cells) + " |")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.averager", description=__doc__)
     p.add_argument("--sizes", default="1000,10000,100000")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--greedy-reuse", action="store_true", help="issue 19's before/after")
+    p.add_argument("--solvers", action="store_true", help="issue 19: LU, iteration, BiCGSTAB")
+    p.add_argument("--lu-max", type=int, default=20_000, help="--solvers: LU up to this n")
     args = p.parse_args(argv)
     start = time.time()
     if args.greedy_reuse:
         for n in (int(s) for s in args.sizes.split(",")):
             print(greedy_reuse(n, 8, args.repeats), flush=True)
         return 0
+    if args.solvers:
+        print(f"load before {os.getloadavg()}", flush=True)
+        rows = [
+            r for n in args.sizes.split(",") for r in solvers(int(n), args.repeats, args.lu_max)
+        ]
+        cols = ["data", "terminated", "gamma", "n", "expected iterations",
+                "auto above LU_MAX_ROWS", "lu s", "iterate s", "krylov s", "auto s",
+                "|iterate - ref|", "|krylov - ref|"]  # fmt: skip
+        _table(rows, cols)
+        print(f"load after {os.getloadavg()} ({time.time() - start:.0f} s)")
+        return 0
     rows = run([int(s) for s in args.sizes.split(",")], args.repeats)
-    cols = ["data", "n", "prepare s", "evaluate s", "lu s", "|auto - lu|"]
-    print("\n| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))
-    for r in rows:
-        cells = [r.get(c, "") for c in cols]
-        print("| " + " | ".join(f"{c:.3g}" if isinstance(c, float) else str(c)
-                                for c in cells) + " |")  # fmt: skip
+    _table(rows, ["data", "n", "prepare s", "evaluate s", "lu s", "|auto - lu|"])
     print(f"({time.time() - start:.0f} s)")
     return 0
 
