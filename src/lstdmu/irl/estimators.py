@@ -240,7 +240,8 @@ class AveragerEstimator:
     ``policy(pi)``: Eq. (1) of :mod:`lstdmu.td.averagers` on ``data``: each transition's
     bootstrap ``mu(s', pi(s'))`` is the (weighted) mean of ``mu`` over the ``k`` nearest
     neighbours of ``s'`` among the batch's transitions with that action, on standardised
-    states; the fixed point is solved by one sparse LU (iterated on large batches). A
+    states; the fixed point is solved by one sparse LU (on large batches by BiCGSTAB or
+    the iteration, whichever needs fewer products). A
     ``gamma``-contraction: every estimate stays inside ``[min phi, max phi] / (1 - gamma)``.
     ``expert(expert_data)``: the same averager in state form on the expert's transitions
     (the behaviour's own feature expectation, as LSTD-mu), neighbours among the expert's
@@ -265,7 +266,8 @@ class AveragerEstimator:
         for exact same-state neighbours (the empirical model: exact on tabular data), any
         other map for kNN on its standardised outputs.
     start_observations, truncation_as_terminal : as :class:`LSTDEstimator`
-    solver : "auto", "lu" or "iterate" (see :func:`lstdmu.td.averagers.averager_fixed_point`)
+    solver : "auto", "lu", "iterate" or "krylov" (see
+        :func:`lstdmu.td.averagers.averager_start_value`)
 
     Notes
     -----
