@@ -51,6 +51,8 @@ def make_data(folder: Path) -> tuple[Path, Path]:
 
 def fit(folder: Path, iters: int, profile: bool = False) -> dict:
     """One fit of ``learn``'s Python path; its time and what it found."""
+    import numpy as np
+
     from lstdmu.cli.learn import load_batch
     from lstdmu.irl import ALGORITHMS, BatchProblem
 
@@ -83,6 +85,9 @@ def fit(folder: Path, iters: int, profile: bool = False) -> dict:
         "t": [float(r.t) for r in res.records],
         "error": [float(r.estimated_error) for r in res.records],
         "selected": res.selected,
+        "picks": res.picks,
+        "mu": [r.mu.tolist() for r in res.records],
+        "weights": [getattr(r.policy, "weights", np.zeros(0)).tolist() for r in res.records],
     }
 
 
@@ -97,6 +102,24 @@ def _child(src: str, folder: Path, iters: int) -> dict:
     ).stdout
     line = [x for x in out.splitlines() if x.startswith("RESULT ")][-1]
     return json.loads(line[len("RESULT ") :])
+
+
+def _compare(before: dict, after: dict) -> None:
+    """How far the two sides' records are apart (bit for bit, or the largest relative gap)."""
+    import numpy as np
+
+    print(f"records {before['iterations']} / {after['iterations']}; selected "
+          f"{before['selected']} / {after['selected']}; picks equal: "
+          f"{before['picks'] == after['picks']} ({after['picks']})")  # fmt: skip
+    for k in ("t", "error", "mu", "weights"):
+        if before["iterations"] != after["iterations"]:
+            break
+        a, b = np.asarray(before[k], dtype=float), np.asarray(after[k], dtype=float)
+        if np.array_equal(a, b, equal_nan=True):
+            print(f"  {k}: identical bit for bit")
+            continue
+        gap = np.nanmax(np.abs(a - b)) / max(np.nanmax(np.abs(a)), 1e-300)
+        print(f"  {k}: largest gap {gap:.3g} of the largest |value|")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,13 +151,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"round {rnd} {name}: {r['seconds']:.1f} s, {r['iterations']} records, "
                   f"load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
     med = {k: statistics.median(v) for k, v in times.items()}
-    same = all(found["before"][k] == found["after"][k] for k in ("t", "error", "selected"))
     print(f"median before {med['before']:.1f} s, after {med['after']:.1f} s, "
-          f"after / before {med['after'] / med['before']:.3f}; same records: {same}")  # fmt: skip
-    if not same:
-        for k in ("t", "error"):
-            d = max(abs(a - b) for a, b in zip(found["before"][k], found["after"][k], strict=False))
-            print(f"  max |{k} before - after| = {d:.3g}")
+          f"after / before {med['after'] / med['before']:.3f}")  # fmt: skip
+    _compare(found["before"], found["after"])
     print(f"load after {os.getloadavg()}")
     return 0
 
