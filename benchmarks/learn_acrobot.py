@@ -10,7 +10,8 @@ most ``--iters`` iterations, the default estimator (the averager) and rule.
 (``ApprenticeshipLearner.from_problem`` on the CLI's batch); ``--profile`` prints a
 cProfile of one fit; ``--before OLD/src`` runs the same fit with another tree's
 ``lstdmu`` in turn with this one (a fresh process per fit, ``--rounds`` rounds,
-medians), and checks that both found the same records.
+medians), and says how far apart their records are; ``--cli`` times ``lstdmu learn``
+itself instead (its default relative eps; a fresh output folder per run).
 """
 
 from __future__ import annotations
@@ -104,6 +105,24 @@ def _child(src: str, folder: Path, iters: int) -> dict:
     return json.loads(line[len("RESULT ") :])
 
 
+def _cli(src: str, folder: Path, iters: int) -> dict:
+    """``lstdmu learn`` itself (its defaults: the relative eps) in a fresh process and an
+    empty output folder: wall time and what its summary says."""
+    out = Path(tempfile.mkdtemp(prefix="lstdmu-learn-"))
+    code = "import sys; from lstdmu.cli import main; sys.argv[0] = 'lstdmu'; main()"
+    cmd = [sys.executable, "-c", code, "learn", str(folder / "expert.npz"), "--other",
+           str(folder / "random.npz"), "--env", "Acrobot-v1", "--features", "rbf:2",
+           "--gamma", "0.99", "--max-iter", str(iters), "--out", str(out / "run"),
+           "--no-progress"]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": src, "OPENBLAS_NUM_THREADS": "1"}
+    start = time.perf_counter()
+    subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    seconds = time.perf_counter() - start
+    summary = json.loads((out / "run" / "summary.json").read_text())
+    keep = ("converged", "final_t", "chosen_iteration", "chosen_by")
+    return {"seconds": seconds, **{k: summary.get(k) for k in keep}}
+
+
 def _compare(before: dict, after: dict) -> None:
     """How far the two sides' records are apart (bit for bit, or the largest relative gap)."""
     import numpy as np
@@ -130,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--before", default=None, help="another tree's src/ to compare with")
     ap.add_argument("--after", default=str(HERE.parent / "src"), help="this side's src/")
     ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--cli", action="store_true", help="time `lstdmu learn` itself")
     args = ap.parse_args(argv)
     folder = args.data or Path(tempfile.mkdtemp(prefix="lstdmu-acrobot-"))
     folder.mkdir(parents=True, exist_ok=True)
@@ -145,15 +165,17 @@ def main(argv: list[str] | None = None) -> int:
     found: dict[str, dict] = {}
     for rnd in range(args.rounds):
         for name, src in sides.items():
-            r = _child(src, folder, args.iters)
+            r = (_cli if args.cli else _child)(src, folder, args.iters)
             times[name].append(r["seconds"])
             found[name] = r
-            print(f"round {rnd} {name}: {r['seconds']:.1f} s, {r['iterations']} records, "
+            what = r if args.cli else f"{r['iterations']} records"
+            print(f"round {rnd} {name}: {r['seconds']:.1f} s, {what}, "
                   f"load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"median before {med['before']:.1f} s, after {med['after']:.1f} s, "
           f"after / before {med['after'] / med['before']:.3f}")  # fmt: skip
-    _compare(found["before"], found["after"])
+    if not args.cli:
+        _compare(found["before"], found["after"])
     print(f"load after {os.getloadavg()}")
     return 0
 
