@@ -133,7 +133,8 @@ def _compare(before: dict, after: dict) -> None:
     for k in ("t", "error", "mu", "weights"):
         if before["iterations"] != after["iterations"]:
             break
-        a, b = np.asarray(before[k], dtype=float), np.asarray(after[k], dtype=float)
+        a, b = (np.concatenate([np.ravel(np.asarray(x, dtype=float)) for x in side[k]])
+                for side in (before, after))  # fmt: skip
         if np.array_equal(a, b, equal_nan=True):
             print(f"  {k}: identical bit for bit")
             continue
