@@ -50,6 +50,7 @@ __all__ = [
     "averager_start_value",
     "averager_targets",
     "exact_averages",
+    "expected_iterations",
     "feature_bounds",
     "knn_averages",
     "policy_operator",
@@ -57,6 +58,9 @@ __all__ = [
 ]
 
 LU_MAX_ROWS = 5000  # above this the sparse LU fills in (minutes at 1e5 in 4-d): iterate
+#: above ``LU_MAX_ROWS`` unknowns, "auto" iterates when the iteration is expected to need
+#: at most this many products, else BiCGSTAB (measured: benchmarks/averager.py --solvers)
+ITERATE_MAX_EXPECTED = 100
 
 
 @dataclass(frozen=True, eq=False)
@@ -385,11 +389,6 @@ def averager_start_value(
         if certified:
             return z @ t
     return _adjoint_iterate(p_t, w, gamma, stop, w.copy() if z is None else z) @ t
-
-
-#: above ``LU_MAX_ROWS`` unknowns, "auto" iterates when the iteration is expected to need
-#: at most this many products, else BiCGSTAB (measured: benchmarks/averager.py --solvers)
-ITERATE_MAX_EXPECTED = 100
 
 
 def expected_iterations(gamma: float, alive: float, tol: float = 1e-10) -> float:
