@@ -458,7 +458,7 @@ def test_krylov_without_a_certificate_is_finished_by_the_iteration(monkeypatch):
     real = averagers._bicgstab
     calls = []
 
-    def broken(p_t, b, gamma, stop):
+    def broken(p_t, b, gamma, stop, budget):
         calls.append(stop)
         return b * 3.0, False  # a poor start, not certified
 

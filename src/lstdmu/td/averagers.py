@@ -378,14 +378,16 @@ def averager_start_value(
     p_t = (operator @ cells).tocsr().T
     scale = max(float(np.abs(t).max()) if t.size else 0.0, 1e-300)
     stop = float(tol) * (1.0 - gamma) / (max(gamma, 1e-300) * scale)
+    alive = float(np.mean(operator.getnnz(axis=1) > 0)) if n else 0.0
+    expected = expected_iterations(gamma, alive, tol)
     if solver == "auto":
-        alive = float(np.mean(operator.getnnz(axis=1) > 0)) if n else 0.0
-        slow = expected_iterations(gamma, alive, tol) > ITERATE_MAX_EXPECTED
-        solver = "krylov" if slow else "iterate"
+        solver = "krylov" if expected > ITERATE_MAX_EXPECTED else "iterate"
     z = None
     if solver == "krylov":
-        # the residual that certifies the same error bound as the iteration's stop
-        z, certified = _bicgstab(p_t, w, gamma, float(tol) * (1.0 - gamma) / scale)
+        # the residual that certifies the same error bound as the iteration's stop; at most
+        # the iteration's expected products, so a failure costs at most about twice its time
+        budget = int(min(max(expected, 2.0 * ITERATE_MAX_EXPECTED), 20_000))
+        z, certified = _bicgstab(p_t, w, gamma, float(tol) * (1.0 - gamma) / scale, budget)
         if certified:
             return z @ t
     return _adjoint_iterate(p_t, w, gamma, stop, w.copy() if z is None else z) @ t
