@@ -232,3 +232,27 @@ def test_learn_bc_refuses_irl_only_options(tmp_path):
     r = runner.invoke(app, ["learn", str(path), "--algorithm", "bcx", "--out", str(tmp_path)])
     one_error_line(r, "'bc'")
     assert not (tmp_path / "o").exists()
+
+
+def test_evaluate_accepts_a_policy_over_a_subset_of_the_actions(tmp_path):
+    """`learn` without --env counts the actions in the data: an expert that never took
+    GridWorld's last action gives a 3-action policy, which `evaluate` runs on the 4-action
+    grid (it never plays the other); one over 5 actions is refused."""
+    table = np.minimum(np.arange(25) % 4, 2)  # never action 3
+    expert = lstdmu.policies.TabularPolicy(table, 4)
+    data = lstdmu.collect("lstdmu/GridWorld-v0", expert, n_episodes=20, seed=0)
+    assert data.actions.max() == 2
+    path = lio.save(data, tmp_path / "expert.npz")
+    out = tmp_path / "bc"
+    r = runner.invoke(app, ["learn", str(path), "--algorithm", "bc", "--no-progress",
+                            "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert load_policy(out / "policy.json").n_actions == 3
+    ev = runner.invoke(app, ["evaluate", str(out / "policy.json"), "lstdmu/GridWorld-v0",
+                             "--episodes", "3", "--out", str(tmp_path / "ev.json")])  # fmt: skip
+    assert ev.exit_code == 0, ev.output
+    assert load_results(tmp_path / "ev.json")["policy"].n_episodes == 3
+    serialize.save_policy(lstdmu.policies.TabularPolicy(np.zeros(25, dtype=int), 5),
+                          tmp_path / "five")  # fmt: skip
+    bad = runner.invoke(app, ["evaluate", str(tmp_path / "five.json"), "lstdmu/GridWorld-v0"])
+    assert bad.exit_code == 2 and "at least 5 actions" in " ".join(bad.output.split())

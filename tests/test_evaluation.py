@@ -284,6 +284,24 @@ def test_evaluate_refuses_bad_input(args, message):
         evaluate(*args)
 
 
+def test_a_policy_over_fewer_actions_plays_as_the_same_table_over_all():
+    table = np.random.default_rng(0).integers(0, 3, 25)  # never action 3
+    fewer = evaluate(TabularPolicy(table, 3), GRID_ID, 20, 4)
+    full = evaluate(TabularPolicy(table, 4), GRID_ID, 20, 4)
+    np.testing.assert_array_equal(fewer.returns, full.returns)
+    np.testing.assert_array_equal(fewer.lengths, full.lengths)
+    mix = MixturePolicy([TabularPolicy(table, 3), TabularPolicy(table, 4)], [0.5, 0.5])
+    check_policy(mix, GRID_ID)
+
+
+@pytest.mark.parametrize("policy", [TabularPolicy(np.zeros(25, dtype=int), 5),
+                                    MixturePolicy([TabularPolicy(np.zeros(25, dtype=int), 5)],
+                                                  [1.0])])  # fmt: skip
+def test_a_policy_that_could_play_a_missing_action_is_refused(policy):
+    with pytest.raises(DataError, match="at least 5 actions .*Discrete\\(4\\)"):
+        check_policy(policy, GRID_ID)
+
+
 def test_misfits_are_found_before_any_episode():
     steps = []
 
@@ -367,7 +385,8 @@ def test_cli_runs_a_random_policy_alone():
     [
         ("unknown env", "expected a registered Gymnasium id, got 'NoSuchEnv-v0'"),
         ("obs shape", "expected observations of shape (), got observation space Box"),
-        ("action count", "expected an environment with 3 actions, got action space Discrete(4)"),
+        ("action count", "expected an environment with at least 5 actions (the policy may play "
+         "any of 0 .. 4), got action space Discrete(4)"),
         ("episodes 0", "--episodes: expected a positive number of episodes, got 0"),
         ("negative seed", "--seed: expected a non-negative integer, got -1"),
         ("continuous actions", "ENV: expected a Discrete action space"),
@@ -384,14 +403,14 @@ def test_cli_runs_a_random_policy_alone():
 )
 def test_cli_bad_input_is_one_error_line(saved, case, message):
     expert, env = str(saved / "expert.json"), GRID_ID
-    save_policy(TabularPolicy(np.zeros(25, dtype=int), 3), saved / "three")
+    save_policy(TabularPolicy(np.zeros(25, dtype=int), 5), saved / "five")
     save_policy(TabularPolicy(np.zeros(25, dtype=int), 2), saved / "two")
     (saved / "corrupt.json").write_text("{not json")
     (saved / "other.json").write_text('{"format": "lstdmu.reward"}')
     args = {
         "unknown env": [expert, "NoSuchEnv-v0"],
         "obs shape": [str(saved / "two.json"), "CartPole-v1"],
-        "action count": [str(saved / "three.json"), env],
+        "action count": [str(saved / "five.json"), env],
         "episodes 0": [expert, env, "--episodes", "0"],
         "negative seed": [expert, env, "--seed", "-1"],
         "continuous actions": [expert, "Pendulum-v1"],

@@ -344,11 +344,38 @@ class _Prepared:
     vector: bool
 
 
+def _check_fits(policy: Any, obs_space: Any, act_space: Any) -> None:
+    """:func:`lstdmu.policies.check_fits`, where a policy over fewer actions than the
+    environment fits: its actions ``0 .. k-1`` are the environment's first ``k``, and it
+    never plays the others (behaviour cloning, or ``lstdmu learn`` without ``--env``, on
+    data where the expert never took the last action). One that could play an action
+    the environment lacks is refused."""
+    import gymnasium as gym
+
+    if isinstance(policy, MixturePolicy):
+        for i, c in enumerate(policy.components):
+            try:
+                _check_fits(c, obs_space, act_space)
+            except DataError as exc:
+                raise DataError(f"MixturePolicy component {i}: {exc}") from None
+        return
+    n_pol = getattr(policy, "n_actions", None) if hasattr(policy, "observation_shape") else None
+    if n_pol is not None and int(n_pol) > int(act_space.n):
+        raise DataError(
+            f"{policy_name(policy)}: expected an environment with at least {int(n_pol)} actions "
+            f"(the policy may play any of 0 .. {int(n_pol) - 1}), got action space {act_space} "
+            f"({int(act_space.n)} actions)"
+        )
+    if n_pol is not None and 1 <= int(n_pol) < int(act_space.n):
+        act_space = gym.spaces.Discrete(int(n_pol))  # the subset it plays
+    check_fits(policy, obs_space, act_space)
+
+
 def _prepare(policy: Any, env: Any, seed: int) -> _Prepared:
     """Checks of :func:`check_policy`; the actor keeps what its probe decided."""
     policy = resolve_policy(policy)
     obs_space, act_space, vector = _spaces(env)
-    check_fits(policy, obs_space, act_space)
+    _check_fits(policy, obs_space, act_space)
     actor = Actor(policy, int(act_space.n))
     if actor.kind == "bank":
         raise DataError(
@@ -370,7 +397,8 @@ def check_policy(policy: Any, env: Any, seed: int = 0) -> None:
     """:class:`DataError` unless ``policy`` can act in ``env`` (checked before any episode).
 
     The policy's own description first (observation shape, states, action count
-    against the spaces: :func:`lstdmu.policies.check_fits`), then one call on a
+    against the spaces: :func:`lstdmu.policies.check_fits`; a policy over fewer actions
+    than ``env`` fits, as it never plays the others, one over more is refused), then one call on a
     reset observation (on each component of a mixture), which also settles how
     a plain callable is called (:class:`lstdmu.policies.Actor`). Resetting here
     does not change an evaluation: every episode is reset with its own seed.
