@@ -86,6 +86,25 @@ def test_collect_with_a_saved_policy_and_vector_envs(tmp_path):
     assert len(t) == 90 and np.all(t.actions == 2)
 
 
+@pytest.mark.parametrize(("episodes", "steps"), [("4", "100000"), ("1000", "60")])
+def test_collect_episodes_capped_by_steps(tmp_path, episodes, steps):
+    """--episodes N --steps T: whichever comes first, as lstdmu.collect with both."""
+    out = tmp_path / "x.npz"
+    r = run("collect", GRID, "--episodes", episodes, "--steps", steps, "--seed", "5",
+            "--out", str(out))  # fmt: skip
+    assert r.exit_code == 0, r.output
+    got = lio.load(out)
+    want = lstdmu.collect(GRID, "random", n_episodes=int(episodes), n_transitions=int(steps),
+                          seed=5)  # fmt: skip
+    np.testing.assert_array_equal(got.observations, want.observations)
+    np.testing.assert_array_equal(got.terminations | got.truncations,
+                                  want.terminations | want.truncations)  # fmt: skip
+    if episodes == "4":
+        assert got.n_episodes == 4 and len(got) < 100000
+    else:
+        assert len(got) == 60 and got.n_episodes < 1000
+
+
 def test_info_on_float_observations_chunked(tmp_path):
     t = lstdmu.collect("CartPole-v1", "random", n_episodes=8, seed=0)
     path = lio.save(t, tmp_path / "c.npz")
@@ -170,7 +189,7 @@ BAD = [
     ("collect negative seed", [*CART, "--seed", "-1", *OUT], "--seed"),
     ("collect episodes 0", [*CART, "--episodes", "0", *OUT], "--episodes"),
     ("collect transitions negative", [*CART, "--transitions", "-5", *OUT], "--transitions"),
-    ("collect both counts", [*CART, "--episodes", "2", "--transitions", "9", *OUT], "both"),
+    ("collect steps 0", [*CART, "--episodes", "2", "--steps", "0", *OUT], "(--steps)"),
     ("collect continuous actions", ["collect", "Pendulum-v1", *OUT], "Discrete"),
     ("collect grid policy on CartPole", [*CART, "--policy", "{d}/gridpol.json", *OUT], "actions"),
     (

@@ -101,9 +101,23 @@ def test_same_seed_same_data_other_seed_other_data():
     assert not np.array_equal(a.observations, b.observations)
 
 
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+def test_both_counts_stop_at_whichever_comes_first(mode):
+    episodes_only = lstdmu.collect(cartpoles(3, mode), "random", n_episodes=6, seed=2)
+    loose = lstdmu.collect(cartpoles(3, mode), "random", n_episodes=6, n_transitions=10**6,
+                           seed=2)  # fmt: skip
+    assert_same_transitions(loose, episodes_only)  # the episodes come first
+    cut = len(episodes_only) // 2
+    tight = lstdmu.collect(cartpoles(3, mode), "random", n_episodes=6, n_transitions=cut, seed=2)
+    assert len(tight) == cut and tight.n_episodes <= 6
+    check_episodes(tight)
+    transitions_only = lstdmu.collect(cartpoles(3, mode), "random", n_transitions=cut, seed=2)
+    assert_same_transitions(tight, transitions_only)  # 6 episodes run before any runs out
+
+
 def test_refusals():
-    with pytest.raises(DataError, match="exactly one of n_transitions and n_episodes"):
-        collect_vector(cartpoles(2), n_transitions=5, n_episodes=5, seed=0)
+    with pytest.raises(DataError, match="expected n_transitions or n_episodes"):
+        collect_vector(cartpoles(2), seed=0)
     with pytest.raises(DataError, match="expected a positive count"):
         collect_vector(cartpoles(2), n_episodes=0, seed=0)
     with pytest.raises(DataError, match="expected a Discrete action space"):

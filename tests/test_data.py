@@ -263,13 +263,28 @@ def test_collect_pendulum_float_observations():
     np.testing.assert_array_equal(d.rewards, -d.terminations.astype(float))
 
 
+@pytest.mark.parametrize(("n_episodes", "n_transitions"), [(3, 10_000), (100, 50), (4, None)])
+def test_collect_with_both_counts_stops_at_whichever_comes_first(n_episodes, n_transitions):
+    """The episodes and transitions of the same seed, cut where the first count is reached."""
+    both = collect(GRID_ID, "random", n_episodes=n_episodes, n_transitions=n_transitions, seed=3)
+    long = collect(GRID_ID, "random", n_episodes=n_episodes + 200, seed=3)
+    episodes_first = long.episode_starts.nonzero()[0][n_episodes] <= (n_transitions or np.inf)
+    if episodes_first:
+        assert both.n_episodes == n_episodes
+        assert (both.terminations | both.truncations).sum() == n_episodes
+    else:
+        assert len(both) == n_transitions and both.n_episodes < n_episodes
+    np.testing.assert_array_equal(both.observations, long.observations[: len(both)])
+    np.testing.assert_array_equal(both.actions, long.actions[: len(both)])
+
+
 def test_collect_validates_its_arguments():
-    with pytest.raises(DataError, match="exactly one of n_transitions and n_episodes"):
+    with pytest.raises(DataError, match="expected n_transitions or n_episodes"):
         collect(GRID_ID, "random", seed=0)
-    with pytest.raises(DataError, match="exactly one of n_transitions and n_episodes"):
-        collect(GRID_ID, "random", n_transitions=3, n_episodes=3, seed=0)
-    with pytest.raises(DataError, match="expected a positive count, got 0"):
+    with pytest.raises(DataError, match="expected a positive count, got n_transitions=0"):
         collect(GRID_ID, "random", n_transitions=0, seed=0)
+    with pytest.raises(DataError, match="expected a positive count, got n_episodes=-1"):
+        collect(GRID_ID, "random", n_transitions=3, n_episodes=-1, seed=0)
     with pytest.raises(DataError, match="expected a Discrete action space"):
         collect(gym.make("Pendulum-v1"), "random", n_transitions=3, seed=0)
 

@@ -329,7 +329,7 @@ def test_not_a_simulator():
 
 
 def test_collect_stopping_rule():
-    with raises(DataError, "exactly one of n_transitions and n_episodes", "got n_transitions=None"):
+    with raises(DataError, "expected n_transitions or n_episodes", "got n_transitions=None"):
         collect(GRID_ID, "random", seed=0)
 
 

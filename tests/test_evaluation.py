@@ -385,8 +385,11 @@ def test_cli_runs_a_random_policy_alone():
     [
         ("unknown env", "expected a registered Gymnasium id, got 'NoSuchEnv-v0'"),
         ("obs shape", "expected observations of shape (), got observation space Box"),
-        ("action count", "expected an environment with at least 5 actions (the policy may play "
-         "any of 0 .. 4), got action space Discrete(4)"),
+        (
+            "action count",
+            "expected an environment with at least 5 actions (the policy may play "
+            "any of 0 .. 4), got action space Discrete(4)",
+        ),
         ("episodes 0", "--episodes: expected a positive number of episodes, got 0"),
         ("negative seed", "--seed: expected a non-negative integer, got -1"),
         ("continuous actions", "ENV: expected a Discrete action space"),

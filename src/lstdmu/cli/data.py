@@ -203,9 +203,18 @@ def collect(
             "(a callable obs -> action, or a factory of a policy, called with no argument)."
         ),
     ] = "random",
-    episodes: Annotated[int | None, typer.Option(help="Number of episodes to record.")] = None,
+    episodes: Annotated[
+        int | None,
+        typer.Option(help="Number of episodes to record (at most, with --transitions)."),
+    ] = None,
     transitions: Annotated[
-        int | None, typer.Option(help="Number of transitions instead (the last episode is cut).")
+        int | None,
+        typer.Option(
+            "--transitions",
+            "--steps",
+            help="Number of transitions (steps) to record, the last episode cut; with "
+            "--episodes, whichever comes first.",
+        ),
     ] = None,
     seed: Annotated[int, typer.Option(help="Seeds the resets and the random actions.")] = 0,
     num_envs: Annotated[int, typer.Option(help="Sub-environments of a vector env.")] = 1,
@@ -233,10 +242,8 @@ def collect(
     from ..errors import LstdmuError
     from ..interaction.collection import collect as run
 
-    if episodes is not None and transitions is not None:
-        fail(f"expected one of --episodes and --transitions, got both ({episodes}, {transitions})")
     _positive(episodes, "--episodes")
-    _positive(transitions, "--transitions")
+    _positive(transitions, "--transitions (--steps)")
     _positive(num_envs, "--num-envs")
     _positive(max_episode_steps, "--max-episode-steps")
     options = None
@@ -259,8 +266,9 @@ def collect(
     env = _make_env(env_id, num_envs, vectorization, max_episode_steps)
     try:
         _check_policy_fits(pol, env, env_id, policy)
+        # with both counts the bar counts the transitions (it may stop short of them)
         total, unit = (
-            (episodes, "episodes") if episodes is not None else (transitions, "transitions")
+            (transitions, "transitions") if transitions is not None else (episodes, "episodes")
         )
         progress = Progress(
             TextColumn(f"collecting {env_id}", markup=False),
@@ -277,7 +285,7 @@ def collect(
                 done = progress.tasks[0].completed
                 progress.update(task, completed=min(total, done + k))
 
-        counted = _progress_env(env, advance, episodes is not None)
+        counted = _progress_env(env, advance, transitions is None)
         with progress:
             data = run(
                 counted,
@@ -287,6 +295,8 @@ def collect(
                 seed=seed,
                 reset_options=options,
             )
+            if unit == "transitions" and len(data) < total:  # the episodes ran out first
+                progress.update(task, total=len(data), completed=len(data))
         lio.save(data, out)
     except LstdmuError as exc:
         fail(exc)

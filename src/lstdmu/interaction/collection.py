@@ -57,12 +57,12 @@ def collect_vector(
         As for :func:`collect`; a batch policy is called on the sub-environments
         that act at this step only, ``(m, *obs_shape)``.
     n_transitions, n_episodes : int
-        Exactly one. With ``n_episodes``, the first ``n_episodes`` episodes to
-        start are each recorded to their end (sub-environments with nothing left
-        to do idle, their steps discarded), so long episodes are not
-        under-represented. With ``n_transitions``, the finished episodes then the
-        running ones, cut to exactly that many (a cut episode ends neither
-        terminated nor truncated).
+        Either, or both (whichever comes first). With ``n_episodes``, the first
+        ``n_episodes`` episodes to start are each recorded to their end
+        (sub-environments with nothing left to do idle, their steps discarded), so
+        long episodes are not under-represented. When ``n_transitions`` are
+        recorded first, the finished episodes then the running ones, cut to exactly
+        that many (a cut episode ends neither terminated nor truncated).
     seed : int or numpy.random.Generator
         Seeds the reset (sub-environment ``i`` gets ``seed_0 + i``) and the actions.
 
@@ -78,14 +78,7 @@ def collect_vector(
         raise DataError(
             f"collect_vector: expected a gymnasium VectorEnv, got {type(envs).__name__}"
         )
-    if (n_transitions is None) == (n_episodes is None):
-        raise DataError(
-            f"collect_vector: expected exactly one of n_transitions and n_episodes, got "
-            f"n_transitions={n_transitions}, n_episodes={n_episodes}"
-        )
-    limit = int(n_transitions if n_transitions is not None else n_episodes)
-    if limit < 1:
-        raise DataError(f"collect_vector: expected a positive count, got {limit}")
+    _check_counts("collect_vector", n_transitions, n_episodes)
     space = envs.single_action_space
     if not isinstance(space, gym.spaces.Discrete):
         raise DataError(f"collect_vector: expected a Discrete action space, got {space}")
@@ -114,9 +107,9 @@ def collect_vector(
     recorded = 0
 
     def enough() -> bool:
-        if n_episodes is not None:
-            return len(finished) >= n_episodes
-        return recorded >= limit
+        if n_episodes is not None and len(finished) >= n_episodes:
+            return True
+        return n_transitions is not None and recorded >= n_transitions
 
     while not enough():
         acting = np.flatnonzero(~skip & active)
@@ -157,10 +150,23 @@ def collect_vector(
                 nxt[reset] = np.asarray(fresh)[reset]
         obs = nxt
 
-    episodes = finished[:n_episodes] if n_episodes is not None else finished + running
-    parts = [_to_transitions(ep) for ep in episodes if ep]
-    data = concatenate(parts)
-    return data if n_episodes is not None else data[:limit]
+    if n_episodes is not None and len(finished) >= n_episodes:
+        episodes = finished[:n_episodes]
+    else:  # the transitions ran out first
+        episodes = finished + running
+    data = concatenate([_to_transitions(ep) for ep in episodes if ep])
+    return data if n_transitions is None else data[:n_transitions]
+
+
+def _check_counts(name: str, n_transitions: int | None, n_episodes: int | None) -> None:
+    if n_transitions is None and n_episodes is None:
+        raise DataError(
+            f"{name}: expected n_transitions or n_episodes (or both: whichever comes first), "
+            f"got n_transitions=None, n_episodes=None"
+        )
+    for what, count in (("n_transitions", n_transitions), ("n_episodes", n_episodes)):
+        if count is not None and int(count) < 1:
+            raise DataError(f"{name}: expected a positive count, got {what}={count}")
 
 
 def _to_transitions(steps: list[tuple]) -> Transitions:
@@ -209,9 +215,10 @@ def collect(
         out-of-range action, an array of the wrong length) is a ``DataError``
         naming the policy.
     n_transitions, n_episodes : int
-        When to stop: exactly one of them. With ``n_transitions`` the last episode
-        may be cut short (its last transition is then neither terminated nor
-        truncated).
+        When to stop: either, or both (whichever comes first: at most ``n_episodes``
+        episodes of at most ``n_transitions`` transitions in all). When the
+        transitions run out first the last episode is cut short (its last
+        transition is then neither terminated nor truncated).
     seed : int or numpy.random.Generator
         Seeds the first ``reset`` and the random actions.
     reset_options : dict, optional
@@ -232,14 +239,7 @@ def collect(
         )
     if isinstance(env, str):
         env = gym.make(env)
-    if (n_transitions is None) == (n_episodes is None):
-        raise DataError(
-            f"collect: expected exactly one of n_transitions and n_episodes, got "
-            f"n_transitions={n_transitions}, n_episodes={n_episodes}"
-        )
-    limit = n_transitions if n_transitions is not None else n_episodes
-    if int(limit) < 1:
-        raise DataError(f"collect: expected a positive count, got {limit}")
+    _check_counts("collect", n_transitions, n_episodes)
     if not isinstance(env.action_space, gym.spaces.Discrete):
         raise DataError(f"collect: expected a Discrete action space, got {env.action_space}")
     n_actions = int(env.action_space.n)
