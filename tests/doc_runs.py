@@ -22,8 +22,8 @@ once per session, in order, when a test asks for one (so a test of a later step 
 runs the earlier ones: the commands depend on each other as they do for a user).
 
 **Skipped** steps (``SKIP``, each with its reason) are not run, and neither do later
-steps wait for them; ``SLOW`` steps run but their tests are marked slow; ``SHORTER``
-rewrites a step to do the same with fewer repetitions.
+steps wait for them; ``SLOW`` steps run but their tests are marked slow. A step that
+runs is run as written (no rewriting: what the page shows is what was tested).
 """
 
 from __future__ import annotations
@@ -52,9 +52,6 @@ SKIP = [  # (pattern on the command, reason)
     (r"--scheduler tcp://host", "needs a Dask cluster on the network"),
 ]
 SLOW: list[str] = []  # patterns of steps whose tests are marked slow
-# (pattern, replacement): a reproduction with 2 runs per point instead of 20 makes the same
-# figures, tasks and files (20 only repeats the runs with other seeds): seconds, not minutes
-SHORTER = [(r"--runs 20\b", "--runs 2")]
 
 
 def pages() -> list[str]:
@@ -76,11 +73,8 @@ class Step:
 
     @property
     def command(self) -> str:
-        """What runs: the text, with ``SHORTER``'s replacements."""
-        out = self.text
-        for pattern, replacement in SHORTER:
-            out = re.sub(pattern, replacement, out)
-        return out
+        """What runs: the text as written."""
+        return self.text
 
     def skip_reason(self) -> str | None:
         if self.kind == "bash":
