@@ -15,6 +15,7 @@ from lstdmu.errors import DataError
 from lstdmu.features import StateAction, Tabular
 from lstdmu.irl import CSI, LPAL, MWAL, SCIRL, ApprenticeshipLearner, BatchProblem
 from lstdmu.irl.bc import BehaviourCloning
+from lstdmu.irl.learner import shows_progress
 
 from .helpers import grid_data
 
@@ -177,3 +178,45 @@ def test_verbose_shows_a_bar_on_a_terminal_only(problem, name, capsys, monkeypat
     monkeypatch.setenv("TTY_COMPATIBLE", "1")
     learner.fit(problem.expert)
     assert type(learner).__name__.split("Learner")[0][:4] in capsys.readouterr().err
+
+
+def _terminal(monkeypatch):
+    monkeypatch.setenv("FORCE_COLOR", "1")
+    monkeypatch.setenv("TTY_COMPATIBLE", "1")
+
+
+def test_verbose_none_shows_the_bar_unless_something_else_follows_the_loop(
+    problem, capsys, monkeypatch
+):
+    import sys
+    import threading
+
+    from rich.file_proxy import FileProxy
+
+    learner = ApprenticeshipLearner.from_problem(problem, max_iter=2)
+    assert learner.verbose is None
+    learner.fit(problem.expert)
+    assert capsys.readouterr().err == ""  # not a terminal
+    _terminal(monkeypatch)
+    learner.fit(problem.expert)
+    assert "ApprenticeshipLearner" in capsys.readouterr().err
+    records = []
+    learner.fit(problem.expert, callback=records.append)  # the caller's own bar
+    assert records and capsys.readouterr().err == ""
+    learner.set_params(verbose=True).fit(problem.expert, callback=records.append)
+    assert "ApprenticeshipLearner" in capsys.readouterr().err  # asked for: shown
+    learner.set_params(verbose=False).fit(problem.expert)
+    assert capsys.readouterr().err == ""
+    learner.set_params(verbose=None)
+    thread = threading.Thread(target=learner.fit, args=(problem.expert,))
+    thread.start()
+    thread.join()
+    assert capsys.readouterr().err == ""  # a worker thread
+    from rich.console import Console
+
+    assert shows_progress(None)
+    monkeypatch.setattr(sys, "stderr", FileProxy(Console(), sys.stderr))  # another live display
+    assert not shows_progress(None) and shows_progress(True)
+    learner.fit(problem.expert)
+    monkeypatch.undo()
+    assert "ApprenticeshipLearner" not in "".join(capsys.readouterr())

@@ -139,6 +139,7 @@ def run_grid_variant(
         stop=IRL_STOP,
         evaluator=truth,
         true_theta=g["reward"],
+        verbose=False,  # a sweep's task: the sweep shows the progress
     ).fit(d_e, expert_policy=g["expert"])
     inf = ExactEstimator(g["P"], g["terminal"], eye, gamma=cfg.gamma, start_distribution=g["d0"])
     mu_inf = np.stack([inf.policy(r.policy) for r in learner.result_.records])

@@ -364,6 +364,7 @@ def fit_methods(
         stop=IRL_STOP,
         estimator="lstd",
         record_picks=False,
+        verbose=False,  # a sweep's task: the sweep shows the progress
     ).fit(d_e)
     policies["abbeel_ng"] = learner.policy_
     extra["abbeel_ng"]["best_iteration"] = learner.result_.picks[learner.result_.selected]

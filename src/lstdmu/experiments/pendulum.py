@@ -175,6 +175,7 @@ def run_pendulum_variant(
         eps=cfg.irl_eps,
         max_iter=cfg.irl_max_iter,
         stop=IRL_STOP,
+        verbose=False,  # a sweep's task: the sweep shows the progress
     ).fit(d_e, expert_policy=expert)
     return learner.result_
 

@@ -40,7 +40,7 @@ from ..policies.base import ConstantPolicy, MixturePolicy, feature_observation_s
 from ..policies.rewards import LinearReward
 from ..threads import blas_threads_for
 from .base import BatchProblem
-from .learner import LearnerMixin
+from .learner import LearnerMixin, shows_progress
 
 __all__ = [
     "ApprenticeshipLearner",
@@ -498,8 +498,10 @@ class ApprenticeshipLearner(LearnerMixin):
         record true errors; never used by the loop's decisions.
     true_theta : ndarray, optional
         The true reward's weights, to record true values ``V^(j)(s0)``.
-    verbose : bool
-        A progress bar on stderr during ``fit`` (shown on a terminal only).
+    verbose : bool or None
+        A progress bar on stderr during ``fit``, shown on a terminal (or in Jupyter) only.
+        None (the default): on, unless ``fit`` gets a ``callback``, another live display
+        is running, or it runs in a worker (:func:`lstdmu.irl.learner.shows_progress`).
 
     Attributes (after ``fit``)
     --------------------------
@@ -523,7 +525,7 @@ class ApprenticeshipLearner(LearnerMixin):
         record_picks: bool = True,
         evaluator: Any = None,
         true_theta: np.ndarray | None = None,
-        verbose: bool = False,
+        verbose: bool | None = None,
     ) -> None:
         self.estimator, self.solver, self.phi = estimator, solver, phi
         self.verbose = verbose
@@ -543,7 +545,7 @@ class ApprenticeshipLearner(LearnerMixin):
         estimator: str | None = None,
         select: Any = None,
         record_picks: bool = True,
-        verbose: bool = False,
+        verbose: bool | None = None,
     ) -> ApprenticeshipLearner:
         """Batch apprenticeship learning on ``problem`` (Klein et al. 2011): every MDP by
         LSPI on ``problem.data``, every policy's ``mu`` by the batch estimator ``estimator``
@@ -616,7 +618,8 @@ class ApprenticeshipLearner(LearnerMixin):
         true_mu_e = None
         if self.evaluator is not None and expert_policy is not None:
             true_mu_e = self.evaluator.policy(expert_policy)
-        with progress(self.verbose, type(self).__name__, int(self.max_iter) + 1) as advance:
+        shown = shows_progress(self.verbose, callback)
+        with progress(shown, type(self).__name__, int(self.max_iter) + 1) as advance:
 
             def on_record(record: IterationRecord) -> None:
                 advance(1, error=record.estimated_error, t=record.t)

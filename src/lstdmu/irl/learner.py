@@ -205,3 +205,25 @@ def _decode(value: Any, where: str) -> Any:
     if set(value) == {"unsaved"}:
         return None
     return value
+
+
+# ------------------------------------------------------------------ progress
+def shows_progress(verbose: bool | None, callback: Any = None) -> bool:
+    """Whether ``fit`` asks for its bar (:func:`lstdmu._params.progress` still shows it on
+    a terminal or in Jupyter only). ``True`` or ``False``: as given. ``None`` (the default):
+    on, except where something else follows the loop or shares the terminal: a ``fit``
+    given a ``callback`` (``lstdmu learn`` draws its own bar from it), inside another live
+    display (rich then proxies ``sys.stderr``), in a worker process or thread (a sweep's
+    tasks)."""
+    import multiprocessing
+    import sys
+    import threading
+
+    if verbose is not None:
+        return bool(verbose)
+    if callback is not None or type(sys.stderr).__name__ == "FileProxy":
+        return False
+    return (
+        multiprocessing.parent_process() is None
+        and threading.current_thread() is threading.main_thread()
+    )

@@ -252,6 +252,7 @@ def _learner(
         estimator=c.estimator,
         select=select or "first",
         record_picks=False,  # the rules of RULES are picked by tune (ope's averager is slow)
+        verbose=False,  # one candidate of a search
     )
 
 
