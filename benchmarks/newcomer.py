@@ -102,12 +102,19 @@ def taxi_expert(obs: Any) -> Any:
 
 
 # ------------------------------------------------------------------ running the CLI
+def _ctrl_c_reaches_the_child() -> None:
+    # a shell's background job (nohup, &) ignores SIGINT, and a child inherits that: Python
+    # then installs no KeyboardInterrupt, and --budget's Ctrl-C would be lost
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def lstdmu_cli(*args: str, budget: float | None = None) -> subprocess.CompletedProcess:
     """``lstdmu ARGS`` as a new process (this interpreter), its output captured; past
     ``budget`` seconds it is interrupted as Ctrl-C would (return code 130)."""
     env = {**os.environ, "COLUMNS": "200"}
     with subprocess.Popen([sys.executable, "-m", "lstdmu.cli", *args], stdout=subprocess.PIPE,
-                          stderr=subprocess.PIPE, text=True, env=env) as proc:  # fmt: skip
+                          stderr=subprocess.PIPE, text=True, env=env,
+                          preexec_fn=_ctrl_c_reaches_the_child) as proc:  # fmt: skip
         try:
             out, err = proc.communicate(timeout=budget)
         except subprocess.TimeoutExpired:
@@ -256,11 +263,19 @@ class Run:
     label: str
     args: list[str]
     seconds: float
+    cpu_seconds: float  # user + system of the learn process: the wall time under a shared load
     advice: list[str]
     warnings: list[str]
     summary: dict[str, Any]
     policy_sha256: str
     finished: bool = True
+
+
+def _children_cpu() -> float:
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def learn(case: Case, label: str, args: list[str], folder: Path, quick: bool,
@@ -269,10 +284,10 @@ def learn(case: Case, label: str, args: list[str], folder: Path, quick: bool,
     seconds, when ``Run.finished`` is False and there is no policy."""
     out = folder / label
     extra = ["--max-iter", "2"] if quick and "--max-iter" not in args else []
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _children_cpu()
     proc = lstdmu_cli("learn", *args, *extra, "--out", str(out), "--fresh", "--no-progress",
                       budget=budget)  # fmt: skip
-    seconds = time.perf_counter() - start
+    seconds, cpu = time.perf_counter() - start, _children_cpu() - cpu
     finished = proc.returncode == 0
     if not finished and proc.returncode != 130:
         _checked(proc, f"learn {label}")
@@ -284,7 +299,7 @@ def learn(case: Case, label: str, args: list[str], folder: Path, quick: bool,
         summary["iterations"] = done.get("iterations", [])
     policy = out / "policy.json"
     sha = hashlib.sha256(policy.read_bytes()).hexdigest() if finished else ""
-    return Run(case.name, label, args, seconds, advice(" ".join(warnings)), warnings, summary,
+    return Run(case.name, label, args, seconds, cpu, advice(" ".join(warnings)), warnings, summary,
                sha, finished)  # fmt: skip
 
 
@@ -366,7 +381,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     table = Table(title=f"newcomer's cases: data seed {args.seed}, {args.eval_episodes} "
                   f"evaluation episodes, lstdmu evaluate --seed {args.eval_seed}")  # fmt: skip
-    for col in ("case", "run", "options", "learn s", "mean return", "95% CI", "success %",
+    for col in ("case", "run", "options", "learn s", "CPU s", "mean return", "95% CI", "success %",
                 "advice printed"):  # fmt: skip
         table.add_column(col, overflow="fold")
     notes = []
@@ -384,14 +399,16 @@ def main(argv: list[str] | None = None) -> None:
             if score is None:  # stopped past --budget
                 done = max(len(run.summary["iterations"]) - 1, 0)
                 table.add_row(name, label, _fmt_args(run, by_label.get("default")),
-                              f"> {run.seconds:.0f}", f"stopped: {done} iterations", "", "",
+                              f"> {run.seconds:.0f}", f"{run.cpu_seconds:.0f}",
+                              f"stopped: {done} iterations", "", "",
                               shlex.join(run.advice) if label == "default" else "")  # fmt: skip
                 continue
             lo, hi = score["ci"]
             share = "" if score["success"] is None else f"{100 * score['success']:.0f}"
             table.add_row(
                 name, label, "" if run is None else _fmt_args(run, by_label.get("default")),
-                "" if run is None else f"{run.seconds:.0f}", f"{score['mean']:.1f}",
+                "" if run is None else f"{run.seconds:.0f}",
+                "" if run is None else f"{run.cpu_seconds:.0f}", f"{score['mean']:.1f}",
                 f"[{lo:.1f}, {hi:.1f}]", share,
                 "" if run is None or run.label != "default" else shlex.join(run.advice) or "none",
             )  # fmt: skip
@@ -404,6 +421,7 @@ def main(argv: list[str] | None = None) -> None:
                     "label": r.label,
                     "args": r.args,
                     "seconds": r.seconds,
+                    "cpu_seconds": r.cpu_seconds,
                     "advice": r.advice,
                     "warnings": r.warnings,
                     "iterations": len(r.summary.get("iterations", [])),
