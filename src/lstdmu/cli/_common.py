@@ -7,9 +7,13 @@ literally: a ``[...]`` in a message (a list, a path) is text, never Rich markup.
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import json
+import math
 import os
 import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -24,8 +28,10 @@ __all__ = [
     "describe_os_error",
     "fail",
     "make_env",
+    "parse_options",
     "print_warnings",
     "say",
+    "step_progress",
     "warn",
 ]
 
@@ -171,3 +177,52 @@ def summarise_warnings() -> None:
         if more:
             warn(f"{more} more {category.__name__} like the one above (shown once per kind)")
     _SEEN.clear()
+
+
+@contextlib.contextmanager
+def step_progress(name: str, enabled: bool) -> Iterator[tuple[Any, Any, Callable[[Any], None]]]:
+    """A progress bar of a resumable fit's or solve's steps (``learn``, ``solve``): yields
+    the bar, its task and the ``on_step`` that advances it (a :class:`lstdmu.irl.FitStep`, with
+    its estimated error and ``t`` where the learner reports them)."""
+    import math
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    columns = [
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("error {task.fields[error]}  t {task.fields[t]}"),
+    ]
+    with Progress(*columns, console=console, disable=not enabled, transient=False) as bar:
+        task = bar.add_task(f"{name}: steps", total=None, error="-", t="-")
+
+        def on_step(step: Any) -> None:
+            error = "-" if math.isnan(step.estimated_error) else f"{step.estimated_error:.4g}"
+            t = "-" if math.isnan(step.t) else f"{step.t:.4g}"
+            bar.update(task, total=step.total, completed=step.index + 1, error=error, t=t)
+
+        yield bar, task, on_step
+
+
+def parse_options(values: list[str]) -> dict[str, Any]:
+    """``--option KEY=VALUE`` (repeatable): the value as a JSON scalar (``3``, ``0.5``,
+    ``true``, ``null``, ``"text"``), else as the text itself."""
+    out: dict[str, Any] = {}
+    for item in values:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key.isidentifier():
+            fail(f"--option: expected KEY=VALUE with KEY a name, got {item!r}")
+        try:
+            value = json.loads(text)
+        except ValueError:
+            value = text
+        if isinstance(value, list | dict):
+            fail(f"--option {key}: expected a number, true, false, null or text, got {text!r}")
+        if isinstance(value, float) and not math.isfinite(value):
+            fail(f"--option {key}: expected a finite number, got {text!r}")
+        if key in out:
+            fail(f"--option {key}: expected once, got twice")
+        out[key] = value
+    return out

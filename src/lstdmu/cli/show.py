@@ -53,13 +53,15 @@ class StateGrid:
 
 def _feature_box(desc: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
     """The box a feature description covers (Fourier's, RBF centres' with one width)."""
-    kind = desc.get("type")
+    from ..registry import params_of
+
+    kind, params = params_of(desc, "features")
     if kind in ("StateAction", "ScaledFeatures"):
-        return _feature_box(desc["base"])
+        return _feature_box(params["base"])
     if kind == "Fourier":
-        return np.asarray(desc["low"], float), np.asarray(desc["high"], float)
+        return np.asarray(params["low"], float), np.asarray(params["high"], float)
     if kind == "RBF":
-        c, s = np.asarray(desc["centers"], float), np.asarray(desc["sigma"], float)
+        c, s = np.asarray(params["centers"], float), np.asarray(params["sigma"], float)
         c = c.reshape(len(c), -1)
         return c.min(axis=0) - s.reshape(-1)[: c.shape[1]].min(), c.max(axis=0) + s.min()
     return None
@@ -282,6 +284,14 @@ def show_command(
         float | None, typer.Option(help="Discount of the re-solve (default: the reward's).")
     ] = None,
     resolution: Annotated[int, typer.Option(help="Grid points per axis.")] = RESOLUTION,
+    import_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--import",
+            metavar="MODULE",
+            help="Import MODULE first, so the feature maps it registers load; repeatable.",
+        ),
+    ] = None,
 ) -> None:
     """Draw a learnt reward over the state space (beside the true one) into OUT."""
     from .._atomic import atomic_path
@@ -300,6 +310,10 @@ def show_command(
     pair = _parse_dims(dims)
     fixed = _parse_fix(fix)
     try:
+        if import_:
+            from ..registry import import_modules
+
+            import_modules(import_, "--import")
         learnt = load_reward(reward)
         if action is not None:
             n_act = learnt.psi_sa.n_actions if hasattr(learnt, "psi_sa") else None

@@ -21,6 +21,7 @@ it) to its class.
 
 from __future__ import annotations
 
+from .. import registry
 from ..policies.base import MixturePolicy
 from .abbeel_ng import (
     DEFAULT_SELECT,
@@ -36,6 +37,7 @@ from .abbeel_ng import (
     run_apprenticeship_batch,
 )
 from .base import Algorithm, BatchProblem, FeatureExpectationEstimator, MDPSolver
+from .checkpoint import CheckpointError, FitStep, ResumableFit, fit, fit_resumable
 from .csi import CSI, StateActionReward
 from .estimators import (
     DEFAULT_ESTIMATOR,
@@ -72,13 +74,9 @@ from .solvers import (
     solver_options,
 )
 
-ALGORITHMS: dict[str, type] = {
-    "abbeel-ng": ApprenticeshipLearner,
-    "scirl": SCIRL,
-    "csi": CSI,
-    "mwal": MWAL,
-    "lpal": LPAL,
-}
+# a live view of the registry's "algorithm" kind: each class registers itself where it is
+# defined (@lstdmu.registry.register("algorithm", NAME)), a user's own the same way
+ALGORITHMS = registry.table("algorithm")
 
 __all__ = [
     "ALGORITHMS",
@@ -94,9 +92,11 @@ __all__ = [
     "ApprenticeshipResult",
     "BatchProblem",
     "CSI",
+    "CheckpointError",
     "EstimateRule",
     "ExactEstimator",
     "FQISolver",
+    "FitStep",
     "FeatureExpectationEstimator",
     "FirstRule",
     "IterationRecord",
@@ -109,6 +109,7 @@ __all__ = [
     "MixturePolicy",
     "MixtureRule",
     "OPERule",
+    "ResumableFit",
     "SelectionContext",
     "MonteCarloEstimator",
     "SCIRL",
@@ -119,6 +120,8 @@ __all__ = [
     "ValueIterationSolver",
     "action_agreement",
     "attach_truth",
+    "fit",
+    "fit_resumable",
     "get_rule",
     "make_estimator",
     "make_solver",
