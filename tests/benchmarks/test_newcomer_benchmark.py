@@ -1,0 +1,73 @@
+"""``benchmarks.newcomer``: the advice read from ``lstdmu learn``'s warnings as a user
+reads it, the Taxi expert (shortest paths on the known map), and the budget's Ctrl-C
+reaching ``learn`` when the benchmark itself runs as a background job."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from benchmarks.newcomer import _ctrl_c_reaches_the_child, advice, taxi_expert, with_advice
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("no advice here", []),
+        ("the goal may be invisible; try --gamma 0.986 (measured, docs/tutorial.md)",
+         ["--gamma", "0.986"]),
+        ("a coarser rbf:K; try --ridge 0.01, or try --gamma 0.99 --fresh",
+         ["--ridge", "0.01", "--gamma", "0.99", "--fresh"]),
+        ("try --gamma\n   0.99 first; later try --gamma 0.995", ["--gamma", "0.995"]),
+    ],
+)  # fmt: skip
+def test_advice_is_read_as_given(text, expected):
+    assert advice(text) == expected
+
+
+def test_with_advice_replaces_a_given_option_and_adds_the_others():
+    args = ["e.npz", "--gamma", "0.9", "--fresh", "--env", "X-v0"]
+    got = with_advice(args, ["--gamma", "0.99", "--ridge", "0.01", "--fresh"])
+    assert got == ["e.npz", "--env", "X-v0", "--gamma", "0.99", "--ridge", "0.01", "--fresh"]
+
+
+def test_taxi_expert_delivers_from_every_start():
+    gym = pytest.importorskip("gymnasium")
+    env = gym.make("Taxi-v4")
+    for seed in range(20):
+        obs, _ = env.reset(seed=seed)
+        for _ in range(30):  # the map's longest delivery is well under 30 steps
+            obs, reward, terminated, truncated, _ = env.step(taxi_expert(obs))
+            assert reward != -10  # never an illegal pick-up or drop-off
+            if terminated:
+                break
+        assert terminated, seed
+    env.close()
+    batch = np.arange(500)
+    assert taxi_expert(batch).shape == (500,) and isinstance(taxi_expert(7), int)
+
+
+def test_a_child_gets_ctrl_c_although_the_parent_ignores_it():
+    code = (
+        "import time\ntry:\n    time.sleep(30)\nexcept KeyboardInterrupt:\n    raise SystemExit(7)"
+    )
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a shell's background job
+    try:
+        proc = subprocess.Popen([sys.executable, "-c", code], preexec_fn=_ctrl_c_reaches_the_child)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    try:
+        for _ in range(200):  # until Python has installed its handler
+            with open(f"/proc/{proc.pid}/status") as f:
+                caught = next(line for line in f if line.startswith("SigCgt:"))
+            if int(caught.split()[1], 16) & (1 << (signal.SIGINT - 1)):
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 7
+    finally:
+        proc.kill()
