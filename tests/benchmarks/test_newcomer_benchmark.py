@@ -7,7 +7,6 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -53,21 +52,19 @@ def test_taxi_expert_delivers_from_every_start():
 
 def test_a_child_gets_ctrl_c_although_the_parent_ignores_it():
     code = (
-        "import time\ntry:\n    time.sleep(30)\nexcept KeyboardInterrupt:\n    raise SystemExit(7)"
+        "import time\ntry:\n    print('ready', flush=True)\n    time.sleep(60)\n"
+        "except KeyboardInterrupt:\n    raise SystemExit(7)"
     )
     old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a shell's background job
     try:
-        proc = subprocess.Popen([sys.executable, "-c", code], preexec_fn=_ctrl_c_reaches_the_child)
+        proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
+                                preexec_fn=_ctrl_c_reaches_the_child)  # fmt: skip
     finally:
         signal.signal(signal.SIGINT, old)
     try:
-        for _ in range(200):  # until Python has installed its handler
-            with open(f"/proc/{proc.pid}/status") as f:
-                caught = next(line for line in f if line.startswith("SigCgt:"))
-            if int(caught.split()[1], 16) & (1 << (signal.SIGINT - 1)):
-                break
-            time.sleep(0.05)
+        assert proc.stdout.readline().strip() == "ready"
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 7
+        assert proc.wait(timeout=30) == 7  # ignored, it would sleep on and time out
     finally:
         proc.kill()
+        proc.stdout.close()
