@@ -12,7 +12,9 @@ every option is checked before any work, and every algorithm's options pass thro
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -44,6 +46,27 @@ HORIZON_MEASURED = (
     "steps, all at the goal: gamma 0.9 never reaches it (-200), gamma 0.99 always (-121.7); "
     "no such advice for episodes cut by a time limit: CartPole-v1, rbf:4, 495 at gamma 0.9 "
     "against 224 at 0.998"
+)
+# The cost advice fits the data type: on integer states there is no grid to coarsen, and
+# what helps is another algorithm or solver (measured on Taxi); on vector states a
+# coarser grid (measured on MountainCar).
+TABULAR_COST_MEASURED = (
+    "measured, benchmarks/NEWCOMER.md: Taxi-v4, tabular, 500 states x 6 actions, 50 expert "
+    "and 100 random episodes: the default abbeel-ng with LSPI 56% deliveries in 203 CPU s, "
+    "--solver kernel 71% in 51 CPU s, --algorithm scirl 98% in 8 CPU s"
+)
+VECTOR_COST_MEASURED = (
+    "measured, docs/cli.md: MountainCar-v0 at gamma 0.99, rbf:5 (26 features per action) "
+    "reaches the goal in 100% of the episodes, as rbf:7 (50) does"
+)
+# No ridge was measured to help where the ridge dominates: a smaller one did worse in
+# both measurements, so the advice names how to choose it, not a value.
+RIDGE_ADVICE = (
+    "lstdmu learn: no --ridge value is measured to help here (measured, "
+    "benchmarks/NEWCOMER.md: Taxi-v4 --solver kernel, ridge 0.01 56% deliveries against 71% "
+    "at the default 0.1; docs/cli.md: MountainCar-v0 rbf:7 gamma 0.99, the first policy "
+    "fails at ridge 0.01 and reaches the goal at 0.1 and 1): choose it by cross-validation "
+    "on held-out expert episodes with --auto (abbeel-ng; ridges 0.1 and 1)"
 )
 _RULE_WHY = {
     "agreement": "the policy that acts as the expert on most of the expert's transitions",
@@ -144,8 +167,36 @@ def _episode_lengths(t: Any) -> np.ndarray:
     return np.diff(np.append(starts, len(t)))
 
 
-def plan(batch: Batch, gamma: float) -> tuple[list[str], list[str]]:
-    """What the run will do and cost (lines to print), and warnings."""
+def integer_states(batch: Batch) -> bool:
+    """Whether the states are integers (tabular data: Taxi, FrozenLake, GridWorld)."""
+    obs = np.asarray(batch.pool.observations)
+    return obs.dtype.kind in "iu" and obs.ndim == 1
+
+
+def cost_advice(batch: Batch, algorithm: str, solver: str) -> str:
+    """What makes a run of many state-action features cheaper, for this data type, with
+    the measurement it rests on."""
+    if not integer_states(batch):
+        return (
+            "fewer features (a coarser rbf:K or fourier:ORDER) make it much faster "
+            f"({VECTOR_COST_MEASURED})"
+        )
+    if algorithm == "scirl":
+        return f"scirl solves one MDP, not one per iteration ({TABULAR_COST_MEASURED})"
+    if algorithm == "abbeel-ng" and solver == "lspi":
+        return (
+            "integer states have no coarser grid; try --algorithm scirl (one MDP solve, not "
+            "one per iteration), or, within abbeel-ng, --solver kernel (the batch as a finite "
+            f"MDP) ({TABULAR_COST_MEASURED})"
+        )
+    return f"integer states have no coarser grid; try --algorithm scirl ({TABULAR_COST_MEASURED})"
+
+
+def plan(
+    batch: Batch, gamma: float, algorithm: str = "abbeel-ng", solver: str = "lspi"
+) -> tuple[list[str], list[str]]:
+    """What the run will do and cost (lines to print), and warnings; the advice fits the
+    data type (:func:`cost_advice`) and the algorithm and solver chosen."""
     n, q = len(batch.pool), batch.psi_sa.n_features
     k = batch.phi.n_features
     lengths = _episode_lengths(batch.expert)
@@ -166,8 +217,8 @@ def plan(batch: Batch, gamma: float) -> tuple[list[str], list[str]]:
     if q > SLOW_FEATURES:
         warnings.append(
             f"{q} state-action features: every LSPI iteration multiplies {n} x {k} blocks "
-            f"(about {gflop:.3g} GFlop) and solves a {q} x {q} system; fewer features "
-            "(a coarser rbf:K, fourier:ORDER) make it much faster"
+            f"(about {gflop:.3g} GFlop) and solves a {q} x {q} system; "
+            + cost_advice(batch, algorithm, solver)
         )
     ends = batch.expert.terminations.sum()
     goal_ended = ends >= 0.5 * max(batch.expert.n_episodes, 1)
@@ -344,7 +395,7 @@ def learn(
     if auto:
         settings["auto_seed"] = auto_seed
     try:
-        with folder.held("learn", settings, notify=_warn):
+        with folder.held("learn", settings, notify=_warn), ridge_advice():
             _learn(
                 expert,
                 list(other or []),
@@ -384,6 +435,28 @@ def _check_numbers(**values: Any) -> None:
 
 
 _warn = warn
+
+
+@contextlib.contextmanager
+def ridge_advice() -> Iterator[None]:
+    """The ridge warning of the LSTD systems (``RidgeDominatesWarning``), shown with what
+    ``learn`` can advise: :data:`RIDGE_ADVICE`."""
+    import warnings
+
+    from ..errors import RidgeDominatesWarning
+
+    previous = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001
+        if issubclass(category, RidgeDominatesWarning):
+            message = f"{message}. {RIDGE_ADVICE}"
+        previous(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = previous
 
 
 # ------------------------------------------------------------------ options
@@ -482,7 +555,9 @@ def _learn(
     search = _auto(batch, features, settings, progress) if auto else None
     if auto:
         options = {**options, "estimator": settings["estimator"], "select": settings["select"]}
-    lines, warnings = plan(batch, settings.get("gamma", 0.9))
+    lines, warnings = plan(
+        batch, settings.get("gamma", 0.9), settings["algorithm"], settings.get("solver", "lspi")
+    )
     if not solves:  # no LSTD system, no discount: the data and features
         lines, warnings = lines[:2], []
     for line in lines:
