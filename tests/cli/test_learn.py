@@ -47,8 +47,18 @@ def grid_files(tmp_path_factory):
 
 
 def _learn(expert, out, *extra):
-    return invoke("learn", expert, "--env", "lstdmu/GridWorld-v0", "--max-iter", 6,
-                  "--no-progress", "--out", out, *extra)
+    return invoke(
+        "learn",
+        expert,
+        "--env",
+        "lstdmu/GridWorld-v0",
+        "--max-iter",
+        6,
+        "--no-progress",
+        "--out",
+        out,
+        *extra,
+    )
 
 
 @pytest.mark.parametrize("fmt", ["expert.npz", "expert.parquet"])
@@ -72,12 +82,32 @@ def test_learn_writes_loadable_policy_reward_and_iterations(grid_files, tmp_path
     assert np.isclose(mixture.weights.sum(), 1.0)
     assert "chosen: iteration" in res.output and "converged" in res.output
     # the learnt policy runs in the environment: lstdmu collect --policy and lstdmu evaluate
-    col = invoke("collect", "lstdmu/GridWorld-v0", "--policy", out / "policy.json",
-                 "--episodes", 3, "--seed", 0, "--out", tmp_path / "run.npz")
+    col = invoke(
+        "collect",
+        "lstdmu/GridWorld-v0",
+        "--policy",
+        out / "policy.json",
+        "--episodes",
+        3,
+        "--seed",
+        0,
+        "--out",
+        tmp_path / "run.npz",
+    )
     assert col.exit_code == 0, col.output
-    ev = invoke("evaluate", out / "policy.json", "lstdmu/GridWorld-v0", "--episodes", 20,
-                "--seed", 0, "--compare", f"mixture={out / 'mixture.json'}", "--out",
-                tmp_path / "eval.json")
+    ev = invoke(
+        "evaluate",
+        out / "policy.json",
+        "lstdmu/GridWorld-v0",
+        "--episodes",
+        20,
+        "--seed",
+        0,
+        "--compare",
+        f"mixture={out / 'mixture.json'}",
+        "--out",
+        tmp_path / "eval.json",
+    )
     assert ev.exit_code == 0, ev.output
     results = json.loads((tmp_path / "eval.json").read_text())["results"]
     assert set(results) == {"policy", "mixture"} and len(results["policy"]["returns"]) == 20
@@ -89,14 +119,20 @@ def test_learn_from_a_local_minari_dataset(grid_files, tmp_path, monkeypatch):
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     paths, _ = grid_files
-    lio.to_minari(lio.load(paths["expert.npz"]), "lstdmu/grid/expert-v0",
-                  env="lstdmu/GridWorld-v0")
+    lio.to_minari(lio.load(paths["expert.npz"]), "lstdmu/grid/expert-v0", env="lstdmu/GridWorld-v0")
     try:
         res = _learn("minari:lstdmu/grid/expert-v0", tmp_path / "out")
         assert res.exit_code == 0, res.output
         assert load_policy(tmp_path / "out" / "policy.json")(np.arange(25)).shape == (25,)
-        ev = invoke("evaluate", tmp_path / "out" / "policy.json", "lstdmu/GridWorld-v0",
-                    "--episodes", 5, "--seed", 0)
+        ev = invoke(
+            "evaluate",
+            tmp_path / "out" / "policy.json",
+            "lstdmu/GridWorld-v0",
+            "--episodes",
+            5,
+            "--seed",
+            0,
+        )
         assert ev.exit_code == 0 and "policy" in ev.output, ev.output
     finally:
         for dataset_id in list(minari.list_local_datasets()):
@@ -139,11 +175,72 @@ def test_learn_warns_of_many_features_and_not_of_the_horizon_of_cut_episodes(tmp
     data = lstdmu.collect(env, lambda o: (o[:, 2] + o[:, 3] > 0).astype(int), n_episodes=2, seed=0)
     assert not data.terminations.any()
     path = lio.save(data, tmp_path / "cp.npz")
-    res = invoke("learn", path, "--env", "CartPole-v1", "--features", "rbf:5", "--max-iter", 1,
-                 "--lspi-max-iter", 1, "--no-progress", "--out", tmp_path / "o")
+    res = invoke(
+        "learn",
+        path,
+        "--env",
+        "CartPole-v1",
+        "--features",
+        "rbf:5",
+        "--max-iter",
+        1,
+        "--lspi-max-iter",
+        1,
+        "--no-progress",
+        "--out",
+        tmp_path / "o",
+    )
     assert res.exit_code == 0, res.output
     assert "much shorter than the expert's episodes" not in res.output
     assert "1252 state-action features" in res.output  # (5^4 + 1) x 2
+    # vector states: a coarser grid, with the measurement it rests on; no tabular advice
+    text = " ".join(res.output.split())
+    assert "a coarser rbf:K or fourier:ORDER" in text
+    assert "(measured, docs/cli.md: MountainCar-v0" in text
+    assert "scirl" not in text and "integer states" not in text
+
+
+def test_learn_advises_another_algorithm_for_many_tabular_features(grid_files, tmp_path,
+                                                                   monkeypatch):  # fmt: skip
+    """Integer states have no grid to coarsen: the cost advice names what was measured to
+    help there (SCIRL, or the kernel solver), never rbf/fourier, and taking it as given
+    (as benchmarks/newcomer.py does) runs: a SCIRL policy that acts as the expert on the
+    states the expert visits. GridWorld's 100 state-action features stand in for Taxi's
+    3000 (the threshold lowered)."""
+    from benchmarks.newcomer import advice, with_advice
+
+    from lstdmu.cli import learn as learn_module
+
+    monkeypatch.setattr(learn_module, "SLOW_FEATURES", 50)
+    paths, best = grid_files
+    args = [paths["expert.npz"], "--other", paths["random.npz"], "--env", "lstdmu/GridWorld-v0",
+            "--no-progress", "--max-iter", 2]  # fmt: skip
+    res = invoke("learn", *args, "--out", tmp_path / "default")
+    assert res.exit_code == 0, res.output
+    text = " ".join(res.output.split())
+    (cost,) = [w for w in text.split("warning:") if "100 state-action features:" in w]
+    assert "integer states have no coarser grid" in cost and "--solver kernel" in cost
+    assert "rbf" not in cost and "fourier" not in cost
+    assert "(measured, benchmarks/NEWCOMER.md: Taxi-v4" in cost
+    # the ridge dominates here: no value measured to help, so how to choose one
+    (ridge,) = [w for w in text.split("warning:") if "the ridge, not the data" in w]
+    assert "no --ridge value is measured to help" in ridge and "with --auto" in ridge
+    advised = advice(text)
+    assert advised == ["--algorithm", "scirl"]
+    # the advice as given, on the command without abbeel-ng's own options
+    res = invoke("learn", *with_advice([str(a) for a in args[:-2]], advised), "--out",
+                 tmp_path / "advised")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "advised" / "summary.json").read_text())
+    assert summary["algorithm"] == "scirl"
+    policy = load_policy(tmp_path / "advised" / "policy.json")
+    u = gym.make("lstdmu/GridWorld-v0").unwrapped
+    v, q, _ = exact.value_iteration(
+        u.transition_matrix(), u.state_rewards(), 0.9, u.terminal_states()
+    )
+    states = np.unique(lio.load(paths["expert.npz"]).observations)
+    chosen = q[states, policy(states)]
+    assert np.mean(chosen >= v[states] - 1e-9) >= 0.8, (chosen, v[states])  # optimal (ties too)
 
 
 def test_learn_warns_of_a_short_horizon_before_a_goal(tmp_path):
@@ -317,8 +414,19 @@ def test_every_registered_algorithm_learns_from_the_command_line(grid_files, tmp
 
     assert algorithm in ALGORITHMS
     paths, _ = grid_files
-    res = invoke("learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress",
-                 "--out", tmp_path / "o", "--other", paths["random.npz"], "--algorithm", algorithm)
+    res = invoke(
+        "learn",
+        paths["expert.npz"],
+        "--env",
+        "lstdmu/GridWorld-v0",
+        "--no-progress",
+        "--out",
+        tmp_path / "o",
+        "--other",
+        paths["random.npz"],
+        "--algorithm",
+        algorithm,
+    )
     assert res.exit_code == 0, res.output
     policy = load_policy(tmp_path / "o" / "policy.json")
     reward = load_reward(tmp_path / "o" / "reward.json")
@@ -633,8 +741,17 @@ def test_summary_names_the_estimator_rule_and_options_used(grid_files, finished_
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["estimator"] == "lstd" and summary["select"] == "first"
     assert summary["algorithm_options"]["max_iter"] == 2
-    res = invoke("learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress",
-                 "--out", tmp_path / "s", "--algorithm", "scirl")
+    res = invoke(
+        "learn",
+        paths["expert.npz"],
+        "--env",
+        "lstdmu/GridWorld-v0",
+        "--no-progress",
+        "--out",
+        tmp_path / "s",
+        "--algorithm",
+        "scirl",
+    )
     assert res.exit_code == 0, res.output
     options = json.loads((tmp_path / "s" / "summary.json").read_text())["algorithm_options"]
     assert options["missing_next"] == "drop" and options["gamma"] == 0.9
