@@ -283,7 +283,9 @@ def learn(case: Case, label: str, args: list[str], folder: Path, quick: bool,
     """One ``lstdmu learn`` run, in ``folder/label``; stopped (Ctrl-C) past ``budget``
     seconds, when ``Run.finished`` is False and there is no policy."""
     out = folder / label
-    extra = ["--max-iter", "2"] if quick and "--max-iter" not in args else []
+    # --max-iter is abbeel-ng's: an advised --algorithm (scirl) refuses it
+    loop = "--algorithm" not in args or args[args.index("--algorithm") + 1] == "abbeel-ng"
+    extra = ["--max-iter", "2"] if quick and loop and "--max-iter" not in args else []
     start, cpu = time.perf_counter(), _children_cpu()
     proc = lstdmu_cli("learn", *args, *extra, "--out", str(out), "--fresh", "--no-progress",
                       budget=budget)  # fmt: skip
