@@ -66,7 +66,8 @@ RIDGE_ADVICE = (
     "benchmarks/NEWCOMER.md: Taxi-v4 --solver kernel, ridge 0.01 56% deliveries against 71% "
     "at the default 0.1; docs/cli.md: MountainCar-v0 rbf:7 gamma 0.99, the first policy "
     "fails at ridge 0.01 and reaches the goal at 0.1 and 1): choose it by cross-validation "
-    "on held-out expert episodes with --auto (abbeel-ng; ridges 0.1 and 1)"
+    "on held-out expert episodes with --auto (abbeel-ng; ridges 0.1 and 1; one loop per "
+    "candidate and fold, so as costly as that many runs)"
 )
 _RULE_WHY = {
     "agreement": "the policy that acts as the expert on most of the expert's transitions",
