@@ -59,15 +59,16 @@ VECTOR_COST_MEASURED = (
     "measured, docs/cli.md: MountainCar-v0 at gamma 0.99, rbf:5 (26 features per action) "
     "reaches the goal in 100% of the episodes, as rbf:7 (50) does"
 )
-# No ridge was measured to help where the ridge dominates: a smaller one did worse in
-# both measurements, so the advice names how to choose it, not a value.
+# No ridge was measured to help where the ridge dominates (a smaller one did no better
+# where measured), so the advice names how to choose it, not a value.
 RIDGE_ADVICE = (
     "lstdmu learn: no --ridge value is measured to help here (measured, "
-    "benchmarks/NEWCOMER.md: Taxi-v4 --solver kernel, ridge 0.01 56% deliveries against 71% "
-    "at the default 0.1; docs/cli.md: MountainCar-v0 rbf:7 gamma 0.99, the first policy "
-    "fails at ridge 0.01 and reaches the goal at 0.1 and 1): choose it by cross-validation "
-    "on held-out expert episodes with --auto (abbeel-ng; ridges 0.1 and 1; one loop per "
-    "candidate and fold, so as costly as that many runs)"
+    "benchmarks/NEWCOMER.md: Taxi-v4, ridge 0.01 against the default 0.1: with LSPI 63% "
+    "deliveries (mean -488) against 56% (-370), within the noise of 100 episodes; with "
+    "--solver kernel 56% against 71%; docs/cli.md: MountainCar-v0 rbf:7 gamma 0.99, the "
+    "first policy fails at ridge 0.01 and reaches the goal at 0.1 and 1): choose it by "
+    "cross-validation on held-out expert episodes with --auto (abbeel-ng; ridges 0.1 and "
+    "1; one loop per candidate and fold, so as costly as that many runs)"
 )
 _RULE_WHY = {
     "agreement": "the policy that acts as the expert on most of the expert's transitions",
