@@ -11,6 +11,7 @@ over zero-padded rows.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -235,6 +236,8 @@ def cross(
     y: Design,
     w: np.ndarray | None = None,
     rows: np.ndarray | None = None,
+    *,
+    fill_actions: Callable[[int, int], None] | None = None,
 ) -> np.ndarray:
     """``X[rows]^T diag(w[rows]) Y`` as a dense ``(x.size, y.size)`` array.
 
@@ -245,8 +248,15 @@ def cross(
     cache-sized pieces and one ``k x k`` product is made per pair present, never a
     product over zero-padded rows. Tabular (one-hot) products are ``np.bincount``
     over the pair index.
+
+    ``fill_actions(lo, hi)``, for ``y`` blocks with one action per row, writes
+    ``y.actions[lo:hi]`` just before rows ``lo:hi`` of ``y`` are grouped: LSPI's greedy
+    actions, computed piece by piece on rows that the grouping then reads from cache
+    instead of in a separate pass over all of ``y``'s features.
     """
     x, y = _simplify(x), _simplify(y)
+    if fill_actions is not None and not _grouped(y):
+        raise ValueError("cross: fill_actions expects y to be Blocks with one action per row")
     n = y.n_rows
     if rows is None and x.n_rows != n:
         raise ValueError(f"cross: expected operands with equal rows, got {x.n_rows} and {n}")
@@ -264,7 +274,7 @@ def cross(
                 x, w = x.take(rows), None if w is None else w[rows]
             _accumulate(out, x, y, w)
         return out
-    _blocked_grouped(out, x, y, w, rows)
+    _blocked_grouped(out, x, y, w, rows, fill_actions)
     return out
 
 
@@ -279,7 +289,12 @@ def _blocked_flat(
 
 
 def _blocked_grouped(
-    out: np.ndarray, x: Design, y: Design, w: np.ndarray | None, rows: np.ndarray | None
+    out: np.ndarray,
+    x: Design,
+    y: Design,
+    w: np.ndarray | None,
+    rows: np.ndarray | None,
+    fill_actions: Callable[[int, int], None] | None = None,
 ) -> None:
     gx, gy = _grouped(x), _grouped(y)
     xb = x.base if gx else x
@@ -298,6 +313,8 @@ def _blocked_grouped(
     buf_x, buf_y = _GatherBuffer(), _GatherBuffer()
     for lo in range(0, n, step):
         hi = min(lo + step, n)
+        if fill_actions is not None:
+            fill_actions(lo, hi)
         r = slice(lo, hi) if rows is None else rows[lo:hi]
         key = np.zeros(hi - lo, dtype=np.int64)
         if gx:
@@ -313,9 +330,11 @@ def _blocked_grouped(
         xs = buf_x.take(xb, ix)
         ys = xs if same else buf_y.take(yb, iy)
         ws = None if w is None else np.take(w, ix)
-        for g, stop, size in zip(
-            present.tolist(), ends[present].tolist(), counts[present].tolist(), strict=True
-        ):
+        groups = zip(present.tolist(), ends[present].tolist(), counts[present].tolist())
+        if isinstance(xs, Dense) and isinstance(ys, Dense):
+            _dense_pairs(out, xs.values, ys.values, ws, groups, na_y, kx, ky, same)
+            continue
+        for g, stop, size in groups:
             a, b = divmod(g, na_y)
             sl = slice(stop - size, stop)
             part = xs.take(sl)
@@ -325,6 +344,18 @@ def _blocked_grouped(
                 part if same else ys.take(sl),
                 None if ws is None else ws[sl],
             )
+
+
+def _dense_pairs(out, xv, yv, ws, groups, na_y, kx, ky, same) -> None:
+    """``_accumulate`` of each pair's rows for dense pieces, the same operations in
+    the same order without its dispatch (LSPI makes a few hundred per iteration)."""
+    for g, stop, size in groups:
+        a, b = divmod(g, na_y)
+        x = xv[stop - size : stop]
+        y = x if same else yv[stop - size : stop]
+        if ws is not None:
+            x = x * ws[stop - size : stop, None]
+        out[a * kx : (a + 1) * kx, b * ky : (b + 1) * ky] += x.T @ y
 
 
 def matmul(x: Design, m: np.ndarray) -> np.ndarray:

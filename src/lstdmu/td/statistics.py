@@ -540,7 +540,10 @@ def q_chunk_bootstrap(qc: QChunk, psi_sa: StateAction, policy: Any) -> np.ndarra
         # greedy on the same basis: reuse the next states' base features
         if qc.next_base is None:
             qc.next_base = psi_sa.base.design(qc.next_obs)
-        actions = _greedy_rows(qc.next_base, policy.weights.reshape(psi_sa.n_actions, -1).T)
+        w_by_action = policy.weights.reshape(psi_sa.n_actions, -1).T
+        if isinstance(qc.next_base, Dense) and not isinstance(qc.x, OneHot):
+            return _greedy_bootstrap(qc, psi_sa.n_actions, w_by_action)
+        actions = _greedy_rows(qc.next_base, w_by_action)
         xn = Blocks(qc.next_base, psi_sa.n_actions, actions=actions)
     else:
         xn = next_design(psi_sa, policy, qc.next_obs)
@@ -551,6 +554,20 @@ def q_chunk_bootstrap(qc: QChunk, psi_sa: StateAction, policy: Any) -> np.ndarra
         x_alive, w_alive = qc.x_alive
         return cross(x_alive, xn, w_alive)
     return cross(qc.x, xn, qc.w, rows=rows)
+
+
+def _greedy_bootstrap(qc: QChunk, n_actions: int, w_by_action: np.ndarray) -> np.ndarray:
+    """The bootstrap product for the greedy policy, its actions computed in the product's
+    own pieces of rows: the piece's next-state features are read once from memory for
+    the Q values and then grouped by action pair from cache (one pass over them, not two)."""
+    base = qc.next_base
+    actions = np.empty(base.n_rows, dtype=np.int64)
+
+    def fill(lo: int, hi: int) -> None:
+        actions[lo:hi] = _greedy_rows(base.take(slice(lo, hi)), w_by_action)
+
+    xn = Blocks(base, n_actions, actions=actions)
+    return cross(qc.x, xn, qc.w, rows=qc.alive_rows, fill_actions=fill)
 
 
 @dataclass(frozen=True, eq=False)
