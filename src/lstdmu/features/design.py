@@ -11,7 +11,6 @@ over zero-padded rows.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -236,8 +235,6 @@ def cross(
     y: Design,
     w: np.ndarray | None = None,
     rows: np.ndarray | None = None,
-    *,
-    fill_actions: Callable[[int, int], None] | None = None,
 ) -> np.ndarray:
     """``X[rows]^T diag(w[rows]) Y`` as a dense ``(x.size, y.size)`` array.
 
@@ -248,15 +245,8 @@ def cross(
     cache-sized pieces and one ``k x k`` product is made per pair present, never a
     product over zero-padded rows. Tabular (one-hot) products are ``np.bincount``
     over the pair index.
-
-    ``fill_actions(lo, hi)``, for ``y`` blocks with one action per row, writes
-    ``y.actions[lo:hi]`` just before rows ``lo:hi`` of ``y`` are grouped: LSPI's greedy
-    actions, computed piece by piece on rows that the grouping then reads from cache
-    instead of in a separate pass over all of ``y``'s features.
     """
     x, y = _simplify(x), _simplify(y)
-    if fill_actions is not None and not _grouped(y):
-        raise ValueError("cross: fill_actions expects y to be Blocks with one action per row")
     n = y.n_rows
     if rows is None and x.n_rows != n:
         raise ValueError(f"cross: expected operands with equal rows, got {x.n_rows} and {n}")
@@ -274,7 +264,7 @@ def cross(
                 x, w = x.take(rows), None if w is None else w[rows]
             _accumulate(out, x, y, w)
         return out
-    _blocked_grouped(out, x, y, w, rows, fill_actions)
+    _blocked_grouped(out, x, y, w, rows)
     return out
 
 
@@ -294,7 +284,6 @@ def _blocked_grouped(
     y: Design,
     w: np.ndarray | None,
     rows: np.ndarray | None,
-    fill_actions: Callable[[int, int], None] | None = None,
 ) -> None:
     gx, gy = _grouped(x), _grouped(y)
     xb = x.base if gx else x
@@ -313,8 +302,6 @@ def _blocked_grouped(
     buf_x, buf_y = _GatherBuffer(), _GatherBuffer()
     for lo in range(0, n, step):
         hi = min(lo + step, n)
-        if fill_actions is not None:
-            fill_actions(lo, hi)
         r = slice(lo, hi) if rows is None else rows[lo:hi]
         key = np.zeros(hi - lo, dtype=np.int64)
         if gx:
@@ -330,7 +317,9 @@ def _blocked_grouped(
         xs = buf_x.take(xb, ix)
         ys = xs if same else buf_y.take(yb, iy)
         ws = None if w is None else np.take(w, ix)
-        groups = zip(present.tolist(), ends[present].tolist(), counts[present].tolist())
+        groups = zip(
+            present.tolist(), ends[present].tolist(), counts[present].tolist(), strict=True
+        )
         if isinstance(xs, Dense) and isinstance(ys, Dense):
             _dense_pairs(out, xs.values, ys.values, ws, groups, na_y, kx, ky, same)
             continue

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -489,6 +489,8 @@ class QChunk:
     base: Any = None  # base features of the observations (reused when phi is the base)
     starts: np.ndarray | None = None  # the chunk's start observations, computed once
     x_alive: Any = None  # (x, w) on the alive rows, for one-hot x (cheap to keep)
+    # greedy next actions (bytes) -> their bootstrap product, the latest used last
+    bootstraps: dict[bytes, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
     def alive_rows(self) -> np.ndarray | None:
@@ -540,13 +542,43 @@ def q_chunk_bootstrap(qc: QChunk, psi_sa: StateAction, policy: Any) -> np.ndarra
         # greedy on the same basis: reuse the next states' base features
         if qc.next_base is None:
             qc.next_base = psi_sa.base.design(qc.next_obs)
-        w_by_action = policy.weights.reshape(psi_sa.n_actions, -1).T
-        if isinstance(qc.next_base, Dense) and not isinstance(qc.x, OneHot):
-            return _greedy_bootstrap(qc, psi_sa.n_actions, w_by_action)
-        actions = _greedy_rows(qc.next_base, w_by_action)
+        actions = _greedy_rows(qc.next_base, policy.weights.reshape(psi_sa.n_actions, -1).T)
+        key = actions.astype(np.uint8 if psi_sa.n_actions <= 256 else np.int64).tobytes()
+        known = qc.bootstraps.get(key)
+        if known is not None:
+            _remember(qc.bootstraps, key, known)
+            return known
         xn = Blocks(qc.next_base, psi_sa.n_actions, actions=actions)
-    else:
-        xn = next_design(psi_sa, policy, qc.next_obs)
+        out = _bootstrap_product(qc, xn)
+        _remember(qc.bootstraps, key, out)
+        return out
+    return _bootstrap_product(qc, next_design(psi_sa, policy, qc.next_obs))
+
+
+#: Bootstrap products kept per prepared chunk: at most this many and bytes (at least one).
+_BOOTSTRAP_CACHE_ENTRIES = 16
+_BOOTSTRAP_CACHE_BYTES = 1 << 26
+
+
+def _remember(cache: dict[bytes, np.ndarray], key: bytes, value: np.ndarray) -> None:
+    """Keep ``value`` as the latest used; drop the least recently used beyond the budget.
+
+    LSPI starts every call from zero weights (action 0 everywhere), and the
+    apprenticeship loop's calls on one batch meet the same greedy policies again: on
+    Fig. 6's batches 24-87% of the bootstrap products repeat one already made. The
+    product is a function of the actions alone (the chunk's features are fixed), so a
+    repeat is the same array, bit for bit."""
+    cache.pop(key, None)
+    cache[key] = value
+    value.flags.writeable = False
+    while len(cache) > 1 and (
+        len(cache) > _BOOTSTRAP_CACHE_ENTRIES
+        or sum(v.nbytes for v in cache.values()) > _BOOTSTRAP_CACHE_BYTES
+    ):
+        cache.pop(next(iter(cache)), None)
+
+
+def _bootstrap_product(qc: QChunk, xn: Any) -> np.ndarray:
     rows = qc.alive_rows
     if rows is not None and isinstance(qc.x, OneHot):  # keep the alive rows' pair index
         if qc.x_alive is None:
@@ -554,20 +586,6 @@ def q_chunk_bootstrap(qc: QChunk, psi_sa: StateAction, policy: Any) -> np.ndarra
         x_alive, w_alive = qc.x_alive
         return cross(x_alive, xn, w_alive)
     return cross(qc.x, xn, qc.w, rows=rows)
-
-
-def _greedy_bootstrap(qc: QChunk, n_actions: int, w_by_action: np.ndarray) -> np.ndarray:
-    """The bootstrap product for the greedy policy, its actions computed in the product's
-    own pieces of rows: the piece's next-state features are read once from memory for
-    the Q values and then grouped by action pair from cache (one pass over them, not two)."""
-    base = qc.next_base
-    actions = np.empty(base.n_rows, dtype=np.int64)
-
-    def fill(lo: int, hi: int) -> None:
-        actions[lo:hi] = _greedy_rows(base.take(slice(lo, hi)), w_by_action)
-
-    xn = Blocks(base, n_actions, actions=actions)
-    return cross(qc.x, xn, qc.w, rows=qc.alive_rows, fill_actions=fill)
 
 
 @dataclass(frozen=True, eq=False)
