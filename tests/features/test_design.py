@@ -15,6 +15,8 @@ import zlib
 import numpy as np
 import pytest
 import scipy.linalg
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from lstdmu import SingularSystemError, Transitions, lstd_mu
 from lstdmu.features import as_feature_map
@@ -236,3 +238,49 @@ def test_buffered_gathers_equal_fresh_gathers_bit_for_bit(monkeypatch, with_rows
     xd = to_dense(x) if rows is None else to_dense(x)[rows]
     wd = w if rows is None else w[rows]
     np.testing.assert_allclose(buffered, xd.T @ (wd[:, None] * to_dense(y)), rtol=1e-12, atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(1, 120),
+    k=st.integers(1, 6),
+    n_actions=st.integers(1, 4),
+    piece=st.integers(1, 50),
+    weighted=st.booleans(),
+    subset=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_grouped_dense_pairs_equal_a_plain_loop(n, k, n_actions, piece, weighted, subset, seed):
+    """Blocks with one action per row, in pieces of any size (a piece with one pair or
+    with every pair, a row subset, weights): the per-pair products equal the sum of
+    ``w_t psi(s_t, a_t) psi(s'_t, b_t)^T`` made row by row."""
+    import lstdmu.features.design as design
+
+    rng = np.random.default_rng(seed)
+    x = Blocks(Dense(rng.normal(size=(n, k))), n_actions, actions=rng.integers(n_actions, size=n))
+    rows = np.sort(rng.choice(n, size=max(1, n // 2), replace=False)) if subset else None
+    m = n if rows is None else len(rows)
+    y = Blocks(Dense(rng.normal(size=(m, k))), n_actions, actions=rng.integers(n_actions, size=m))
+    w = rng.uniform(0.5, 2.0, size=n) if weighted else None
+    want = np.zeros((x.size, y.size))
+    for t in range(m):
+        i = t if rows is None else rows[t]
+        a, b = x.actions[i], y.actions[t]
+        wt = 1.0 if w is None else w[i]
+        want[a * k : (a + 1) * k, b * k : (b + 1) * k] += wt * np.outer(
+            x.base.values[i], y.base.values[t]
+        )
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(design, "_block_rows", lambda x, y: piece)
+        got = cross(x, y, w, rows=rows)
+        gram_got = cross(x, x, w)
+    assert_close(got, want)
+    if rows is None:  # the Gram matrix: one operand, the symmetric product
+        gram = np.zeros((x.size, x.size))
+        for t in range(n):
+            a = x.actions[t]
+            wt = 1.0 if w is None else w[t]
+            gram[a * k : (a + 1) * k, a * k : (a + 1) * k] += wt * np.outer(
+                x.base.values[t], x.base.values[t]
+            )
+        assert_close(gram_got, gram)

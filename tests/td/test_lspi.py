@@ -352,3 +352,85 @@ def test_linear_reward_targets_reuse_the_prepared_base_features():
     assert CountingRBF.rows == n + term.sum()
     np.testing.assert_array_equal(fast.weights, plain.weights)
     assert fast.history == plain.history
+
+
+def _random_transitions(rng: np.random.Generator, n: int, term_rate: float = 0.05) -> Transitions:
+    obs = rng.uniform(-1, 1, size=(n, 2))
+    return Transitions(
+        observations=obs,
+        actions=rng.integers(0, 3, size=n),
+        next_observations=np.clip(obs + rng.normal(0, 0.1, size=(n, 2)), -1, 1),
+        terminations=rng.random(n) < term_rate,
+        truncations=np.zeros(n, dtype=bool),
+    )
+
+
+def test_repeated_greedy_policies_reuse_their_bootstrap_bit_for_bit(monkeypatch):
+    """LSPI calls on one prepared batch meet the same greedy policies again (every call
+    starts from action 0 everywhere): the bootstrap product kept for those actions gives
+    the same weights, bit for bit, as data prepared afresh for each call, and is made
+    once per distinct policy."""
+    import lstdmu.td.statistics as st
+
+    rng = np.random.default_rng(11)
+    data = _random_transitions(rng, 3000)
+    phi = RBF(lstdmu.features.grid(*[np.linspace(-1, 1, 4)] * 2), sigma=0.5)
+    sa = StateAction(phi, 3)
+    thetas = [rng.normal(size=phi.n_features) for _ in range(4)]
+    shared = st.prepare(data, sa)
+    made = []
+    product = st._bootstrap_product
+    monkeypatch.setattr(st, "_bootstrap_product", lambda qc, xn: made.append(1) or product(qc, xn))
+    kept = [lspi(shared, lambda o, t=t: phi(o) @ t, sa, gamma=0.9, max_iter=6) for t in thetas]
+    n_iterations = sum(r.n_iterations for r in kept)
+    assert len(made) < n_iterations  # at least the zero-weight start repeats
+    for theta, r in zip(thetas, kept, strict=True):
+        fresh = lspi(st.prepare(data, sa), lambda o, t=theta: phi(o) @ t, sa, gamma=0.9, max_iter=6)
+        np.testing.assert_array_equal(r.weights, fresh.weights)
+        assert r.history == fresh.history
+        assert r.condition_numbers == fresh.condition_numbers
+    (qc,) = shared.chunks
+    assert 1 <= len(qc.bootstraps) <= st._BOOTSTRAP_CACHE_ENTRIES
+    assert all(not v.flags.writeable for v in qc.bootstraps.values())
+
+
+def test_bootstrap_cache_keeps_the_latest_used_within_its_budget(monkeypatch):
+    """Least recently used products are dropped first, beyond the entries or the bytes
+    allowed; a product larger than the byte budget is still kept alone."""
+    import lstdmu.td.statistics as st
+
+    monkeypatch.setattr(st, "_BOOTSTRAP_CACHE_ENTRIES", 3)
+    cache: dict[bytes, np.ndarray] = {}
+    for key in (b"a", b"b", b"c"):
+        st._remember(cache, key, np.zeros((2, 2)))
+    st._remember(cache, b"a", cache[b"a"])  # used again: now the latest
+    st._remember(cache, b"d", np.zeros((2, 2)))
+    assert list(cache) == [b"c", b"a", b"d"]
+    monkeypatch.setattr(st, "_BOOTSTRAP_CACHE_BYTES", 70)
+    st._remember(cache, b"e", np.zeros((2, 2)))  # 3 entries of 32 bytes > 70
+    assert list(cache) == [b"d", b"e"]
+    st._remember(cache, b"big", np.zeros((10, 10)))
+    assert list(cache) == [b"big"]
+
+
+def test_cached_bootstrap_equals_the_dense_product():
+    """The kept product for a greedy policy is the plain dense sum over the alive rows of
+    ``psi(s, a) psi(s', pi(s'))^T``, for the policy met first and when met again."""
+    import lstdmu.td.statistics as st
+    from lstdmu.features.design import to_dense
+
+    rng = np.random.default_rng(5)
+    data = _random_transitions(rng, 500, term_rate=0.2)
+    phi = RBF(lstdmu.features.grid(*[np.linspace(-1, 1, 3)] * 2), sigma=0.6)
+    sa = StateAction(phi, 3)
+    (qc,) = st.prepare(data, sa).chunks
+    for w in (np.zeros(sa.n_features), rng.normal(size=sa.n_features)):
+        pol = GreedyPolicy(w, sa)
+        alive = ~data.terminations
+        x = to_dense(sa.design(data.observations[alive], actions=data.actions[alive]))
+        nxt = data.next_observations[alive]
+        y = to_dense(sa.design(nxt, actions=pol(nxt)))
+        first = st.q_chunk_bootstrap(qc, sa, pol)
+        again = st.q_chunk_bootstrap(qc, sa, GreedyPolicy(w.copy(), sa))
+        assert again is first
+        np.testing.assert_allclose(first, x.T @ y, rtol=1e-12, atol=1e-12)
