@@ -118,7 +118,11 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 
 def lspi_iteration(prepared, sa, policy, b: np.ndarray):
     """One iteration of :func:`lstdmu.lspi` on prepared data, exactly its loop body: ``A``
-    for the greedy policy (``with_b=False``: ``B`` is computed once per run) and one solve."""
+    for the greedy policy (``with_b=False``: ``B`` is computed once per run) and one solve.
+    The bootstrap products kept from earlier calls are dropped first: the same policy is
+    timed again and again, and each time its product is to be made, not looked up."""
+    for qc in prepared.chunks:
+        qc.bootstraps.clear()
     stats = lstd_statistics(prepared, None, sa, gamma=GAMMA, policy=policy, with_b=False)
     return solve_system(stats.system(RIDGE)[0], b)
 

@@ -83,6 +83,8 @@ def run(n: int = 50_000, repeats: int = 3, seed: int = 0) -> Row:
     w = np.random.default_rng(seed).normal(size=q)
 
     def iteration(policy: GreedyPolicy, b: np.ndarray) -> None:
+        for qc in prepared.chunks:  # a policy timed again: its product made, not looked up
+            qc.bootstraps.clear()
         stats = lstd_statistics(prepared, None, sa, gamma=GAMMA, policy=policy, with_b=False)
         solve_system(stats.system(RIDGE)[0], b)
 
@@ -170,6 +172,8 @@ def before_after(n: int = 50_000, repeats: int = 3, seed: int = 0) -> BeforeAfte
             fast_take if buffered else (lambda s, x, i: design._gather(x, i))
         )
         try:
+            for qc in prepared.chunks:  # a policy timed again: its product made, not looked up
+                qc.bootstraps.clear()
             t0 = time.perf_counter()
             stats = lstd_statistics(
                 prepared, None, sa, gamma=GAMMA, policy=GreedyPolicy(w + k * 1e-3, sa),
@@ -182,6 +186,8 @@ def before_after(n: int = 50_000, repeats: int = 3, seed: int = 0) -> BeforeAfte
 
     def first(own: bool) -> float:
         r = reward if own else (lambda o: reward(o))
+        for qc in prepared.chunks:  # the zero-weight start: made again, not looked up
+            qc.bootstraps.clear()
         t0 = time.perf_counter()
         lstdmu.lspi(prepared, r, sa, gamma=GAMMA, ridge=RIDGE, max_iter=1)
         return time.perf_counter() - t0
