@@ -112,7 +112,8 @@ def measure(name: str, fit, rounds: int) -> dict:
     finally:
         switch.restore()
     same = len(results[False]) == len(results[True]) and all(
-        np.array_equal(a, b) for a, b in zip(results[False], results[True], strict=True)
+        np.array_equal(a, b, equal_nan=True)
+        for a, b in zip(results[False], results[True], strict=True)
     )
     med = {k: float(np.median(v)) for k, v in (("before", times[False]), ("after", times[True]))}
     mcpu = {k: float(np.median(v)) for k, v in (("before", cpu[False]), ("after", cpu[True]))}
