@@ -568,14 +568,14 @@ def _remember(cache: dict[bytes, np.ndarray], key: bytes, value: np.ndarray) -> 
     Fig. 6's batches 24-87% of the bootstrap products repeat one already made. The
     product is a function of the actions alone (the chunk's features are fixed), so a
     repeat is the same array, bit for bit."""
+    value.flags.writeable = False
     cache.pop(key, None)
     cache[key] = value
-    value.flags.writeable = False
-    while len(cache) > 1 and (
-        len(cache) > _BOOTSTRAP_CACHE_ENTRIES
-        or sum(v.nbytes for v in cache.values()) > _BOOTSTRAP_CACHE_BYTES
+    # list(...) and next(iter(...)) are single C calls: safe with threads sharing the data
+    while len(kept := list(cache.values())) > 1 and (
+        len(kept) > _BOOTSTRAP_CACHE_ENTRIES or sum(v.nbytes for v in kept) > _BOOTSTRAP_CACHE_BYTES
     ):
-        cache.pop(next(iter(cache)), None)
+        cache.pop(next(iter(cache), None), None)
 
 
 def _bootstrap_product(qc: QChunk, xn: Any) -> np.ndarray:
