@@ -70,12 +70,12 @@ def _median(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
-def run(n: int = 50_000, repeats: int = 3, seed: int = 0) -> Row:
+def run(n: int = 50_000, repeats: int = 3, seed: int = 0, features: str = "rbf:3") -> Row:
     import gymnasium as gym
 
     data = lstdmu.collect(gym.make("Acrobot-v1"), "random", n_transitions=n, seed=seed)
     obs = np.concatenate([data.observations, data.next_observations])
-    phi = parse_features("rbf:3", obs, observation_space=gym.make("Acrobot-v1").observation_space)
+    phi = parse_features(features, obs, observation_space=gym.make("Acrobot-v1").observation_space)
     sa = StateAction(phi, 3)
     q = sa.n_features
     rbf = _median(lambda: phi(data.observations), repeats)
@@ -223,7 +223,14 @@ if __name__ == "__main__":
     if "--before-after" in sys.argv:
         print(before_after().line())
         raise SystemExit(0)
-    r = run()
+
+    # --features rbf:2 --n 30849 --repeats 15: the case of `learn` on the Acrobot user data
+    def opt(name: str, default: str) -> str:
+        return sys.argv[sys.argv.index(name) + 1] if name in sys.argv else default
+
+    r = run(
+        int(opt("--n", "50000")), int(opt("--repeats", "3")), features=opt("--features", "rbf:3")
+    )
     print(
         f"n={r.n} q={r.q}: RBF {r.rbf:.2f} s, first iteration {r.first:.2f} s, iteration "
         f"{r.iteration:.2f} s, bound {r.bound:.2f} s (Gram {r.gram:.2f} + solve {r.solve:.2f}), "

@@ -565,7 +565,7 @@ def _remember(cache: dict[bytes, np.ndarray], key: bytes, value: np.ndarray) -> 
 
     LSPI starts every call from zero weights (action 0 everywhere), and the
     apprenticeship loop's calls on one batch meet the same greedy policies again: on
-    Fig. 6's batches 24-87% of the bootstrap products repeat one already made. The
+    Fig. 6's batches 24-86% of the bootstrap products repeat one already made. The
     product is a function of the actions alone (the chunk's features are fixed), so a
     repeat is the same array, bit for bit."""
     value.flags.writeable = False
