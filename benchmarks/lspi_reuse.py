@@ -1,6 +1,7 @@
 """LSPI's bootstrap products kept by greedy actions (issue 19): before and after in one run.
 
-    python -m benchmarks.lspi_reuse [--rounds 3] [--xs 10 100 1000] [--acrobot 10]
+    python -m benchmarks.lspi_reuse [--rounds 3] [--xs 10 100 1000] [--tasks 0 25]
+                                    [--acrobot 10]
 
 *Fig. 6*: one fit of every method (``fit_methods``) on run 0's data of the committed
 MountainCar reproduction (``docs/reproduction/mountaincar/config.json``) at each N in
@@ -79,6 +80,21 @@ def fig6_case(x: int):
     return lambda: _weights(fit_methods(cfg, d_e, batch)[0])
 
 
+def fig6_task(index: int):
+    """The sweep's task ``index`` of the committed fig6 table (10 runs, their evaluation)."""
+    from benchmarks.check_reproduction import load_reference, reference_tasks
+    from lstdmu.experiments.mountaincar import mountaincar_run
+
+    _, meta = load_reference(CONFIG.parent)
+    task = reference_tasks(meta)[index]
+
+    def run() -> list[np.ndarray]:
+        rows = mountaincar_run(task.params, task.seed)
+        return [np.array([r["value"] for r in rows], dtype=float)]
+
+    return task.key, run
+
+
 def acrobot_case(iters: int):
     import tempfile
 
@@ -136,10 +152,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--xs", type=int, nargs="*", default=[10, 100, 1000])
     ap.add_argument("--acrobot", type=int, default=0, help="Abbeel & Ng iterations (0: skip)")
+    ap.add_argument("--tasks", type=int, nargs="*", default=[], help="fig6 sweep tasks (index)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     print(f"load at start {os.getloadavg()[0]:.1f}", flush=True)
     cases = [(f"fig6 x={x}", fig6_case(x)) for x in args.xs]
+    for index in args.tasks:
+        key, run = fig6_task(index)
+        cases.append((f"fig6 task {key}", run))
     if args.acrobot:
         cases.append((f"acrobot rbf:2, {args.acrobot} iterations", acrobot_case(args.acrobot)))
     for name, fit in cases:
