@@ -169,7 +169,8 @@ def main(argv: list[str] | None = None) -> None:
             f"{row['case']}: before {row['before_s']:.2f} s, after {row['after_s']:.2f} s "
             f"(after / before {row['ratio']:.2f}; CPU {row['cpu_before_s']:.2f} -> "
             f"{row['cpu_after_s']:.2f} s, {row['cpu_ratio']:.2f}); bootstrap products "
-            f"reused {100 * row['reused_share']:.0f}%; {row['n_policies']} policies' weights "
+            f"reused {100 * row['reused_share']:.0f}%; {row['n_policies']} arrays (weights, values)"
+            " "
             f"{'bit for bit the same' if row['same_weights'] else 'DIFFERENT'}; "
             f"load {os.getloadavg()[0]:.1f}",
             flush=True,
