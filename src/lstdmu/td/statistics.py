@@ -594,7 +594,8 @@ class PreparedData:
 
     Pass it in place of ``data`` to :func:`lstd_q`, :func:`lstd_mu_q` and
     :func:`lstdmu.lspi` when the same data are used many times (the
-    apprenticeship loop).
+    apprenticeship loop). Its chunks also keep the bootstrap products of the last
+    greedy policies met (by their actions on the next states; see ``_remember``).
     """
 
     __repr__ = short_repr
