@@ -279,7 +279,11 @@ def _blocked_flat(
 
 
 def _blocked_grouped(
-    out: np.ndarray, x: Design, y: Design, w: np.ndarray | None, rows: np.ndarray | None
+    out: np.ndarray,
+    x: Design,
+    y: Design,
+    w: np.ndarray | None,
+    rows: np.ndarray | None,
 ) -> None:
     gx, gy = _grouped(x), _grouped(y)
     xb = x.base if gx else x
@@ -313,9 +317,13 @@ def _blocked_grouped(
         xs = buf_x.take(xb, ix)
         ys = xs if same else buf_y.take(yb, iy)
         ws = None if w is None else np.take(w, ix)
-        for g, stop, size in zip(
+        groups = zip(
             present.tolist(), ends[present].tolist(), counts[present].tolist(), strict=True
-        ):
+        )
+        if isinstance(xs, Dense) and isinstance(ys, Dense):
+            _dense_pairs(out, xs.values, ys.values, ws, groups, na_y, kx, ky, same)
+            continue
+        for g, stop, size in groups:
             a, b = divmod(g, na_y)
             sl = slice(stop - size, stop)
             part = xs.take(sl)
@@ -325,6 +333,18 @@ def _blocked_grouped(
                 part if same else ys.take(sl),
                 None if ws is None else ws[sl],
             )
+
+
+def _dense_pairs(out, xv, yv, ws, groups, na_y, kx, ky, same) -> None:
+    """``_accumulate`` of each pair's rows for dense pieces, the same operations in
+    the same order without its dispatch (LSPI makes a few hundred per iteration)."""
+    for g, stop, size in groups:
+        a, b = divmod(g, na_y)
+        x = xv[stop - size : stop]
+        y = x if same else yv[stop - size : stop]
+        if ws is not None:
+            x = x * ws[stop - size : stop, None]
+        out[a * kx : (a + 1) * kx, b * ky : (b + 1) * ky] += x.T @ y
 
 
 def matmul(x: Design, m: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -489,6 +489,8 @@ class QChunk:
     base: Any = None  # base features of the observations (reused when phi is the base)
     starts: np.ndarray | None = None  # the chunk's start observations, computed once
     x_alive: Any = None  # (x, w) on the alive rows, for one-hot x (cheap to keep)
+    # greedy next actions (bytes) -> their bootstrap product, the latest used last
+    bootstraps: dict[bytes, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
     def alive_rows(self) -> np.ndarray | None:
@@ -541,9 +543,42 @@ def q_chunk_bootstrap(qc: QChunk, psi_sa: StateAction, policy: Any) -> np.ndarra
         if qc.next_base is None:
             qc.next_base = psi_sa.base.design(qc.next_obs)
         actions = _greedy_rows(qc.next_base, policy.weights.reshape(psi_sa.n_actions, -1).T)
+        key = actions.astype(np.uint8 if psi_sa.n_actions <= 256 else np.int64).tobytes()
+        known = qc.bootstraps.get(key)
+        if known is not None:
+            _remember(qc.bootstraps, key, known)
+            return known
         xn = Blocks(qc.next_base, psi_sa.n_actions, actions=actions)
-    else:
-        xn = next_design(psi_sa, policy, qc.next_obs)
+        out = _bootstrap_product(qc, xn)
+        _remember(qc.bootstraps, key, out)
+        return out
+    return _bootstrap_product(qc, next_design(psi_sa, policy, qc.next_obs))
+
+
+#: Bootstrap products kept per prepared chunk: at most this many and bytes (at least one).
+_BOOTSTRAP_CACHE_ENTRIES = 16
+_BOOTSTRAP_CACHE_BYTES = 1 << 26
+
+
+def _remember(cache: dict[bytes, np.ndarray], key: bytes, value: np.ndarray) -> None:
+    """Keep ``value`` as the latest used; drop the least recently used beyond the budget.
+
+    LSPI starts every call from zero weights (action 0 everywhere), and the
+    apprenticeship loop's calls on one batch meet the same greedy policies again: on
+    Fig. 6's batches 24-86% of the bootstrap products repeat one already made. The
+    product is a function of the actions alone (the chunk's features are fixed), so a
+    repeat is the same array, bit for bit."""
+    value.flags.writeable = False
+    cache.pop(key, None)
+    cache[key] = value
+    # list(...) and next(iter(...)) are single C calls: safe with threads sharing the data
+    while len(kept := list(cache.values())) > 1 and (
+        len(kept) > _BOOTSTRAP_CACHE_ENTRIES or sum(v.nbytes for v in kept) > _BOOTSTRAP_CACHE_BYTES
+    ):
+        cache.pop(next(iter(cache), None), None)
+
+
+def _bootstrap_product(qc: QChunk, xn: Any) -> np.ndarray:
     rows = qc.alive_rows
     if rows is not None and isinstance(qc.x, OneHot):  # keep the alive rows' pair index
         if qc.x_alive is None:
@@ -559,7 +594,8 @@ class PreparedData:
 
     Pass it in place of ``data`` to :func:`lstd_q`, :func:`lstd_mu_q` and
     :func:`lstdmu.lspi` when the same data are used many times (the
-    apprenticeship loop).
+    apprenticeship loop). Its chunks also keep the bootstrap products of the last
+    greedy policies met (by their actions on the next states; see ``_remember``).
     """
 
     __repr__ = short_repr
