@@ -434,3 +434,50 @@ def test_cached_bootstrap_equals_the_dense_product():
         again = st.q_chunk_bootstrap(qc, sa, GreedyPolicy(w.copy(), sa))
         assert again is first
         np.testing.assert_allclose(first, x.T @ y, rtol=1e-12, atol=1e-12)
+
+
+# ------------------------------------------------------------ iterations reported, resumed
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize("rule", ["absolute", "relative"])
+def test_on_iteration_reports_each_iteration_and_start_resumes_bit_for_bit(rule):
+    """The callback sees w_i and ||w_i - w_{i-1}|| of every iteration; a run stopped
+    from it after k iterations and continued with ``start`` is the uninterrupted run."""
+    data = random_pendulum_episodes(gym.make(PENDULUM_ID).unwrapped, 100, np.random.default_rng(5))
+    psi_sa = StateAction(RBF(PENDULUM_CENTERS, 1.0), 3)
+    kw = dict(gamma=0.95, ridge=1e-3, eps=1e-4, max_iter=10, stop=rule)
+    seen = []
+    full = lspi(data, None, psi_sa, **kw, on_iteration=lambda i, w, c: seen.append((i, w, c)))
+    assert full.n_iterations >= 4
+    assert [i for i, _, _ in seen] == list(range(1, full.n_iterations + 1))
+    assert [c for _, _, c in seen] == full.history
+    np.testing.assert_array_equal(seen[-1][1], full.weights)
+    for (_, w0, _), (_, w1, c) in zip(seen, seen[1:], strict=False):
+        assert c == float(np.linalg.norm(w1 - w0))
+    for k in (1, 3):
+
+        def stop_after(i, w, c, k=k):
+            if i == k:
+                raise _Stop
+
+        with pytest.raises(_Stop):
+            lspi(data, None, psi_sa, **kw, on_iteration=stop_after)
+        part = lspi(data, None, psi_sa, **{**kw, "max_iter": k})
+        rest = lspi(data, None, psi_sa, **kw, start=part)
+        np.testing.assert_array_equal(rest.weights, full.weights)
+        assert (rest.history, rest.relative_history, rest.condition_numbers) == (
+            full.history, full.relative_history, full.condition_numbers,
+        )  # fmt: skip
+        assert (rest.converged, rest.stopped_by) == (full.converged, full.stopped_by)
+    again = lspi(data, None, psi_sa, **kw, start=full)  # finished: given back as it is
+    assert again.history == full.history and again.stopped_by == full.stopped_by
+
+
+def test_start_of_another_width_is_refused():
+    psi_sa = StateAction(Tabular(25), 4)
+    d = grid_data(500, 0, truncation_rate=0.0)
+    start = lstdmu.LSPIResult(None, np.zeros(3), [1.0], False, [1.0], [1.0])
+    with pytest.raises(lstdmu.DataError, match=r"start: expected weights of shape \(100,\)"):
+        lspi(d, None, psi_sa, gamma=0.9, start=start)

@@ -23,6 +23,12 @@ iteration at scales 1e4 and 1e8, agreeing with it on 49.9% (pendulum) and 60%
 (GridWorld) of the states.
 
 ``eps = 0`` never stops before ``max_iter`` with either rule.
+
+``on_iteration(i, weights, change)`` is called after each iteration ``i`` (1, 2, ...) with
+``w_i`` and ``||w_i - w_{i-1}||_2``; an exception it raises stops LSPI there. ``start``
+(an :class:`LSPIResult` of the first ``k`` iterations) continues a stopped run: iteration
+``k + 1`` depends only on ``w_k`` and the data (``B`` is policy-free), so the result is
+bit-identical to an uninterrupted run's.
 """
 
 from __future__ import annotations
@@ -120,6 +126,8 @@ def lspi(
     initial_policy: Any = None,
     truncation_as_terminal: bool = False,
     stop: str = "relative",
+    on_iteration: Callable[[int, np.ndarray, float], None] | None = None,
+    start: LSPIResult | None = None,
 ) -> LSPIResult:
     """Approximate the optimal policy for ``reward`` from a batch of transitions.
 
@@ -143,6 +151,12 @@ def lspi(
         ``"relative"``: stop when ``||w_{k+1} - w_k|| / ||w_{k+1}|| < eps`` (scale-free);
         ``"absolute"``: when ``||w_{k+1} - w_k|| < eps`` (SPEC 2, in the weights' units,
         as the paper's reproduction runs it). See the module docstring.
+    on_iteration : callable ``(i, weights, change) -> None``, optional
+        Called after each iteration (module docstring); ``weights`` is not to be changed.
+    start : LSPIResult, optional
+        The first iterations of this run (same data and settings), to continue from:
+        returned as it is if its last change already meets the stopping rule or it has
+        ``max_iter`` iterations.
     """
     gamma, ridge = check_params(gamma, ridge)
     psi_sa = check_state_action(psi_sa)
@@ -173,6 +187,8 @@ def lspi(
             max_iter=max_iter,
             initial_policy=initial_policy,
             stop=stop,
+            on_iteration=on_iteration,
+            start=start,
         )
 
 
@@ -210,6 +226,8 @@ def lspi_iterations(
     max_iter: int,
     initial_policy: Any = None,
     stop: str = "relative",
+    on_iteration: Callable[[int, np.ndarray, float], None] | None = None,
+    start: LSPIResult | None = None,
 ) -> LSPIResult:
     """LSPI's loop on a function that gives one iteration's LSTD-Q statistics.
 
@@ -217,7 +235,7 @@ def lspi_iterations(
     which is ``initial_policy`` on the first iteration and ``None`` (greedy in ``w``)
     after; ``B`` does not depend on the policy, so it is computed once. The serial,
     streaming and Dask forms of LSPI differ only in that function. ``stop``: the
-    stopping rule (:func:`lspi`).
+    stopping rule; ``on_iteration``, ``start``: as in :func:`lspi`.
     """
     check_lspi_params(eps, max_iter, stop)
     w = np.zeros(psi_sa.n_features)
@@ -227,7 +245,13 @@ def lspi_iterations(
     conds: list[float] = []
     b_total: np.ndarray | None = None
     stopped_by = "max_iter"
-    for _ in range(int(max_iter)):
+    if start is not None:
+        w, history, relative, conds = _started(start, psi_sa.n_features)
+        if history:
+            policy = None  # greedy in w_k from here on
+            if stop_rule_holds(stop, eps, history[-1], relative[-1]):
+                return LSPIResult(GreedyPolicy(w, psi_sa), w, history, True, conds, relative, stop)
+    for _ in range(len(history), int(max_iter)):
         stats = statistics(w, policy, b_total is None)
         if b_total is None:
             b_total = stats.b
@@ -243,6 +267,8 @@ def lspi_iterations(
         relative.append(_relative_change(delta, float(np.linalg.norm(w_new))))
         conds.append(cond)
         w, policy = w_new, None
+        if on_iteration is not None:
+            on_iteration(len(history), w, delta)
         if stop_rule_holds(stop, eps, delta, relative[-1]):
             stopped_by = stop
             break
@@ -255,3 +281,19 @@ def lspi_iterations(
         relative,
         stopped_by,
     )
+
+
+def _started(start: LSPIResult, q: int) -> tuple[np.ndarray, list[float], list[float], list[float]]:
+    """``start``'s weights and per-iteration lists, checked (copies: the run appends)."""
+    w = np.asarray(start.weights, dtype=np.float64)
+    if w.shape != (q,):
+        raise DataError(f"lspi: start: expected weights of shape ({q},), got {w.shape}")
+    k = len(start.history)
+    lists = [list(map(float, x)) for x in (start.history, start.relative_history)]
+    conds = list(map(float, start.condition_numbers))
+    if len(lists[1]) != k or len(conds) != k:
+        raise DataError(
+            f"lspi: start: expected history, relative_history and condition_numbers of one "
+            f"length, got {k}, {len(lists[1])} and {len(conds)}"
+        )
+    return w, lists[0], lists[1], conds
