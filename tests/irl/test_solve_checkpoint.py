@@ -64,9 +64,9 @@ def count_solves(monkeypatch) -> list[int]:
     calls = [0]
     real = solving._solve
 
-    def counted(*args):
+    def counted(*args, **kwargs):
         calls[0] += 1
-        return real(*args)
+        return real(*args, **kwargs)
 
     monkeypatch.setattr(solving, "_solve", counted)
     return calls
@@ -130,7 +130,9 @@ def test_a_finished_solve_is_given_back_from_its_folder(tmp_path, monkeypatch, s
     again = lstdmu.solve(true_reward(), data, solver=solver, checkpoint_dir=tmp_path / "o",
                          on_step=steps.append)  # fmt: skip
     assert calls[0] == 2  # the third call solved nothing
-    assert [s.replayed for s in steps] == [False, True] and not first.replayed and again.replayed
+    n = plain.n_iterations if solver == "lspi" else 1  # LSPI's steps are its iterations
+    assert [s.replayed for s in steps] == [False] * n + [True] * n
+    assert not first.replayed and again.replayed
     states = np.arange(25)
     for res in (first, again, load_policy(tmp_path / "o" / "policy.json")):
         policy = getattr(res, "policy", res)
@@ -170,7 +172,7 @@ def test_an_edited_solved_policy_is_refused(tmp_path):
 
 
 def test_a_stopped_solve_leaves_nothing(tmp_path, monkeypatch):
-    def stopped(*args):
+    def stopped(*args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(solving, "_solve", stopped)
@@ -230,7 +232,7 @@ def test_cli_solve_refuses_bad_options_before_work_leaving_nothing(files, tmp_pa
 
 
 def test_cli_solve_stopped_by_ctrl_c_keeps_nothing_and_says_so(files, tmp_path, monkeypatch):
-    def stopped(*args):
+    def stopped(*args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(solving, "_solve", stopped)

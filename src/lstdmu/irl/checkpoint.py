@@ -331,13 +331,15 @@ def _replaying(solver: Any, replay: _Replay) -> Any:
 class FitStep:
     """One finished step of a resumable fit: ``index`` (0-based), ``total`` (the most
     the fit may take, None if unknown), ``replayed`` (from the checkpoint), and the
-    iteration's ``estimated_error`` and ``t`` where the learner reports them."""
+    iteration's ``estimated_error`` and ``t`` where the learner reports them; for an LSPI
+    solve (:func:`lstdmu.solve`), ``change``, its ``||w_i - w_{i-1}||``."""
 
     index: int
     total: int | None
     replayed: bool
     estimated_error: float = float("nan")
     t: float = float("nan")
+    change: float = float("nan")
 
 
 def default_settings(learner: Any, problem: Any) -> dict[str, Any]:

@@ -8,11 +8,15 @@ the world changes and the expert's actions no longer fit.
 
 With ``checkpoint_dir``, :func:`solve` works as a resumable fit does
 (:mod:`lstdmu.irl.checkpoint`) in the same output folder
-(:class:`~lstdmu.irl.output.OutputFolder`): the folder is held while it runs, the solved
-policy is saved in ``policies/`` and ``checkpoint.json`` as soon as it exists, and a
-solve run again there with the same reward, data and settings gives it back without
-solving again; ``policy.json``, ``reward.json`` (the reward solved) and ``summary.json``
-are written at the end.
+(:class:`~lstdmu.irl.output.OutputFolder`): the folder is held while it runs, and a
+solve run again there with the same reward, data and settings goes on from what is
+saved. LSPI saves each iteration's weights as it finishes (``policies/iter-NNN.json``,
+greedy in ``w_{i+1}``, and its change in ``checkpoint.json``); a stopped LSPI solve
+resumes from the last saved weights, and since LSPI's next iteration depends only on
+them and the data, it ends bit-identical to an uninterrupted solve. FQI and the kernel
+solver are one step: their policy is saved when it exists, and a stopped solve starts
+over. A finished solve is given back without solving again. ``policy.json``,
+``reward.json`` (the reward solved) and ``summary.json`` are written at the end.
 """
 
 from __future__ import annotations
@@ -28,8 +32,9 @@ import numpy as np
 from ..data import Transitions
 from ..errors import DataError
 from ..features.maps import StateAction
+from ..policies.base import GreedyPolicy
 from ..policies.rewards import is_state_action, transition_rewards
-from ..td.lspi import lspi
+from ..td.lspi import LSPIResult, _relative_change, lspi, stop_rule_holds
 
 __all__ = ["SOLVERS", "SolveResult", "check_options", "reward_gamma", "solve"]
 
@@ -56,6 +61,8 @@ class SolveResult:
         LSPI's ``||w_{k+1} - w_k||`` per iteration (empty for the others).
     replayed : bool
         Given back from ``checkpoint_dir`` without solving again.
+    resumed : int
+        LSPI's iterations taken from ``checkpoint_dir`` (the solve went on after them).
     """
 
     policy: Any
@@ -64,6 +71,7 @@ class SolveResult:
     converged: bool | None = None
     history: list[float] = field(default_factory=list)
     replayed: bool = False
+    resumed: int = 0
 
 
 def reward_gamma(reward: Any, gamma: float | None) -> float:
@@ -137,8 +145,10 @@ def solve(
     fresh : bool
         Discard ``checkpoint_dir``'s checkpoint and solve again.
     on_step : callable, optional
-        Called with a :class:`~lstdmu.irl.checkpoint.FitStep` when the solve is done
-        (``replayed`` when it came from the checkpoint).
+        Called with a :class:`~lstdmu.irl.checkpoint.FitStep` after each LSPI iteration
+        (``total`` ``max_iter``, ``change`` its ``||w_i - w_{i-1}||``), or once when the
+        FQI or kernel solve is done; ``replayed`` for a step from the checkpoint. An
+        exception it raises stops the solve (the iterations done stay saved).
     summary : mapping, optional
         Extra fields of ``summary.json`` (with ``checkpoint_dir``).
 
@@ -173,14 +183,22 @@ def solve(
     if solver == "lspi":
         settings.update(ridge=ridge, lspi_eps=eps, lspi_max_iter=max_iter)
 
-    def run() -> SolveResult:
-        return _solve(reward, data, basis, g, settings, ridge, eps, max_iter)
+    def run(on_iteration=None, start=None) -> SolveResult:
+        return _solve(reward, data, basis, g, settings, ridge, eps, max_iter,
+                      on_iteration=on_iteration, start=start)  # fmt: skip
 
     if checkpoint_dir is None:
+        from .checkpoint import FitStep
+
+        if solver == "lspi":
+
+            def reported(i: int, w: np.ndarray, change: float) -> None:
+                if on_step is not None:
+                    on_step(FitStep(i - 1, max_iter, False, change=change))
+
+            return run(reported)
         result = run()
         if on_step is not None:
-            from .checkpoint import FitStep
-
             on_step(FitStep(0, 1, False))
         return result
     _check_json(options)
@@ -219,7 +237,9 @@ def _check_json(options: Mapping[str, Any]) -> None:
             ) from None
 
 
-def _solve(reward, data, basis, g, settings, ridge, eps, max_iter) -> SolveResult:
+def _solve(
+    reward, data, basis, g, settings, ridge, eps, max_iter, *, on_iteration=None, start=None
+) -> SolveResult:
     r = transition_rewards(
         reward,
         data.observations,
@@ -234,7 +254,8 @@ def _solve(reward, data, basis, g, settings, ridge, eps, max_iter) -> SolveResul
     tat = settings["truncation_as_terminal"]
     if name == "lspi":
         res = lspi(data.replace(rewards=r), None, basis, gamma=g, ridge=ridge, eps=eps,
-                   max_iter=max_iter, truncation_as_terminal=tat, **options)  # fmt: skip
+                   max_iter=max_iter, truncation_as_terminal=tat, on_iteration=on_iteration,
+                   start=start, **options)  # fmt: skip
         return SolveResult(res.policy, name, res.n_iterations, res.converged, list(res.history))
     from .solvers import make_solver
 
@@ -278,7 +299,11 @@ def _resumable(reward, data, basis, settings, run, out, fresh, on_step, summary)
                 f"{folder.path}: holds a run of another reward, data or settings ({CHECKPOINT}); "
                 "use another folder, or --fresh (fresh=True) to start over there"
             )
-        rec = saved[0] if saved else None
+        if settings["solver"] == "lspi" and (not saved or "change" in saved[0]):
+            result = _lspi_iterations(saved, checkpoint, theta, basis, settings, run, on_step)
+            folder.write_solve(result, reward, {**dict(summary or {}), **settings})
+            return result
+        rec = saved[0] if saved else None  # one step (an LSPI solve of an earlier version)
         if rec is not None and np.array_equal(rec.get("theta"), theta):
             result = SolveResult(rec["policy"], settings["solver"], rec.get("n_iterations"),
                                  rec.get("converged"), list(rec.get("history") or []),
@@ -297,3 +322,48 @@ def _resumable(reward, data, basis, settings, run, out, fresh, on_step, summary)
             on_step(FitStep(0, 1, result.replayed))
         folder.write_solve(result, reward, {**dict(summary or {}), **settings})
     return result
+
+
+def _lspi_iterations(saved, checkpoint, theta, basis, settings, run, on_step) -> SolveResult:
+    """An LSPI solve saved iteration by iteration: the saved ones replayed, the solve
+    finished from the last saved weights (or given back if it was finished)."""
+    from .checkpoint import CheckpointError, FitStep
+
+    eps, max_iter = settings["lspi_eps"], int(settings["lspi_max_iter"])
+    stop = settings["solver_options"].get("stop", "relative")
+    history, relative, weights = [], [], None
+    for i, rec in enumerate(saved):
+        weights = getattr(rec["policy"], "weights", None)
+        change = rec.get("change")
+        if (
+            not np.array_equal(rec.get("theta"), theta)
+            or weights is None
+            or weights.shape != (basis.n_features,)
+            or not isinstance(change, float)
+        ):
+            raise CheckpointError(
+                f"{checkpoint.out}: iteration {i}: expected LSPI's weights ({basis.n_features}) "
+                "and change for this reward; use --fresh (fresh=True) to start over"
+            )
+        history.append(change)
+        relative.append(_relative_change(change, float(np.linalg.norm(weights))))
+    k = len(saved)
+    for i in range(min(k, max_iter)):
+        if on_step is not None:
+            on_step(FitStep(i, max_iter, True, change=history[i]))
+    done = k > 0 and stop_rule_holds(stop, eps, history[-1], relative[-1])
+    if done or k >= max_iter:
+        return SolveResult(saved[-1]["policy"], "lspi", k, done, history, replayed=True)
+    checkpoint.truncate(k)
+
+    def save(i: int, w: np.ndarray, change: float) -> None:
+        checkpoint.add(GreedyPolicy(w, basis), theta, change=change)
+        if on_step is not None:
+            on_step(FitStep(i - 1, max_iter, False, change=change))
+
+    start = None
+    if k:  # condition numbers are not saved: those of the saved iterations are NaN
+        start = LSPIResult(saved[-1]["policy"], weights, history, False, [np.nan] * k, relative)
+    result = run(save, start)
+    return SolveResult(result.policy, "lspi", result.n_iterations, result.converged,
+                       result.history, resumed=k)  # fmt: skip
