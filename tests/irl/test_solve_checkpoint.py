@@ -181,6 +181,75 @@ def test_a_stopped_solve_leaves_nothing(tmp_path, monkeypatch):
     assert not (tmp_path / "a").exists()
 
 
+class Stop(Exception):
+    pass
+
+
+def folder_bytes(out) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*"))
+            if p.is_file() and p.name != ".lstdmu.lock"}  # fmt: skip
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_a_stopped_lspi_solve_resumes_to_the_uninterrupted_one_bit_for_bit(tmp_path, k):
+    """Stopped after k iterations (from on_step), run again: the saved iterations are
+    replayed, the rest solved from the last saved weights, and the weights, history and
+    every file are those of a solve never stopped."""
+    data = covering_batch(3, seed=1)
+    kw = dict(eps=1e-6, max_iter=12, ridge=0.01)
+    whole = lstdmu.solve(true_reward(), data, checkpoint_dir=tmp_path / "whole", **kw)
+    assert whole.n_iterations > k + 1 and whole.converged
+
+    def stop_after(step):
+        if step.index + 1 == k:
+            raise Stop
+
+    with pytest.raises(Stop):
+        lstdmu.solve(true_reward(), data, checkpoint_dir=tmp_path / "o", on_step=stop_after, **kw)
+    saved = json.loads((tmp_path / "o" / "checkpoint.json").read_text())["iterations"]
+    assert [r["change"] for r in saved] == whole.history[:k]
+    assert not (tmp_path / "o" / "policy.json").exists()
+    steps = []
+    res = lstdmu.solve(true_reward(), data, checkpoint_dir=tmp_path / "o", on_step=steps.append,
+                       **kw)  # fmt: skip
+    assert res.resumed == k and not res.replayed
+    assert [s.replayed for s in steps] == [True] * k + [False] * (whole.n_iterations - k)
+    assert [s.index for s in steps] == list(range(whole.n_iterations))
+    assert [s.change for s in steps] == whole.history and {s.total for s in steps} == {12}
+    np.testing.assert_array_equal(res.policy.weights, whole.policy.weights)
+    assert (res.n_iterations, res.converged, res.history) == (
+        whole.n_iterations, whole.converged, whole.history,
+    )  # fmt: skip
+    assert folder_bytes(tmp_path / "o") == folder_bytes(tmp_path / "whole")
+    plain = lstdmu.solve(true_reward(), data, **kw)  # no folder: the same LSPI
+    np.testing.assert_array_equal(plain.policy.weights, whole.policy.weights)
+    assert plain.history == whole.history
+
+
+def test_lspi_steps_without_a_folder_report_each_iteration():
+    data = covering_batch(2, seed=4)
+    steps = []
+    res = lstdmu.solve(true_reward(), data, eps=1e-6, max_iter=9, on_step=steps.append)
+    assert [s.index for s in steps] == list(range(res.n_iterations))
+    assert [s.change for s in steps] == res.history and {s.total for s in steps} == {9}
+
+
+def test_a_resumed_solve_with_other_settings_is_refused(tmp_path):
+    data = covering_batch(2, seed=1)
+
+    def stop_first(step):
+        raise Stop
+
+    with pytest.raises(Stop):
+        lstdmu.solve(true_reward(), data, eps=1e-6, checkpoint_dir=tmp_path / "o",
+                     on_step=stop_first)  # fmt: skip
+    with pytest.raises(CheckpointError, match="another reward, data or settings"):
+        lstdmu.solve(true_reward(), data, eps=1e-6, ridge=1.0, checkpoint_dir=tmp_path / "o")
+    with pytest.raises(CheckpointError, match="another reward, data or settings"):
+        lstdmu.solve(true_reward(), covering_batch(2, seed=2), eps=1e-6,
+                     checkpoint_dir=tmp_path / "o")  # fmt: skip
+
+
 # ------------------------------------------------------------------ the command
 @pytest.fixture
 def files(tmp_path):
