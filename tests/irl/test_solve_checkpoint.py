@@ -310,3 +310,51 @@ def test_cli_solve_stopped_by_ctrl_c_keeps_nothing_and_says_so(files, tmp_path, 
     assert res.exit_code == 130, res.output
     assert "interrupted: the solve was not finished, nothing kept" in res.output
     assert not (tmp_path / "n").exists()
+
+
+def ctrl_c_after(monkeypatch, k: int) -> None:
+    """Ctrl-C in LSPI's iteration k + 1, once iteration k is saved."""
+    real = solving.lspi
+
+    def interrupted(*args, on_iteration=None, **kwargs):
+        def report(i, w, change):
+            on_iteration(i, w, change)
+            if i == k:
+                raise KeyboardInterrupt
+
+        return real(*args, on_iteration=report, **kwargs)
+
+    monkeypatch.setattr(solving, "lspi", interrupted)
+
+
+def test_cli_lspi_solve_stopped_by_ctrl_c_keeps_its_iterations_and_resumes(
+    files, tmp_path, monkeypatch
+):
+    reward, data = files
+    args = ["solve", reward, data, "--env", GRID, "--lspi-eps", "1e-6", "--ridge", "0.01",
+            "--no-progress"]  # fmt: skip
+    whole = invoke(*args, "--out", tmp_path / "whole")
+    assert whole.exit_code == 0 and "lspi: converged after" in whole.output, whole.output
+    n = json.loads((tmp_path / "whole" / "summary.json").read_text())["n_iterations"]
+    assert n > 3
+    with monkeypatch.context() as m:
+        ctrl_c_after(m, 2)
+        res = invoke(*args, "--out", tmp_path / "o")
+    assert res.exit_code == 130, res.output
+    assert "interrupted: 2 LSPI iterations kept" in res.output and "resume" in res.output
+    again = invoke(*args, "--out", tmp_path / "o")
+    assert again.exit_code == 0, again.output
+    assert "resuming: 2 LSPI iterations saved" in again.output
+    assert "going on from iteration 3" in again.output
+    assert folder_bytes(tmp_path / "o") == folder_bytes(tmp_path / "whole")
+    done = invoke(*args, "--out", tmp_path / "o")
+    assert done.exit_code == 0 and "resuming: the solve is done" in done.output, done.output
+    assert f"converged after {n} iterations" in done.output
+
+
+def test_cli_lspi_progress_bar_counts_iterations(files, tmp_path):
+    reward, data = files
+    res = invoke("solve", reward, data, "--env", GRID, "--lspi-max-iter", "3", "--lspi-eps", "0",
+                 "--out", tmp_path / "o")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "lspi: iterations" in res.output and "3/3" in res.output and "(eps 0)" in res.output

@@ -6,7 +6,9 @@ learnt under with LSPI, FQI or the kernel solver (:func:`lstdmu.solve`), in the 
 folder :func:`lstdmu.solve` owns as ``learn``'s fit does (:mod:`lstdmu.irl.output`):
 ``policy.json`` (the format ``lstdmu evaluate`` and ``lstdmu collect --policy`` read),
 ``reward.json`` (the reward solved), ``summary.json``, and the checkpoint from which the
-same command run again gives the solved policy back. This module parses and prints.
+same command run again resumes a stopped LSPI solve (or gives a finished one back). The
+bar follows LSPI's iterations (FQI and the kernel solver are one step). This module
+parses and prints.
 """
 
 from __future__ import annotations
@@ -49,6 +51,32 @@ def basis_from(features: str | None, reward: Any, data: Any, n_actions: int, obs
         return default_basis(reward, n_actions)
     obs = np.concatenate([data.observations, data.next_observations])
     return StateAction(parse_features(features, obs, observation_space=obs_space), n_actions)
+
+
+def lspi_progress(max_iter: int, eps: float):
+    """A bar over LSPI's iterations (iteration i of ``max_iter``, the last change against
+    ``eps``), in :func:`step_progress`'s form."""
+    import contextlib
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    @contextlib.contextmanager
+    def bar_context(enabled: bool):
+        columns = [
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("change {task.fields[change]} (eps {task.fields[eps]})"),
+        ]
+        with Progress(*columns, console=console, disable=not enabled, transient=False) as bar:
+            task = bar.add_task("lspi: iterations", total=max_iter, change="-", eps=f"{eps:g}")
+
+            def on_step(step: Any) -> None:
+                bar.update(task, completed=step.index + 1, change=f"{step.change:.4g}")
+
+            yield bar, task, on_step
+
+    return bar_context
 
 
 @app.command("solve")
@@ -122,8 +150,10 @@ def solve_command(
     changed. lstdmu evaluate and lstdmu collect --policy read OUT/policy.json. Every
     option is checked before any work; a refused run leaves nothing in OUT. OUT is held
     while the command runs (OUT/.lstdmu.lock); the solved policy is saved at once in
-    OUT/checkpoint.json and OUT/policies/, and the same command run again gives it back
-    without solving (--fresh solves again).
+    OUT/checkpoint.json and OUT/policies/ (LSPI: every iteration's weights, as it
+    finishes), and the same command run again goes on from there: a stopped LSPI solve
+    resumes from its last saved iteration to the result of one never stopped, a finished
+    solve is given back without solving (--fresh solves again).
     """
     from ..errors import LstdmuError
     from ..irl.output import OutputFolder
@@ -182,11 +212,21 @@ def solve_command(
             "n_actions": n_act,
             "features": basis.describe(),
         }
-        with step_progress(solver, progress) as (bar, _, on_step):
+        seen = {"replayed": 0, "done": 0}
+        bars = lspi_progress(lspi_max_iter, lspi_eps) if solver == "lspi" else None
+        with bars(progress) if bars else step_progress(solver, progress) as (bar, _, on_step):
 
             def step(s: Any) -> None:
                 if s.replayed:
-                    console.print(f"resuming: the solve is done in {out}", highlight=False)
+                    seen["replayed"] += 1
+                elif seen["replayed"] and not seen["done"]:
+                    console.print(
+                        f"resuming: {seen['replayed']} LSPI iterations saved in {out}, going "
+                        f"on from iteration {seen['replayed'] + 1}",
+                        highlight=False,
+                    )
+                if not s.replayed:
+                    seen["done"] += 1
                 on_step(s)
 
             try:
@@ -207,11 +247,22 @@ def solve_command(
                 )
             except KeyboardInterrupt:
                 bar.stop()
-                console.print(
-                    f"interrupted: the solve was not finished, nothing kept in {out}; run the "
-                    "same command again to start it over"
-                )
+                kept = seen["replayed"] + seen["done"] if solver == "lspi" else 0
+                if kept:
+                    console.print(
+                        f"interrupted: {kept} LSPI iterations kept in {out}; run the same "
+                        "command again to resume from the last",
+                        highlight=False,
+                    )
+                else:
+                    console.print(
+                        f"interrupted: the solve was not finished, nothing kept in {out}; run "
+                        "the same command again to start it over",
+                        highlight=False,
+                    )
                 raise typer.Exit(130) from None
+        if result.replayed:
+            console.print(f"resuming: the solve is done in {out}", highlight=False)
     except LstdmuError as exc:
         fail(exc)
     except OSError as exc:
