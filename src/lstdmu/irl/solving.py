@@ -34,7 +34,7 @@ from ..errors import DataError
 from ..features.maps import StateAction
 from ..policies.base import GreedyPolicy
 from ..policies.rewards import is_state_action, transition_rewards
-from ..td.lspi import LSPIResult, _relative_change, lspi, stop_rule_holds
+from ..td.lspi import LSPIResult, lspi, relative_change, stop_rule_holds
 
 __all__ = ["SOLVERS", "SolveResult", "check_options", "reward_gamma", "solve"]
 
@@ -346,7 +346,7 @@ def _lspi_iterations(saved, checkpoint, theta, basis, settings, run, on_step) ->
                 "and change for this reward; use --fresh (fresh=True) to start over"
             )
         history.append(change)
-        relative.append(_relative_change(change, float(np.linalg.norm(weights))))
+        relative.append(relative_change(change, float(np.linalg.norm(weights))))
     k = len(saved)
     for i in range(min(k, max_iter)):
         if on_step is not None:

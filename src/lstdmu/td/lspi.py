@@ -202,7 +202,7 @@ def check_lspi_params(eps: float, max_iter: int, stop: str = "relative") -> None
         raise DataError(f"lspi: expected stop in {STOP_RULES}, got {stop!r}")
 
 
-def _relative_change(delta: float, norm: float) -> float:
+def relative_change(delta: float, norm: float) -> float:
     """``delta / norm`` (0 for no change, infinite for a change to zero weights)."""
     if delta == 0:
         return 0.0
@@ -264,7 +264,7 @@ def lspi_iterations(
         w_new = w_new[:, 0]
         delta = float(np.linalg.norm(w_new - w))
         history.append(delta)
-        relative.append(_relative_change(delta, float(np.linalg.norm(w_new))))
+        relative.append(relative_change(delta, float(np.linalg.norm(w_new))))
         conds.append(cond)
         w, policy = w_new, None
         if on_iteration is not None:
