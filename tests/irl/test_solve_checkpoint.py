@@ -250,6 +250,29 @@ def test_a_resumed_solve_with_other_settings_is_refused(tmp_path):
                      checkpoint_dir=tmp_path / "o")  # fmt: skip
 
 
+def test_a_one_step_lspi_checkpoint_of_an_earlier_version_is_given_back(tmp_path, monkeypatch):
+    """Before LSPI saved its iterations, a finished solve was one record (its policy,
+    n_iterations, converged, history): given back as it is, without solving."""
+    from lstdmu.features.maps import StateAction
+    from lstdmu.irl.checkpoint import Checkpoint, settings_digest
+
+    data, reward = covering_batch(2, seed=1), true_reward()
+    plain = lstdmu.solve(reward, data)
+    settings = {"solver": "lspi", "solver_options": {}, "gamma": GAMMA,
+                "truncation_as_terminal": False, "ridge": 0.1, "lspi_eps": 0.1,
+                "lspi_max_iter": 20}  # fmt: skip
+    identity = {"command": "solve", **settings, "reward": solving._reward_identity(reward)}
+    out = tmp_path / "o"
+    out.mkdir()
+    digest = settings_digest(None, data, StateAction(reward.phi, 4), identity)
+    Checkpoint(out, digest, 25).add(plain.policy, reward.theta, n_iterations=plain.n_iterations,
+                                    converged=plain.converged, history=plain.history)  # fmt: skip
+    calls = count_solves(monkeypatch)
+    res = lstdmu.solve(reward, data, checkpoint_dir=out)
+    assert calls[0] == 0 and res.replayed and res.history == plain.history
+    np.testing.assert_array_equal(res.policy.weights, plain.policy.weights)
+
+
 # ------------------------------------------------------------------ the command
 @pytest.fixture
 def files(tmp_path):
