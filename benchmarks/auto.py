@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import csv
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +51,7 @@ def _auto_policies(d_e, other, feats, n_actions, seed, **grid) -> tuple[dict[str
                          ("auto-value", 100.0), ("auto-0.25", 0.25)):  # fmt: skip
         row = res.winner_by(weight)
         c = Candidate(**{k: row[k] for k in Candidate.__dataclass_fields__})
-        out[name] = (fit_candidate(c, d_e, other, feats[c.features], n_actions).policy_, row)
+        out[name] = (fit_candidate(c, d_e, other, feats[c.features], n_actions), row)
     return out, res
 
 
@@ -117,7 +118,19 @@ def control_cases(task: str, seed: int, episodes: tuple[int, ...]):
         )  # fmt: skip
 
 
-def run_case(c: dict[str, Any], seed: int) -> list[dict[str, Any]]:
+METHODS = ("default", "default+fqi", "main-default", "true-reward", "true-fqi", "bc", "auto",
+           "auto+fqi")  # fmt: skip
+
+
+def _fqi(problem: Any, seed: int) -> Any:
+    """The final solver of ``+fqi`` rows: fitted Q-iteration on the problem's batch."""
+    from lstdmu.experiments.configs import derive_seed
+    from lstdmu.irl.final import make_final_solver
+
+    return make_final_solver(problem, "fqi", {"rng": derive_seed(seed, "auto", "fqi")})
+
+
+def run_case(c: dict[str, Any], seed: int, methods: tuple[str, ...] = METHODS):
     import warnings
 
     from lstdmu.baselines import BehaviourCloning
@@ -130,44 +143,57 @@ def run_case(c: dict[str, Any], seed: int) -> list[dict[str, Any]]:
                            psi_sa=StateAction(c["phi"], c["n_actions"]), gamma=c["gamma"],
                            ridge=c["ridge"], lspi_eps=c["lspi_eps"],
                            lspi_max_iter=c["lspi_max_iter"])  # fmt: skip
-    t0 = time.perf_counter()
+
+    def add(method: str, policy: Any, t0: float, note: str = "") -> None:
+        rows.append(dict(method=method, value=c["evaluate"](policy),
+                         seconds=time.perf_counter() - t0, note=note))  # fmt: skip
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        t0 = time.perf_counter()
         default = ApprenticeshipLearner.from_problem(
             problem, eps=c["irl_eps"], max_iter=c["irl_max_iter"], record_picks=False
         ).fit(c["d_e"])
-        rows.append(
-            dict(
-                method="default",
-                value=c["evaluate"](default.policy_),
-                seconds=time.perf_counter() - t0,
-                note=f"{type(default.estimator).__name__}+{default.result_.selected}",
-            )
-        )
-        if isinstance(c["phi"], Tabular):  # main's default for tabular: lstd + agreement
+        note = f"{type(default.estimator).__name__}+{default.result_.selected}"
+        if "default" in methods:
+            add("default", default.policy_, t0, note)
+        if "default+fqi" in methods:  # the default loop's reward, re-solved by FQI
+            t0 = time.perf_counter()
+            add("default+fqi", _fqi(problem, seed).solve(default.reward_), t0, note + "+fqi")
+        if "main-default" in methods and isinstance(c["phi"], Tabular):
+            t0 = time.perf_counter()  # main's default for tabular: lstd + agreement
             main = ApprenticeshipLearner.from_problem(
                 problem, eps=c["irl_eps"], max_iter=c["irl_max_iter"], record_picks=False,
                 select="agreement",
             ).fit(c["d_e"])  # fmt: skip
-            rows.append(dict(method="main-default", value=c["evaluate"](main.policy_),
-                             seconds=float("nan"), note="LSTDEstimator+agreement"))  # fmt: skip
-        if "true_theta" in c:  # the solver's error alone: the true reward, the same LSPI
-            true = problem.lspi_solver(problem.prepared()).solve(
-                LinearReward(c["true_theta"], c["phi"], gamma=c["gamma"])
-            )
-            rows.append(dict(method="true-reward", value=c["evaluate"](true),
-                             seconds=float("nan"), note="LSPI on the batch"))  # fmt: skip
-        t0 = time.perf_counter()
-        bc = BehaviourCloning(c["phi"], n_actions=c["n_actions"]).fit(c["d_e"]).policy_
-        rows.append(dict(method="bc", value=c["evaluate"](bc), seconds=time.perf_counter() - t0,
-                         note=""))  # fmt: skip
-        t0 = time.perf_counter()
-        autos, res = _auto_policies(c["d_e"], c["other"], c["feats"], c["n_actions"], seed)
-        for name, (policy, row) in autos.items():
-            note = (f"{row['features']} g{row['gamma']:g} r{row['ridge']:g} {row['estimator']}"
-                    f"+{row['select']}")  # fmt: skip
-            rows.append(dict(method=name, value=c["evaluate"](policy), seconds=res.seconds,
-                             note=note))  # fmt: skip
+            add("main-default", main.policy_, t0, "LSTDEstimator+agreement")
+        # the solver's error alone: the true reward (recorded rewards on Gymnasium tasks)
+        true = LinearReward(c["true_theta"], c["phi"], gamma=c["gamma"]) if "true_theta" in c \
+            else None  # fmt: skip
+        if "true-reward" in methods:
+            t0 = time.perf_counter()
+            add("true-reward", problem.lspi_solver(problem.prepared()).solve(true), t0, "LSPI")
+        if "true-fqi" in methods:
+            t0 = time.perf_counter()
+            add("true-fqi", _fqi(problem, seed).solve(true), t0, "FQI")
+        if "bc" in methods:
+            t0 = time.perf_counter()
+            add("bc", BehaviourCloning(c["phi"], n_actions=c["n_actions"]).fit(c["d_e"]).policy_,
+                t0)  # fmt: skip
+        if "auto" in methods or "auto+fqi" in methods:
+            autos, res = _auto_policies(c["d_e"], c["other"], c["feats"], c["n_actions"], seed)
+            for name, (fitted, row) in autos.items():
+                note = (f"{row['features']} g{row['gamma']:g} r{row['ridge']:g} "
+                        f"{row['estimator']}+{row['select']}")  # fmt: skip
+                if "auto" in methods:
+                    rows.append(dict(method=name, value=c["evaluate"](fitted.policy_),
+                                     seconds=res.seconds, note=note))  # fmt: skip
+                if "auto+fqi" in methods and name == "auto":
+                    t0 = time.perf_counter()
+                    won = replace(problem, phi=c["feats"][row["features"]],
+                                  psi_sa=StateAction(c["feats"][row["features"]], c["n_actions"]),
+                                  gamma=row["gamma"])  # fmt: skip
+                    add("auto+fqi", _fqi(won, seed).solve(fitted.reward_), t0, note + "+fqi")
     for r in rows:
         r.update(case=c["case"], seed=seed)
     return rows
@@ -179,6 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--episodes", default="", help="e.g. 5,10 (default: the task's)")
     p.add_argument("--out", type=Path, default=Path("benchmarks/auto_results"))
+    p.add_argument("--methods", default=",".join(METHODS), help=f"among {', '.join(METHODS)}")
     args = p.parse_args(argv)
     rows: list[dict[str, Any]] = []
     for task in args.tasks.split(","):
@@ -188,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
             cases = (gridworld_cases(seed, eps) if task == "gridworld"
                      else control_cases(task, seed, eps))  # fmt: skip
             for c in cases:
-                new = run_case(c, seed)
+                new = run_case(c, seed, tuple(args.methods.split(",")))
                 rows += new
                 print(" | ".join(f"{r['case']} s{seed} {r['method']} {r['value']:.3f} "
                                  f"({r['seconds']:.0f} s)" for r in new), flush=True)  # fmt: skip

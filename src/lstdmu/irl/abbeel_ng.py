@@ -499,11 +499,16 @@ class ApprenticeshipLearner(LearnerMixin):
         The true reward's weights, to record true values ``V^(j)(s0)``.
     verbose : bool
         A progress bar on stderr during ``fit`` (shown on a terminal only).
+    final_solver : object with ``solve(reward)``, optional
+        Solves the picked reward once more after the loop; ``policy_`` is its policy
+        (:mod:`lstdmu.irl.final`: a fast solver in the loop, a strong one at the end).
 
     Attributes (after ``fit``)
     --------------------------
     result_ : ApprenticeshipResult (with ``picks`` of every rule)
-    policy_ : the selected policy (a ``MixturePolicy`` for ``select="mixture"``)
+    policy_ : the selected policy (a ``MixturePolicy`` for ``select="mixture"``), or
+        ``final_solver``'s for ``reward_``
+    loop_policy_ : the loop's selected policy (``policy_`` without a final solver)
     reward_ : LinearReward of the picked policy's ``theta`` (``pi^(0)``: the first ``theta``)
     """
 
@@ -523,9 +528,10 @@ class ApprenticeshipLearner(LearnerMixin):
         evaluator: Any = None,
         true_theta: np.ndarray | None = None,
         verbose: bool = False,
+        final_solver: Any = None,
     ) -> None:
         self.estimator, self.solver, self.phi = estimator, solver, phi
-        self.verbose = verbose
+        self.verbose, self.final_solver = verbose, final_solver
         self.method, self.eps, self.max_iter, self.stop = method, eps, max_iter, stop
         self.initial_policy, self.evaluator, self.true_theta = initial_policy, evaluator, true_theta
         self.select, self.record_picks = select, record_picks
@@ -543,6 +549,8 @@ class ApprenticeshipLearner(LearnerMixin):
         select: Any = None,
         record_picks: bool = True,
         verbose: bool = False,
+        final_solver: str | None = None,
+        final_solver_options: Any = None,
     ) -> ApprenticeshipLearner:
         """Batch apprenticeship learning on ``problem`` (Klein et al. 2011): every MDP by
         LSPI on ``problem.data``, every policy's ``mu`` by the batch estimator ``estimator``
@@ -550,8 +558,11 @@ class ApprenticeshipLearner(LearnerMixin):
         prepared data; ``"averager"``, the bounded kNN averager, the default except for
         tabular features, where LSTD-mu is the regularised empirical model), and the
         policy kept by the rule ``select`` (default ``DEFAULT_SELECT``; ``TABULAR_SELECT``,
-        the loop's own estimate, for tabular features)."""
+        the loop's own estimate, for tabular features). ``final_solver`` (a name of
+        :data:`lstdmu.irl.final.FINAL_SOLVERS`, with ``final_solver_options``) re-solves
+        the picked reward on ``problem.data`` (default None: no re-solve)."""
         from .estimators import DEFAULT_ESTIMATOR, make_estimator
+        from .final import make_final_solver
 
         # tabular features: LSTD-mu with its ridge is the empirical model, regularised where
         # the data lack an action (where the averager is undefined)
@@ -582,6 +593,7 @@ class ApprenticeshipLearner(LearnerMixin):
             select=select,
             record_picks=record_picks,
             verbose=verbose,
+            final_solver=make_final_solver(problem, final_solver, final_solver_options),
         )
 
     def fit(
@@ -660,4 +672,7 @@ class ApprenticeshipLearner(LearnerMixin):
             theta = np.zeros_like(mu_e)
         gamma = getattr(self.solver, "gamma", getattr(self.estimator, "gamma", None))
         self.reward_ = LinearReward(theta, phi, gamma=gamma)  # SPEC's terminal convention
+        self.loop_policy_ = self.policy_
+        if self.final_solver is not None:
+            self.policy_ = self.final_solver.solve(self.reward_)
         return self

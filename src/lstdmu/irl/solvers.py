@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import KW_ONLY, dataclass, field
 from functools import cached_property
@@ -220,6 +221,41 @@ def _n_actions(data: Transitions, n_actions: Any, who: str) -> int:
 
 
 FQI_MODELS = ("joint", "per_action")
+FQI_STRUCTURES = ("frozen", "regrown")
+
+
+class _Leaves:
+    """A fitted forest's leaves as one index over all its trees: the weighted mean of
+    new targets in each leaf is each tree's prediction again, without regrowing."""
+
+    def __init__(self, model: Any, x: np.ndarray, weights: np.ndarray | None,
+                 queries: list[np.ndarray]) -> None:  # fmt: skip
+        self.trees = model.estimators_
+        counts = [e.tree_.node_count for e in self.trees]
+        self.offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        self.n_nodes = int(sum(counts))
+        self.n_trees = len(self.trees)
+        self.index = (model.apply(x) + self.offsets).ravel()  # (sample, tree), row-major
+        w = np.ones(len(x)) if weights is None else np.asarray(weights, dtype=np.float64)
+        self.w = np.repeat(w, self.n_trees)
+        self.den = np.bincount(self.index, weights=self.w, minlength=self.n_nodes)
+        self.leaf = self.den > 0
+        self.values = np.concatenate([e.tree_.value[:, 0, 0] for e in self.trees])
+        self.queries = [model.apply(q) + self.offsets for q in queries]
+
+    def refresh(self, y: np.ndarray) -> None:
+        num = np.bincount(self.index, weights=self.w * np.repeat(y, self.n_trees),
+                          minlength=self.n_nodes)  # fmt: skip
+        self.values[self.leaf] = num[self.leaf] / self.den[self.leaf]
+
+    def predict(self, i: int) -> np.ndarray:
+        return self.values[self.queries[i]].mean(axis=1)
+
+    def write_back(self) -> None:
+        """The refreshed values into the trees themselves (their ``predict``, saving)."""
+        for tree, start in zip(self.trees, self.offsets, strict=True):
+            v = tree.tree_.value
+            v[:, 0, 0] = self.values[start : start + len(v)]
 
 
 @dataclass(eq=False)
@@ -230,69 +266,105 @@ class FQISolver(_BatchSolver):
     ``y_t = r_t + gamma alive_t max_a Q_{k-1}(s'_t, a)`` (SPEC 2's rewards, nothing
     bootstrapping after an absorbing transition); the policy is greedy in the last ``Q``.
 
+    Two schedules (``structure``):
+
+    - ``"frozen"`` (the default): the trees are grown anew only ``grows`` times, after
+      0, 1, 3, 7, 15, ... backups (sooner when the targets settle, one last time on
+      settled targets); in between, the structure is kept and only the leaves'
+      values are refreshed to the new targets' means (Ernst et al.'s frozen
+      structure, Section 4.3: with the structure fixed the iteration is a
+      ``gamma``-contraction, so it converges). A refresh costs a few milliseconds where
+      a regression costs seconds, so the iterations run to the horizon of ``gamma``.
+    - ``"regrown"``: a new ensemble every iteration (Ernst et al.'s plain form), with
+      ``early_estimators`` trees while the targets move and ``n_estimators`` for at
+      least the last ``full_iter``.
+
+    Measured (``benchmarks/solvers.py``, CartPole, true reward, gamma 0.9, 10 expert
+    episodes + 5,000 random transitions, 3 batches): see ``benchmarks/QUALITY21.md``.
+
     Parameters
     ----------
     data : Transitions
     n_actions : int
     gamma : float
-    n_estimators : int
-        Trees of the last ``full_iter`` regressions (the returned ``Q`` among them).
+    n_estimators : int, optional
+        Trees of every grown ensemble (``"regrown"``: of the last ``full_iter``);
+        default 100 (``"regrown"``: 50).
+    structure : "frozen" or "regrown"
+    grows : int
+        ``"frozen"``: how many times the trees are grown.
     early_estimators : int
-        Trees of the regressions while the targets still move by more than ``10 tol``
-        (and before the last ``full_iter``): they carry the backups forward at a fifth
-        of the cost.
+        ``"regrown"``: trees of the regressions while the targets still move by more
+        than ``10 tol`` (and before the last ``full_iter``).
     full_iter : int
-        At least this many regressions at the end are at full size.
-        ``full_iter = max_iter`` is Ernst et al.'s plain form. Small ensembles' noise is
-        maximised over in every backup, so too few full regressions cost return
+        ``"regrown"``: at least this many regressions at the end are at full size
+        (``full_iter = max_iter`` is Ernst et al.'s plain form). Small ensembles' noise
+        is maximised over in every backup, so too few full regressions cost return
         (CartPole, true reward, gamma 0.9, one batch: 475 with about 40 of 60 at full
         size, 450 with all 60, 424 with the last 30, 403 with the last 3; 20-episode
         evaluations, so differences of 30 are within noise).
-    max_iter : int
-        At most this many regressions.
-    tol : float
+    max_iter : int, optional
+        At most this many backups; default the horizon of ``gamma``, the first ``k``
+        with ``gamma^k <= 1e-3`` (66 at 0.9, 688 at 0.99), or 60 for ``"regrown"``.
+    tol : float, optional
         The targets have settled when they change by at most ``tol`` times their range
-        on average: ``mean_t |y_t^k - y_t^{k-1}| <= tol (max y^k - min y^k)`` (the largest
-        change stays at the trees' own noise, a tenth of the range or more).
+        on average: ``mean_t |y_t^k - y_t^{k-1}| <= tol (max y^k - min y^k)``; default
+        1e-4 (``"regrown"``: 2e-3, where the trees' own noise keeps the targets moving).
     min_samples_leaf : int
         Of every tree (Ernst et al. grow them fully, ``n_min = 2``; 5 fits a third
         faster on CartPole's batch, with smaller saved policies).
     model : "joint" or "per_action"
         One regressor on ``(state, one-hot action)``, or one per action on the states
-        (CartPole, true reward, gamma 0.9, 3 batches: 387 / 475 / 500 against
-        407 / 447 / 454, ``benchmarks/solvers.py``).
+        (``"regrown"``, CartPole, true reward, gamma 0.9, 3 batches: 387 / 475 / 500
+        against 407 / 447 / 454).
     rng : numpy Generator or int seed
         Each solve draws the trees' seeds from it.
     truncation_as_terminal : bool
 
     Notes
     -----
-    After ``solve``: ``history_`` (the relative target change per iteration) and
-    ``n_iterations_``.
+    After ``solve``: ``history_`` (the relative target change per iteration),
+    ``n_iterations_`` and ``n_grown_`` (ensembles grown).
     """
 
     data: Transitions
     n_actions: int
     _: KW_ONLY
     gamma: float
-    n_estimators: int = 50
+    n_estimators: int | None = None
+    structure: str = "frozen"
+    grows: int = 6
     early_estimators: int = 10
     full_iter: int = 30
-    max_iter: int = 60
-    tol: float = 2e-3
+    max_iter: int | None = None
+    tol: float | None = None
     min_samples_leaf: int = 5
     model: str = "joint"
     rng: Any = 0
     truncation_as_terminal: bool = False
     history_: list[float] = field(default_factory=list, init=False, repr=False)
+    n_grown_: int = field(default=0, init=False, repr=False)
 
     def __post_init__(self) -> None:
         who = "FQISolver"
         self.data = _check_batch(self.data, who)
         self.n_actions = _n_actions(self.data, self.n_actions, who)
         self.gamma = _check_gamma(self.gamma, who)
-        self.n_estimators = _check_int(self.n_estimators, f"{who}.n_estimators", 1)
         self.early_estimators = _check_int(self.early_estimators, f"{who}.early_estimators", 1)
+        if self.structure not in FQI_STRUCTURES:
+            raise DataError(
+                f"{who}.structure: expected one of {FQI_STRUCTURES}, got {self.structure!r}"
+            )
+        self.grows = _check_int(self.grows, f"{who}.grows", 1)
+        frozen = self.structure == "frozen"
+        if self.n_estimators is None:
+            self.n_estimators = 100 if frozen else 50
+        self.n_estimators = _check_int(self.n_estimators, f"{who}.n_estimators", 1)
+        if self.tol is None:
+            self.tol = 1e-4 if frozen else 2e-3
+        if self.max_iter is None:
+            horizon = math.ceil(math.log(1e-3) / math.log(self.gamma)) if self.gamma > 0 else 1
+            self.max_iter = horizon if frozen else 60
         self.max_iter = _check_int(self.max_iter, f"{who}.max_iter", 1)
         self.full_iter = _check_int(self.full_iter, f"{who}.full_iter", 1)
         self.min_samples_leaf = _check_int(self.min_samples_leaf, f"{who}.min_samples_leaf", 1)
@@ -340,52 +412,106 @@ class FQISolver(_BatchSolver):
                 )
         xn_alive = xn[alive]
 
-        def fit(y: np.ndarray, n_trees: int, it: int) -> list[Any]:
+        def fit(y: np.ndarray, n_trees: int, grown: int) -> list[Any]:
             models = []
             for a, g in enumerate(groups):
                 m = ExtraTreesRegressor(
                     n_estimators=n_trees, min_samples_leaf=self.min_samples_leaf,
-                    max_features=1.0, n_jobs=1, random_state=(seed + a) % 2**31,
+                    max_features=1.0, n_jobs=1, random_state=(seed + 7919 * grown + a) % 2**31,
                 )  # fmt: skip
                 m.fit(inputs[g], y[g], sample_weight=None if w is None else w[g])
                 models.append(m)
+            self.n_grown_ += 1
             return models
 
-        def next_values(models: list[Any]) -> np.ndarray:
-            # one predict per action over every live next state
-            q = np.empty((len(xn_alive), self.n_actions))
-            for a in range(self.n_actions):
-                if self.model == "joint":
-                    q[:, a] = models[0].predict(self._inputs(xn_alive, a))
-                else:
-                    q[:, a] = models[a].predict(xn_alive)
+        # the inputs of every action at every live next state, one block per action
+        queries = [self._inputs(xn_alive, a) for a in range(self.n_actions)]
+
+        def next_values(predict: Callable[[int], np.ndarray]) -> np.ndarray:
+            q = np.column_stack([predict(a) for a in range(self.n_actions)])
             out = np.zeros(len(d))
             out[alive] = q.max(axis=1)
             return out
 
-        self.history_ = []
+        def change_of(y_new: np.ndarray, y: np.ndarray) -> float:
+            spread = float(y_new.max() - y_new.min())
+            return float(np.abs(y_new - y).mean()) / spread if spread > 0 else 0.0
+
+        self.history_, self.n_grown_ = [], 0
+        if self.structure == "frozen":
+            models = self._solve_frozen(r, fit, groups, inputs, w, queries, next_values, change_of)
+        else:
+            models = self._solve_regrown(r, fit, queries, next_values, change_of)
+        return TreeQPolicy.from_sklearn(
+            models, n_actions=self.n_actions, n_inputs=x.shape[1], mode=self.model
+        )
+
+    def _predictor(self, models: list[Any], queries: list[np.ndarray]) -> Callable:
+        if self.model == "joint":
+            return lambda a: models[0].predict(queries[a])
+        return lambda a: models[a].predict(queries[a][:, : -self.n_actions])
+
+    def _solve_regrown(self, r, fit, queries, next_values, change_of) -> list[Any]:
         y = r.copy()
         final_left = None  # regressions left at full size
         for it in range(self.max_iter):
             if final_left is None and it >= self.max_iter - self.full_iter:
                 final_left = self.max_iter - it
-            models = fit(y, self.early_estimators if final_left is None else self.n_estimators, it)
+            n_trees = self.early_estimators if final_left is None else self.n_estimators
+            models = fit(y, n_trees, 0)
             if final_left is not None:
                 final_left -= 1
                 if final_left == 0:
                     break
-            y_new = r + self.gamma * next_values(models)
-            spread = float(y_new.max() - y_new.min())
-            change = float(np.abs(y_new - y).mean()) / spread if spread > 0 else 0.0
+            y_new = r + self.gamma * next_values(self._predictor(models, queries))
+            change = change_of(y_new, y)
             self.history_.append(change)
             y = y_new
             if final_left is None and change <= 10 * self.tol:  # nearly settled: full size
                 final_left = self.max_iter - it - 1
             elif final_left is not None and change <= self.tol:  # settled: one last full fit
                 final_left = 1
-        return TreeQPolicy.from_sklearn(
-            models, n_actions=self.n_actions, n_inputs=x.shape[1], mode=self.model
-        )
+        return models
+
+    def _solve_frozen(self, r, fit, groups, inputs, w, queries, next_values, change_of):
+        y = r.copy()
+        grow_at = {2**j - 1 for j in range(self.grows)}  # after 0, 1, 3, 7, ... backups
+        leaves: list[_Leaves] = []
+        models: list[Any] = []
+
+        def grow(y: np.ndarray) -> None:
+            nonlocal models, leaves
+            models = fit(y, self.n_estimators, self.n_grown_)
+            leaves = [
+                _Leaves(m, inputs[g], None if w is None else w[g],
+                        queries if self.model == "joint" else [queries[a][:, : -self.n_actions]])
+                for a, (m, g) in enumerate(zip(models, groups, strict=True))
+            ]  # fmt: skip
+
+        def predict(a: int) -> np.ndarray:
+            return leaves[0].predict(a) if self.model == "joint" else leaves[a].predict(0)
+
+        grows_left = self.grows
+        for it in range(self.max_iter):
+            if grows_left and it in grow_at:
+                grow(y)
+                grows_left -= 1
+            else:
+                for lv, g in zip(leaves, groups, strict=True):
+                    lv.refresh(y[g])
+            y_new = r + self.gamma * next_values(predict)
+            change = change_of(y_new, y)
+            self.history_.append(change)
+            y = y_new
+            if change <= self.tol:
+                if not grows_left:
+                    break
+                grows_left = 1  # settled early: one last grow on the settled targets
+                grow_at.add(it + 1)
+        for lv, g in zip(leaves, groups, strict=True):  # Q fitted to the last targets
+            lv.refresh(y[g])
+            lv.write_back()
+        return models
 
 
 def _candidates(value: Any, name: str, check: Callable[[Any, str], Any]) -> tuple[Any, ...]:

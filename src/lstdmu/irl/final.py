@@ -1,0 +1,62 @@
+"""The final re-solve: the loop's chosen reward solved once more by a stronger solver.
+
+The projection loop solves one MDP per iteration, so it runs with a fast solver (LSPI);
+the reward its rule picks is then solved again by ``final_solver`` and that policy is
+handed over (``ApprenticeshipLearner.policy_``; the loop's own pick stays in
+``loop_policy_``). The policy still comes from the learnt reward, never from the
+expert's actions. ``lstdmu learn --final-solver`` chooses it; ``"auto"`` is
+:func:`default_final_solver`: fitted Q-iteration for vector states (on CartPole and
+Acrobot LSPI is the ceiling: ``benchmarks/QUALITY21.md``), none for tabular features
+(where LSPI on the indicator features is already the empirical model's solution).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from ..errors import DataError
+from ..features import FeatureMap, Tabular
+
+__all__ = ["FINAL_SOLVERS", "default_final_solver", "make_final_solver"]
+
+FINAL_SOLVERS = ("auto", "none", "lspi", "fqi", "kernel")
+
+
+def default_final_solver(phi: FeatureMap) -> str | None:
+    """``"fqi"`` for vector states, None (no re-solve) for :class:`Tabular` features."""
+    return None if isinstance(phi, Tabular) else "fqi"
+
+
+def resolve_final_solver(name: str | None, phi: FeatureMap) -> str | None:
+    """The solver's name for ``name`` (``"auto"``: :func:`default_final_solver`;
+    ``"none"`` or None: no re-solve)."""
+    if name is not None and name not in FINAL_SOLVERS:
+        raise DataError(f"final_solver: expected one of {list(FINAL_SOLVERS)}, got {name!r}")
+    if name == "auto":
+        return default_final_solver(phi)
+    return None if name in (None, "none") else name
+
+
+def make_final_solver(
+    problem: Any, name: str | None, options: Mapping[str, Any] | None = None
+) -> Any:
+    """The final solver ``name`` on ``problem.data`` (a :class:`~lstdmu.irl.BatchProblem`),
+    with ``options`` (:func:`lstdmu.irl.make_solver`'s); None for no re-solve. LSPI
+    takes the problem's ridge and stopping rule unless ``options`` say otherwise."""
+    from .solvers import make_solver
+
+    solver = resolve_final_solver(name, problem.phi)
+    if solver is None:
+        if options:
+            raise DataError(f"final_solver_options: expected none without a final solver, "
+                            f"got {sorted(options)}")  # fmt: skip
+        return None
+    opts = dict(options or {})
+    if solver == "lspi":
+        opts = {"ridge": problem.ridge, "eps": problem.lspi_eps,
+                "max_iter": problem.lspi_max_iter, **opts}  # fmt: skip
+    return make_solver(
+        solver, problem.data, psi_sa=problem.psi_sa, gamma=problem.gamma,
+        truncation_as_terminal=problem.truncation_as_terminal, **opts,
+    )  # fmt: skip
