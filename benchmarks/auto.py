@@ -118,8 +118,8 @@ def control_cases(task: str, seed: int, episodes: tuple[int, ...]):
         )  # fmt: skip
 
 
-METHODS = ("default", "default+fqi", "main-default", "true-reward", "true-fqi", "bc", "auto",
-           "auto+fqi")  # fmt: skip
+METHODS = ("default", "default+fqi", "default+final", "main-default", "true-reward", "true-fqi", "bc", "auto",
+           "auto+final")  # fmt: skip
 
 
 def _fqi(problem: Any, seed: int) -> Any:
@@ -136,6 +136,7 @@ def run_case(c: dict[str, Any], seed: int, methods: tuple[str, ...] = METHODS):
     from lstdmu.baselines import BehaviourCloning
     from lstdmu.features import StateAction, Tabular
     from lstdmu.irl import ApprenticeshipLearner, BatchProblem
+    from lstdmu.irl.final import keep_final
     from lstdmu.rewards import LinearReward
 
     rows = []
@@ -157,9 +158,16 @@ def run_case(c: dict[str, Any], seed: int, methods: tuple[str, ...] = METHODS):
         note = f"{type(default.estimator).__name__}+{default.result_.selected}"
         if "default" in methods:
             add("default", default.policy_, t0, note)
-        if "default+fqi" in methods:  # the default loop's reward, re-solved by FQI
-            t0 = time.perf_counter()
-            add("default+fqi", _fqi(problem, seed).solve(default.reward_), t0, note + "+fqi")
+        if "default+fqi" in methods or "default+final" in methods:
+            t0 = time.perf_counter()  # the default loop's reward, re-solved by FQI
+            fqi = _fqi(problem, seed).solve(default.reward_)
+            if "default+fqi" in methods:
+                add("default+fqi", fqi, t0, note + "+fqi")
+            if "default+final" in methods:  # kept if it agrees with the expert as often
+                kept = keep_final(default.policy_, fqi, c["d_e"])
+                add("default+final", fqi if kept["kept"] == "final" else default.policy_, t0,
+                    f"{note}+{kept['kept']} {kept['agreement_loop']:.3f}/"
+                    f"{kept['agreement_final']:.3f}")  # fmt: skip
         if "main-default" in methods and isinstance(c["phi"], Tabular):
             t0 = time.perf_counter()  # main's default for tabular: lstd + agreement
             main = ApprenticeshipLearner.from_problem(
@@ -180,7 +188,7 @@ def run_case(c: dict[str, Any], seed: int, methods: tuple[str, ...] = METHODS):
             t0 = time.perf_counter()
             add("bc", BehaviourCloning(c["phi"], n_actions=c["n_actions"]).fit(c["d_e"]).policy_,
                 t0)  # fmt: skip
-        if "auto" in methods or "auto+fqi" in methods:
+        if "auto" in methods or "auto+final" in methods:
             autos, res = _auto_policies(c["d_e"], c["other"], c["feats"], c["n_actions"], seed)
             for name, (fitted, row) in autos.items():
                 note = (f"{row['features']} g{row['gamma']:g} r{row['ridge']:g} "
@@ -188,12 +196,15 @@ def run_case(c: dict[str, Any], seed: int, methods: tuple[str, ...] = METHODS):
                 if "auto" in methods:
                     rows.append(dict(method=name, value=c["evaluate"](fitted.policy_),
                                      seconds=res.seconds, note=note))  # fmt: skip
-                if "auto+fqi" in methods and name == "auto":
+                if "auto+final" in methods and name == "auto":
                     t0 = time.perf_counter()
                     won = replace(problem, phi=c["feats"][row["features"]],
                                   psi_sa=StateAction(c["feats"][row["features"]], c["n_actions"]),
                                   gamma=row["gamma"])  # fmt: skip
-                    add("auto+fqi", _fqi(won, seed).solve(fitted.reward_), t0, note + "+fqi")
+                    fqi = _fqi(won, seed).solve(fitted.reward_)
+                    kept = keep_final(fitted.policy_, fqi, c["d_e"])
+                    add("auto+final", fqi if kept["kept"] == "final" else fitted.policy_, t0,
+                        f"{note}+{kept['kept']}")  # fmt: skip
     for r in rows:
         r.update(case=c["case"], seed=seed)
     return rows

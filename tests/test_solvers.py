@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -103,10 +105,17 @@ def test_kernel_solver_on_the_model_batch_is_value_iteration(data, draw_mdp):
 
 
 @settings(max_examples=3, deadline=None)
-@given(data=st.data(), model=st.sampled_from(["per_action", "joint"]))
-def test_fqi_recovers_the_optimal_policy_where_the_gaps_are_clear(data, model, draw_mdp):
-    # tabular states: each fully grown tree's leaf is one state, so each regression is
-    # the exact Bellman backup of the model batch; 40 iterations at gamma 0.4 converge
+@given(
+    data=st.data(),
+    model=st.sampled_from(["per_action", "joint"]),
+    structure=st.sampled_from(["frozen", "regrown"]),
+)
+def test_fqi_recovers_the_optimal_policy_where_the_gaps_are_clear(
+    data, model, structure, draw_mdp
+):
+    # tabular states: each fully grown tree's leaf is one state, so each regression (or
+    # refresh of a frozen structure's leaves) is the exact Bellman backup of the model
+    # batch; 40 iterations at gamma 0.4 converge
     m = draw_mdp(data)
     batch = exact.model_transitions(m.p, m.terminal)
     r_s = m.phi[:, 0]
@@ -115,7 +124,7 @@ def test_fqi_recovers_the_optimal_policy_where_the_gaps_are_clear(data, model, d
     assume(np.all(_gap(q[live]) > 1e-3))
     solver = FQISolver(
         batch, m.n_actions, gamma=0.4, n_estimators=1, early_estimators=1, max_iter=40,
-        tol=0.0, min_samples_leaf=1, model=model, rng=1,
+        tol=0.0, min_samples_leaf=1, model=model, rng=1, structure=structure,
     )  # fmt: skip
     pol = solver.solve(LinearReward(r_s, Tabular(m.n_states)))
     states = np.flatnonzero(live)
@@ -256,3 +265,127 @@ def test_kernel_solver_self_loop_and_state_action_forms_are_exact(data, seed, dr
     np.testing.assert_array_equal(solver.solve_self_loop(reward).table[live], want.table[live])
     got = solver.solve_state_action(lambda s, a: r_sa[np.asarray(s), np.asarray(a)])
     np.testing.assert_array_equal(got.table[live], best_sa[live])
+
+@settings(max_examples=5, deadline=None)
+@given(data=st.data(), model=st.sampled_from(["per_action", "joint"]))
+def test_fqi_frozen_structure_reaches_q_star_at_a_long_horizon(data, model, draw_mdp):
+    # gamma 0.9: the horizon's 66 backups, 6 of them regressions and the rest refreshes
+    # of the leaves, give Q* itself once the last grown trees separate every pair
+    m = draw_mdp(data)
+    batch = exact.model_transitions(m.p, m.terminal)
+    r_s = m.phi[:, 0]
+    _, q, best = exact.value_iteration(m.p, r_s, 0.9, m.terminal)
+    live = ~m.terminal
+    assume(np.all(_gap(q[live]) > 1e-3))
+    solver = FQISolver(batch, m.n_actions, gamma=0.9, n_estimators=2, tol=0.0,
+                       min_samples_leaf=1, model=model, rng=2, max_iter=400)  # fmt: skip
+    pol = solver.solve(LinearReward(r_s, Tabular(m.n_states)))
+    assert 1 <= solver.n_grown_ <= 6
+    states = np.flatnonzero(live)
+    np.testing.assert_array_equal(pol(states.astype(np.float64)[:, None]), best[live])
+    np.testing.assert_allclose(pol.q_values(states[:, None].astype(float)), q[live], atol=1e-9)
+
+
+def test_fqi_leaf_refresh_is_the_forests_own_fit():
+    # the leaves' weighted means of the targets the trees were grown on are their values
+    from sklearn.ensemble import ExtraTreesRegressor
+
+    from lstdmu.irl.solvers import _Leaves
+
+    rng = np.random.default_rng(3)
+    x, y, w = rng.normal(size=(400, 3)), rng.normal(size=400), rng.uniform(0.5, 2, 400)
+    model = ExtraTreesRegressor(6, min_samples_leaf=4, random_state=0).fit(x, y, sample_weight=w)
+    probe = rng.normal(size=(50, 3))
+    leaves = _Leaves(model, x, w, [probe])
+    want = model.predict(probe)
+    leaves.values[:] = 0.0
+    leaves.refresh(y)
+    np.testing.assert_allclose(leaves.predict(0), want, rtol=1e-10)
+    # new targets: the refreshed trees predict the leaf means of the new targets
+    y2 = y**2
+    leaves.refresh(y2)
+    leaves.write_back()
+    idx = model.apply(x)
+    for t, est in enumerate(model.estimators_):
+        leaf = idx[:, t] == idx[0, t]
+        got = est.predict(x[:1])[0]
+        assert got == pytest.approx(np.sum(w[leaf] * y2[leaf]) / np.sum(w[leaf]), rel=1e-10)
+
+
+def test_fqi_grows_at_most_grows_times_and_settles():
+    batch = _continuous_batch(300, 9)
+    solver = FQISolver(batch, 2, gamma=0.8, n_estimators=4, grows=3, rng=0)
+    solver.solve(_reward)
+    assert solver.n_grown_ == 3
+    assert solver.n_iterations_ <= math.ceil(math.log(1e-3) / math.log(0.8))
+    regrown = FQISolver(batch, 2, gamma=0.8, n_estimators=4, structure="regrown", max_iter=7)
+    regrown.solve(_reward)
+    assert regrown.n_grown_ == 7
+    with pytest.raises(DataError, match=r"FQISolver.structure: expected one of"):
+        FQISolver(batch, 2, gamma=0.8, structure="fixed")
+
+
+@pytest.mark.filterwarnings("ignore::lstdmu.irl.UnboundedEstimateWarning")
+def test_final_solver_re_solves_the_picked_reward():
+    # the policy handed over is the final solver's for the loop's picked reward
+    batch = _continuous_batch(300, 10)
+    phi = RBF.from_data(batch.observations, 2)
+    sa = StateAction(phi, 2)
+    problem = BatchProblem(expert=batch[:80], data=batch, phi=phi, psi_sa=sa, gamma=0.8)
+    plain = ApprenticeshipLearner.from_problem(problem, max_iter=3).fit(batch[:80])
+    assert plain.final_solver is None and plain.policy_ is plain.loop_policy_
+    final = ApprenticeshipLearner.from_problem(
+        problem, max_iter=3, final_solver="kernel", final_solver_options={"k": 5},
+        final_rule="always",
+    ).fit(batch[:80])
+    assert final.final_ == {"kept": "final", "rule": "always", "solver": "KernelSolver"}
+    assert isinstance(final.final_solver, KernelSolver) and final.final_solver.k == 5
+    np.testing.assert_array_equal(final.reward_.theta, plain.reward_.theta)
+    want = KernelSolver(batch, 2, gamma=0.8, k=5).solve(final.reward_)
+    probe = np.random.default_rng(0).uniform(-1, 1, size=(100, 2))
+    np.testing.assert_array_equal(final.policy_(probe), want(probe))
+    np.testing.assert_array_equal(final.loop_policy_(probe), plain.policy_(probe))
+
+
+def test_final_solver_names_and_defaults():
+    from lstdmu.irl.final import default_final_solver, make_final_solver, resolve_final_solver
+
+    batch = _continuous_batch(60, 11)
+    phi = RBF.from_data(batch.observations, 2)
+    problem = BatchProblem(expert=batch, data=batch, phi=phi, psi_sa=StateAction(phi, 2),
+                           gamma=0.8, ridge=0.5)  # fmt: skip
+    assert default_final_solver(phi) == "fqi" and default_final_solver(Tabular(4)) is None
+    assert resolve_final_solver("auto", phi) == "fqi"
+    assert resolve_final_solver("auto", Tabular(4)) is None
+    assert resolve_final_solver("none", phi) is None and make_final_solver(problem, None) is None
+    assert isinstance(make_final_solver(problem, "auto"), FQISolver)
+    lspi_final = make_final_solver(problem, "lspi")
+    assert isinstance(lspi_final, LSPISolver) and lspi_final.ridge == 0.5
+    with pytest.raises(DataError, match=r"final_solver: expected one of .*got 'dqn'"):
+        make_final_solver(problem, "dqn")
+    with pytest.raises(DataError, match=r"final_solver_options: expected none"):
+        make_final_solver(problem, "none", {"k": 3})
+    with pytest.raises(DataError, match=r"solver 'fqi': expected options among .*got 'k'"):
+        ApprenticeshipLearner.from_problem(problem, final_solver="fqi",
+                                           final_solver_options={"k": 3})  # fmt: skip
+
+
+def test_keep_final_keeps_the_policy_that_agrees_more_with_the_expert():
+    from lstdmu.irl.final import keep_final
+    from lstdmu.policies import ConstantPolicy
+
+    batch = _continuous_batch(100, 12)
+    expert = batch.replace(actions=(batch.observations[:, 0] > 0.3).astype(np.int64))
+    ones, zeros = ConstantPolicy(1, n_actions=2), ConstantPolicy(0, n_actions=2)
+    share_one = float(np.mean(expert.actions == 1))
+    assert share_one < 0.5  # so the constant 0 agrees more often
+    got = keep_final(zeros, ones, expert)
+    assert got["kept"] == "loop"
+    assert got["agreement_loop"] == pytest.approx(1 - share_one)
+    assert got["agreement_final"] == pytest.approx(share_one)
+    assert keep_final(ones, zeros, expert)["kept"] == "final"
+    assert keep_final(ones, ones, expert)["kept"] == "final"  # a tie: the final one
+    assert keep_final(zeros, ones, expert, "always")["kept"] == "final"
+    assert keep_final(zeros, ones, None)["kept"] == "final"
+    with pytest.raises(DataError, match=r"final_rule: expected one of"):
+        keep_final(zeros, ones, expert, "best")

@@ -41,6 +41,7 @@ _DIGEST_FIELDS = (
 )
 SLOW_FEATURES = 1000  # state-action features above which an LSPI iteration takes seconds
 HORIZON_SHARE = 0.25  # warn when 1/(1-gamma) is below this share of the median episode
+FINAL_DEFAULT = "none"  # --final-solver (benchmarks/QUALITY21.md)
 # Only episodes that end at a goal need the horizon: where they are cut by a time limit
 # (CartPole) every step pays alike, and a long horizon only makes LSPI worse (measured
 # below). The advice says what it rests on.
@@ -477,6 +478,14 @@ def learn(
             "(the batch as a finite MDP: exact on tabular data)."
         ),
     ] = "lspi",
+    final_solver: Annotated[
+        str,
+        typer.Option(
+            help="Solve the chosen reward once more after the loop, and hand over that "
+            "policy: none, lspi, fqi or kernel; auto: fqi for vector states, none for "
+            "tabular (lstdmu.irl.final). abbeel-ng only."
+        ),
+    ] = FINAL_DEFAULT,
     lspi_eps: Annotated[float, typer.Option(help="LSPI threshold.")] = 0.1,
     lspi_max_iter: Annotated[int, typer.Option(help="LSPI iteration cap.")] = 20,
     out: Annotated[Path, typer.Option(help="Output folder (resumes a run stopped there).")] = (
@@ -535,6 +544,7 @@ def learn(
         fail(f"--method: expected one of {list(METHODS)}, got {method!r}")
     if solver not in SOLVERS:
         fail(f"--solver: expected one of {sorted(SOLVERS)}, got {solver!r}")
+    _check_final(final_solver, algorithm)
     if algorithm != "abbeel-ng" and (estimator or select):
         fail(f"--estimator and --select: expected --algorithm abbeel-ng, got {algorithm!r}")
     _check_auto(auto, algorithm, estimator, select)
@@ -552,6 +562,7 @@ def learn(
         "lspi_eps": lspi_eps,
         "lspi_max_iter": lspi_max_iter,
         "solver": solver,
+        "final_solver": final_solver,
         "estimator": estimator,
         "select": select,
     }
@@ -659,11 +670,20 @@ def _learn(
             max_iter=settings["max_iter"],
             estimator=settings["estimator"],
             select=settings["select"],
+            final_solver=settings["final_solver"],
         )
         settings = {**settings, "estimator": _estimator_name(learner.estimator)}
         options = _options(learner)
         result = _run_loop(learner, batch, settings, out, fresh, progress)
         settings["select"] = options["select"] = result.selected  # the default resolved
+        if learner.final_solver is not None:
+            settings["final_solver_class"] = type(learner.final_solver).__name__
+            console.print(
+                f"policy.json: the chosen reward solved again by "
+                f"{settings['final_solver_class']} (--final-solver; the loop's own policy is "
+                "in policies/)",
+                highlight=False,
+            )
     else:
         learner = ALGORITHMS[algorithm].from_problem(problem)
         options = _options(learner)
@@ -674,6 +694,16 @@ def _learn(
         settings["auto_search"] = search
     settings["algorithm_options"] = options
     _write_outputs(learner, result, batch, settings, expert, others, out, warnings)
+
+
+# ------------------------------------------------------------------ --final-solver
+def _check_final(final_solver: str, algorithm: str) -> None:
+    from ..irl.final import FINAL_SOLVERS
+
+    if final_solver not in FINAL_SOLVERS:
+        fail(f"--final-solver: expected one of {list(FINAL_SOLVERS)}, got {final_solver!r}")
+    if final_solver not in ("none", FINAL_DEFAULT) and algorithm != "abbeel-ng":
+        fail(f"--final-solver: expected --algorithm abbeel-ng, got {algorithm!r}")
 
 
 # ------------------------------------------------------------------ --auto
@@ -795,6 +825,11 @@ def _options(obj: Any, depth: int = 1) -> dict[str, Any]:
     return options
 
 
+# decide where the loop stops or what it hands over, not its iterations: a run may be
+# resumed further, or with another rule or final solver
+_NOT_IN_LOOP = ("eps", "max_iter", "select", "final_solver")
+
+
 def _run_loop(
     learner: Any, batch: Batch, settings: dict[str, Any], out: Path, fresh: bool, progress: bool
 ) -> Any:
@@ -803,7 +838,8 @@ def _run_loop(
     # eps and max_iter only decide where the loop stops, the rule only picks afterwards:
     # a run may be resumed further, or with another rule
     digest = settings_digest(
-        batch, {k: v for k, v in settings.items() if k not in ("eps", "max_iter", "select")}
+        batch,
+        {k: v for k, v in settings.items() if k not in _NOT_IN_LOOP},
     )
     checkpoint = Checkpoint(out, digest, batch.phi.n_features)
     if fresh:

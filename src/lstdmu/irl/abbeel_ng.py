@@ -501,7 +501,10 @@ class ApprenticeshipLearner(LearnerMixin):
         A progress bar on stderr during ``fit`` (shown on a terminal only).
     final_solver : object with ``solve(reward)``, optional
         Solves the picked reward once more after the loop; ``policy_`` is its policy
-        (:mod:`lstdmu.irl.final`: a fast solver in the loop, a strong one at the end).
+        if ``final_rule`` keeps it (:mod:`lstdmu.irl.final`: a fast solver in the loop,
+        a strong one at the end).
+    final_rule : {"agreement", "always"}
+        :func:`lstdmu.irl.final.keep_final`'s rule (``final_`` records its decision).
 
     Attributes (after ``fit``)
     --------------------------
@@ -509,6 +512,7 @@ class ApprenticeshipLearner(LearnerMixin):
     policy_ : the selected policy (a ``MixturePolicy`` for ``select="mixture"``), or
         ``final_solver``'s for ``reward_``
     loop_policy_ : the loop's selected policy (``policy_`` without a final solver)
+    final_ : dict or None, the final solver's decision (:func:`lstdmu.irl.final.keep_final`)
     reward_ : LinearReward of the picked policy's ``theta`` (``pi^(0)``: the first ``theta``)
     """
 
@@ -529,9 +533,10 @@ class ApprenticeshipLearner(LearnerMixin):
         true_theta: np.ndarray | None = None,
         verbose: bool = False,
         final_solver: Any = None,
+        final_rule: str = "agreement",
     ) -> None:
         self.estimator, self.solver, self.phi = estimator, solver, phi
-        self.verbose, self.final_solver = verbose, final_solver
+        self.verbose, self.final_solver, self.final_rule = verbose, final_solver, final_rule
         self.method, self.eps, self.max_iter, self.stop = method, eps, max_iter, stop
         self.initial_policy, self.evaluator, self.true_theta = initial_policy, evaluator, true_theta
         self.select, self.record_picks = select, record_picks
@@ -551,6 +556,7 @@ class ApprenticeshipLearner(LearnerMixin):
         verbose: bool = False,
         final_solver: str | None = None,
         final_solver_options: Any = None,
+        final_rule: str = "agreement",
     ) -> ApprenticeshipLearner:
         """Batch apprenticeship learning on ``problem`` (Klein et al. 2011): every MDP by
         LSPI on ``problem.data``, every policy's ``mu`` by the batch estimator ``estimator``
@@ -560,7 +566,8 @@ class ApprenticeshipLearner(LearnerMixin):
         policy kept by the rule ``select`` (default ``DEFAULT_SELECT``; ``TABULAR_SELECT``,
         the loop's own estimate, for tabular features). ``final_solver`` (a name of
         :data:`lstdmu.irl.final.FINAL_SOLVERS`, with ``final_solver_options``) re-solves
-        the picked reward on ``problem.data`` (default None: no re-solve)."""
+        the picked reward on ``problem.data`` (default None: no re-solve), kept by
+        ``final_rule``."""
         from .estimators import DEFAULT_ESTIMATOR, make_estimator
         from .final import make_final_solver
 
@@ -594,6 +601,7 @@ class ApprenticeshipLearner(LearnerMixin):
             record_picks=record_picks,
             verbose=verbose,
             final_solver=make_final_solver(problem, final_solver, final_solver_options),
+            final_rule=final_rule,
         )
 
     def fit(
@@ -672,7 +680,13 @@ class ApprenticeshipLearner(LearnerMixin):
             theta = np.zeros_like(mu_e)
         gamma = getattr(self.solver, "gamma", getattr(self.estimator, "gamma", None))
         self.reward_ = LinearReward(theta, phi, gamma=gamma)  # SPEC's terminal convention
-        self.loop_policy_ = self.policy_
+        self.loop_policy_, self.final_ = self.policy_, None
         if self.final_solver is not None:
-            self.policy_ = self.final_solver.solve(self.reward_)
+            from .final import keep_final
+
+            final = self.final_solver.solve(self.reward_)
+            self.final_ = keep_final(self.loop_policy_, final, expert_data, self.final_rule)
+            self.final_["solver"] = type(self.final_solver).__name__
+            if self.final_["kept"] == "final":
+                self.policy_ = final
         return self

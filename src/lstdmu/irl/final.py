@@ -3,8 +3,11 @@
 The projection loop solves one MDP per iteration, so it runs with a fast solver (LSPI);
 the reward its rule picks is then solved again by ``final_solver`` and that policy is
 handed over (``ApprenticeshipLearner.policy_``; the loop's own pick stays in
-``loop_policy_``). The policy still comes from the learnt reward, never from the
-expert's actions. ``lstdmu learn --final-solver`` chooses it; ``"auto"`` is
+``loop_policy_``) when :func:`keep_final` says so: by default (``final_rule=
+"agreement"``) only if it takes the expert's action at least as often as the loop's
+pick, on the expert's transitions (no simulator; neither policy was fitted to those
+actions). The policy handed over always comes from solving the learnt reward, never
+from the expert's actions. ``lstdmu learn --final-solver`` chooses it; ``"auto"`` is
 :func:`default_final_solver`: fitted Q-iteration for vector states (on CartPole and
 Acrobot LSPI is the ceiling: ``benchmarks/QUALITY21.md``), none for tabular features
 (where LSPI on the indicator features is already the empirical model's solution).
@@ -18,9 +21,17 @@ from typing import Any
 from ..errors import DataError
 from ..features import FeatureMap, Tabular
 
-__all__ = ["FINAL_SOLVERS", "default_final_solver", "make_final_solver"]
+__all__ = [
+    "FINAL_RULES",
+    "FINAL_SOLVERS",
+    "default_final_solver",
+    "keep_final",
+    "make_final_solver",
+    "resolve_final_solver",
+]
 
 FINAL_SOLVERS = ("auto", "none", "lspi", "fqi", "kernel")
+FINAL_RULES = ("agreement", "always")
 
 
 def default_final_solver(phi: FeatureMap) -> str | None:
@@ -60,3 +71,22 @@ def make_final_solver(
         solver, problem.data, psi_sa=problem.psi_sa, gamma=problem.gamma,
         truncation_as_terminal=problem.truncation_as_terminal, **opts,
     )  # fmt: skip
+
+
+def keep_final(
+    loop_policy: Any, final_policy: Any, expert_data: Any, rule: str = "agreement"
+) -> dict[str, Any]:
+    """Which policy to hand over: ``{"kept": "final" or "loop", "rule", and for
+    "agreement" each policy's share of the expert's actions}``. ``"always"`` (or no
+    expert transitions): the final one; ``"agreement"``: the final one unless the loop's
+    pick agrees with the expert's actions more often (ties go to the final one)."""
+    from .selection import action_agreement
+
+    if rule not in FINAL_RULES:
+        raise DataError(f"final_rule: expected one of {list(FINAL_RULES)}, got {rule!r}")
+    if rule == "always" or expert_data is None or len(expert_data) == 0:
+        return {"kept": "final", "rule": rule}
+    loop = float(action_agreement(loop_policy, expert_data)[0])
+    final = float(action_agreement(final_policy, expert_data)[0])
+    return {"kept": "final" if final >= loop else "loop", "rule": rule,
+            "agreement_loop": loop, "agreement_final": final}  # fmt: skip
