@@ -25,7 +25,17 @@ from lstdmu.experiments.configs import derive_seed
 from lstdmu.features import RBF, FeatureMap, StateAction
 from lstdmu.irl import BatchProblem, trajectory_mu
 
-from .methods import Evaluator, behaviour_cloning, learn_all, rows_for, single
+from .methods import (
+    DEFAULT_METHOD,
+    FINAL_METHOD,
+    TRUE_FQI,
+    TRUE_REWARD,
+    Evaluator,
+    behaviour_cloning,
+    learn_all,
+    rows_for,
+    single,
+)
 
 
 # ----------------------------------------------------------------------------- experts
@@ -303,9 +313,32 @@ def run(settings: ControlSettings, seed: int, task: str) -> list[dict[str, Any]]
         )  # fmt: skip
         choices = {"expert": single(expert_policy(s)), "random": single("random"),
                    **learnt.choices}  # fmt: skip
+        choices.update(solver_choices(problem, learnt, derive_seed(seed, task, "fqi", n_ep)))
         rows += rows_for(task, f"expert_episodes={n_ep}", seed, choices, ev,
                          failures=learnt.failures, seconds=learnt.seconds)  # fmt: skip
     return rows
+
+
+def solver_choices(problem: BatchProblem, learnt: Any, seed: int) -> dict[str, Any]:
+    """The solver / reward decomposition of issue 21 on one batch: the true (recorded)
+    rewards solved by the loop's LSPI (``reward:true``) and by fitted Q-iteration
+    (``reward:true:fqi``), each the ceiling of its solver with these data, and the
+    default's reward re-solved by FQI and kept if it agrees with ``D_E`` at least as
+    often as the default's pick (``...+fqi``, as ``lstdmu learn --final-solver fqi``)."""
+    from lstdmu.irl.final import keep_final, make_final_solver
+    from lstdmu.rewards import LinearReward
+
+    fqi = make_final_solver(problem, "fqi", {"rng": seed})
+    out = {TRUE_REWARD: single(problem.lspi_solver(problem.prepared()).solve(None)),
+           TRUE_FQI: single(fqi.solve(None))}  # fmt: skip
+    res = learnt.results.get(DEFAULT_METHOD.split(":")[1])
+    rule = DEFAULT_METHOD.split(":")[2]
+    if res is not None and rule in res.picks and res.records[res.picks[rule]].theta is not None:
+        rec = res.records[res.picks[rule]]
+        final = fqi.solve(LinearReward(rec.theta, problem.phi, gamma=problem.gamma))
+        kept = keep_final(rec.policy, final, problem.expert)
+        out[FINAL_METHOD] = single(final if kept["kept"] == "final" else rec.policy)
+    return out
 
 
 __all__ = [

@@ -66,6 +66,17 @@ def abbeel_ng(estimator: str, rule: str) -> str:
 
 DEFAULT_METHOD = abbeel_ng(DEFAULT_ESTIMATOR, DEFAULT_SELECT)
 MC_METHOD = "abbeel-ng:mc:estimate"
+# the solver / reward decomposition (issue 21): the true reward re-solved by LSPI and by
+# fitted Q-iteration (they know the reward: references, not methods), and the default's
+# reward re-solved by FQI (lstdmu learn --final-solver fqi)
+TRUE_REWARD = "reward:true"
+TRUE_FQI = "reward:true:fqi"
+FINAL_METHOD = DEFAULT_METHOD + "+fqi"
+
+
+def knows_reward(method: str) -> bool:
+    """The true reward re-solved: a solver's ceiling, not a method a user can run."""
+    return method.startswith(TRUE_REWARD)
 
 
 def needs_simulator(method: str) -> bool:

@@ -16,7 +16,15 @@ from typing import Any
 
 import numpy as np
 
-from .methods import DEFAULT_METHOD, abbeel_ng, label, needs_simulator
+from .methods import (
+    DEFAULT_METHOD,
+    FINAL_METHOD,
+    TRUE_FQI,
+    abbeel_ng,
+    knows_reward,
+    label,
+    needs_simulator,
+)
 
 COLUMNS = ("task", "setting", "method", "seed", "metric", "value", "note")
 
@@ -104,7 +112,7 @@ def winner(tab: Table, task: str, setting: str, metric: str) -> tuple[str, float
     """The batch-only method of highest mean ``metric`` (ties: the first listed)."""
     best, best_v = "", -np.inf
     for m in tab.methods[task]:
-        if needs_simulator(m) or m in ("random", "reward:true"):
+        if needs_simulator(m) or knows_reward(m) or m == "random":
             continue
         v = tab.mean(task, setting, m, metric)
         if np.isfinite(v) and v > best_v + 1e-12:
@@ -255,7 +263,8 @@ def when_to_use(tab: Table, tasks: dict[str, Any]) -> list[str]:
                 m
                 for m in tab.methods[name]
                 if not needs_simulator(m)
-                and m not in ("random", "reward:true", bc)
+                and not knows_reward(m)
+                and m not in ("random", bc)
                 and not m.startswith("bc")
             ]
             vals = {m: tab.mean(name, s, m, task.metric) for m in cands}
@@ -491,6 +500,43 @@ def figures(tab: Table, tasks: dict[str, Any], out: Path) -> list[Path]:
 
 
 # ----------------------------------------------------------------------------- report
+def control_section(tab: Table, tasks: dict[str, Any]) -> list[str]:
+    """Issue 21's decomposition on the standard tasks that have ``reward:true`` rows: the
+    default's gap to the expert = solver (expert - true reward re-solved) + reward (true
+    reward re-solved - the default), once with LSPI (the loop's solver) and once with
+    fitted Q-iteration (the default's reward re-solved by FQI, kept by agreement)."""
+    present = [n for n, t in tasks.items() if t.family == "standard" and not t.change
+               and TRUE in tab.methods.get(n, []) and TRUE_FQI in tab.methods.get(n, [])]
+    if not present:
+        return []
+    lines = ["## Solver and reward on the standard tasks (issue 21)", "",
+             "The default's gap to the expert split into **solver** (expert - the true reward "
+             "re-solved by the same solver, features and batch: the solver's ceiling) and "
+             "**reward** (that ceiling - the learnt reward solved by it), for LSPI (the loop's "
+             f"solver: `{DEFAULT_METHOD}`, `{TRUE}`) and fitted Q-iteration (`{FINAL_METHOD}`: "
+             "the default's reward re-solved by FQI, kept if it agrees with the expert's "
+             f"actions at least as often as the default's pick; `{TRUE_FQI}`). Means over "
+             "seeds.", "",
+             "| task | setting | expert | BC | default (LSPI) | solver / reward | true reward, "
+             "LSPI | default + FQI | solver / reward | true reward, FQI |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for n in present:
+        metric = tasks[n].metric
+        pct = _is_share(metric)
+        for s in tab.order[n]:
+            v = {m: tab.mean(n, s, m, metric) for m in
+                 ("expert", "bc", DEFAULT_METHOD, TRUE, FINAL_METHOD, TRUE_FQI)}  # fmt: skip
+            e = v["expert"]
+            split_lspi = (f"{_fmt(e - v[TRUE], pct)} / {_fmt(v[TRUE] - v[DEFAULT_METHOD], pct)}")
+            split_fqi = (f"{_fmt(e - v[TRUE_FQI], pct)} / "
+                         f"{_fmt(v[TRUE_FQI] - v[FINAL_METHOD], pct)}")  # fmt: skip
+            lines.append(f"| {n} | {s} | {_fmt(e, pct)} | {_fmt(v['bc'], pct)} | "
+                         f"{_fmt(v[DEFAULT_METHOD], pct)} | {split_lspi} | {_fmt(v[TRUE], pct)} "
+                         f"| {_fmt(v[FINAL_METHOD], pct)} | {split_fqi} | "
+                         f"{_fmt(v[TRUE_FQI], pct)} |")  # fmt: skip
+    return lines + [""]
+
+
 def write_report(
     rows: Sequence[dict[str, Any]], tasks: dict[str, Any], out: Path, *, seeds: int,
     seconds: float, command: str, cuts: Sequence[str] = (), timing: dict[str, float] | None = None,
@@ -525,6 +571,7 @@ def write_report(
     lines += ["", "## When to use which", ""] + when_to_use(tab, present)
     lines += ["", "## Which estimator and rule (ranks over the standard tasks)", ""]
     lines += best_defaults(tab, present) + [""]
+    lines += control_section(tab, present)
     lines += transfer_section(tab, present)
     lines += ["## Tables", ""]
     for t in present.values():
