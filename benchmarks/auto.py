@@ -118,8 +118,8 @@ def control_cases(task: str, seed: int, episodes: tuple[int, ...]):
         )  # fmt: skip
 
 
-METHODS = ("default", "default+fqi", "default+final", "main-default", "true-reward", "true-fqi", "bc", "auto",
-           "auto+final")  # fmt: skip
+METHODS = ("default", "default+fqi", "default+final", "main-default", "true-reward",
+           "true-fqi", "bc", "auto", "auto+final")  # fmt: skip
 
 
 def _fqi(problem: Any, seed: int) -> Any:

@@ -110,9 +110,7 @@ def test_kernel_solver_on_the_model_batch_is_value_iteration(data, draw_mdp):
     model=st.sampled_from(["per_action", "joint"]),
     structure=st.sampled_from(["frozen", "regrown"]),
 )
-def test_fqi_recovers_the_optimal_policy_where_the_gaps_are_clear(
-    data, model, structure, draw_mdp
-):
+def test_fqi_recovers_the_optimal_policy_where_the_gaps_are_clear(data, model, structure, draw_mdp):
     # tabular states: each fully grown tree's leaf is one state, so each regression (or
     # refresh of a frozen structure's leaves) is the exact Bellman backup of the model
     # batch; 40 iterations at gamma 0.4 converge
@@ -266,6 +264,7 @@ def test_kernel_solver_self_loop_and_state_action_forms_are_exact(data, seed, dr
     got = solver.solve_state_action(lambda s, a: r_sa[np.asarray(s), np.asarray(a)])
     np.testing.assert_array_equal(got.table[live], best_sa[live])
 
+
 @settings(max_examples=5, deadline=None)
 @given(data=st.data(), model=st.sampled_from(["per_action", "joint"]))
 def test_fqi_frozen_structure_reaches_q_star_at_a_long_horizon(data, model, draw_mdp):
@@ -335,7 +334,10 @@ def test_final_solver_re_solves_the_picked_reward():
     plain = ApprenticeshipLearner.from_problem(problem, max_iter=3).fit(batch[:80])
     assert plain.final_solver is None and plain.policy_ is plain.loop_policy_
     final = ApprenticeshipLearner.from_problem(
-        problem, max_iter=3, final_solver="kernel", final_solver_options={"k": 5},
+        problem,
+        max_iter=3,
+        final_solver="kernel",
+        final_solver_options={"k": 5},
         final_rule="always",
     ).fit(batch[:80])
     assert final.final_ == {"kept": "final", "rule": "always", "solver": "KernelSolver"}

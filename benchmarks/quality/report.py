@@ -505,8 +505,14 @@ def control_section(tab: Table, tasks: dict[str, Any]) -> list[str]:
     default's gap to the expert = solver (expert - true reward re-solved) + reward (true
     reward re-solved - the default), once with LSPI (the loop's solver) and once with
     fitted Q-iteration (the default's reward re-solved by FQI, kept by agreement)."""
-    present = [n for n, t in tasks.items() if t.family == "standard" and not t.change
-               and TRUE in tab.methods.get(n, []) and TRUE_FQI in tab.methods.get(n, [])]
+    present = [
+        n
+        for n, t in tasks.items()
+        if t.family == "standard"
+        and not t.change
+        and TRUE in tab.methods.get(n, [])
+        and TRUE_FQI in tab.methods.get(n, [])
+    ]
     if not present:
         return []
     lines = ["## Solver and reward on the standard tasks (issue 21)", "",
@@ -527,7 +533,7 @@ def control_section(tab: Table, tasks: dict[str, Any]) -> list[str]:
             v = {m: tab.mean(n, s, m, metric) for m in
                  ("expert", "bc", DEFAULT_METHOD, TRUE, FINAL_METHOD, TRUE_FQI)}  # fmt: skip
             e = v["expert"]
-            split_lspi = (f"{_fmt(e - v[TRUE], pct)} / {_fmt(v[TRUE] - v[DEFAULT_METHOD], pct)}")
+            split_lspi = f"{_fmt(e - v[TRUE], pct)} / {_fmt(v[TRUE] - v[DEFAULT_METHOD], pct)}"
             split_fqi = (f"{_fmt(e - v[TRUE_FQI], pct)} / "
                          f"{_fmt(v[TRUE_FQI] - v[FINAL_METHOD], pct)}")  # fmt: skip
             lines.append(f"| {n} | {s} | {_fmt(e, pct)} | {_fmt(v['bc'], pct)} | "
