@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from lstdmu.baselines import BASELINES, BehaviourCloning, ClonedPolicy
 from lstdmu.data import Transitions
 from lstdmu.errors import DataError
-from lstdmu.features import RBF, Tabular, grid
+from lstdmu.features import RBF, Tabular, grid, pendulum_features
 from lstdmu.features import grid as points
 from lstdmu.irl import action_agreement
+from lstdmu.irl.bc import BASELINES, BehaviourCloning, ClonedPolicy
 
 from .helpers import pendulum_data
 
@@ -65,7 +65,7 @@ def test_held_out_by_episode_needs_two_episodes(grid):
 def test_pendulum_controller_and_stochastic_clone():
     """A linear controller in the RBF features is cloned; same seed, same clone."""
     data = pendulum_data(400, seed=4)
-    phi = RBF(grid([-np.pi / 4, 0, np.pi / 4], [-1, 0, 1]), sigma=1.0)
+    phi = pendulum_features()[0]
     w = np.random.default_rng(0).normal(size=(3, 10))
     actions = np.argmax(phi(data.observations) @ w.T, axis=1)
     data = data.replace(actions=actions)
@@ -95,7 +95,7 @@ def _cartpole_like(n: int, seed: int) -> Transitions:
 
 @pytest.mark.parametrize("case", ["two actions", "three of four actions"])
 def test_a_cloned_policy_saves_and_loads_exactly(tmp_path, grid, case):
-    from lstdmu.serialize import load_policy, save_policy
+    from lstdmu.policies.serialize import load_policy, save_policy
 
     if case == "two actions":
         data = _cartpole_like(300, 0)
@@ -131,8 +131,8 @@ def test_a_cloned_policy_file_is_checked(tmp_path):
     import hashlib
     import json
 
-    from lstdmu import serialize
-    from lstdmu.serialize import load_policy, save_policy
+    from lstdmu.policies import serialize
+    from lstdmu.policies.serialize import load_policy, save_policy
 
     bc = BehaviourCloning(Tabular(25), n_actions=4).fit(
         _expert_table_data(np.arange(25) % 4, repeats=3, episode_length=24)

@@ -10,9 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lstdmu import DataError
-from lstdmu.design import Blocks, Dense, OneHot, cross, matmul, to_dense
 from lstdmu.experiments import pendulum_features
 from lstdmu.features import RBF, StateAction, Tabular, as_feature_map, from_description, grid
+from lstdmu.features.design import Blocks, Dense, OneHot, cross, matmul, to_dense
 from lstdmu.policies import GreedyPolicy
 from tests.helpers import pendulum_data
 
@@ -58,6 +58,7 @@ def test_rbf_pendulum_basis_values():
     row = f(np.array([[0.0, 0.0]]))[0]
     assert f.n_features == 10 and row[0] == 1.0
     assert row[5] == 1.0  # the centre (0, 0)
+    # the basis against SPEC 3 by hand: the centre (-pi/4, -1) seen from (0, 0)
     assert row[1] == pytest.approx(np.exp(-((np.pi / 4) ** 2 + 1) / 2))
     one_d = RBF(np.array([0.0, 1.0]), 1.0)
     np.testing.assert_allclose(one_d(np.array([0.5])), [[1.0, np.exp(-0.125), np.exp(-0.125)]])

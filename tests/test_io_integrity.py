@@ -28,7 +28,7 @@ from lstdmu import io as lio
 from lstdmu._atomic import atomic_path, clean_temporary
 from lstdmu.features import RBF, StateAction, grid
 from lstdmu.policies import GreedyPolicy
-from lstdmu.serialize import load_policy, load_reward, save_policy, save_reward
+from lstdmu.policies.serialize import load_policy, load_reward, save_policy, save_reward
 from tests.helpers import assert_same_transitions, pendulum_data
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
@@ -120,12 +120,12 @@ def test_a_member_hidden_by_a_damaged_directory_is_caught(tmp_path, data):
 
 
 def test_memory_mapped_chunks_check_the_crc_once_per_change(tmp_path, data, monkeypatch):
-    from lstdmu.io import files
+    from lstdmu.io import npz
 
     path = lio.save(data, tmp_path / "d.npz")
     calls = []
-    real = files._verify_npz
-    monkeypatch.setattr(files, "_verify_npz", lambda *a: calls.append(1) or real(*a))
+    real = npz._verify_npz
+    monkeypatch.setattr(npz, "_verify_npz", lambda *a: calls.append(1) or real(*a))
     reader = lio.read_chunks(path, 9)
     for _ in range(3):
         assert_same_transitions(reader.read_all(), data)
@@ -439,7 +439,7 @@ _CHILD = textwrap.dedent(
             stall()
         lio.save(chunks(), target, row_group_size=1000)
     else:
-        from lstdmu.serialize import save_policy, save_reward
+        from lstdmu.policies.serialize import save_policy, save_reward
         real = Path.write_text
         def slow(self, text, *a, **k):
             real(self, text[: len(text) // 2], *a, **k)

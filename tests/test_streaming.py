@@ -28,7 +28,7 @@ from lstdmu import (
 from lstdmu.experiments import pendulum_features
 from lstdmu.features import RBF, StateAction, Tabular, grid
 from lstdmu.policies import GreedyPolicy, TabularPolicy, UniformPolicy
-from lstdmu.statistics import LSTDStatistics, lstd_statistics, row_blocks
+from lstdmu.td.statistics import LSTDStatistics, lstd_statistics, row_blocks
 from tests.helpers import (
     assert_close,
     assert_same_estimate,
@@ -83,7 +83,7 @@ DATA = {
 def case(request):
     kind, weighted = request.param
     make, phi, sa, reward, n_actions = DATA[kind]
-    t = make(40_000, 11, weighted)
+    t = make(40_000, 11, weighted=weighted)
     return t, Slices(t, uneven(len(t))), phi, sa, reward, n_actions
 
 

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import exact
 from ..envs.gridworld import GridWorldEnv
-from ..features import StateAction, Tabular
+from ..features.maps import StateAction, Tabular
+from ..interaction.rollouts import simulate
 from ..irl import (
     ApprenticeshipLearner,
     ApprenticeshipResult,
@@ -25,12 +25,12 @@ from ..irl import (
     LSTDEstimator,
     MonteCarloEstimator,
 )
-from ..policies import TabularPolicy, UniformPolicy
-from ..rollouts import simulate
-from ..sweep import Task
+from ..policies.base import TabularPolicy, UniformPolicy
+from ..td import exact
 from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import GridWorldExperiment, derive_seed
 from .report import COLORS, LABELS, Summary, band, metric_table, parts_text, save_figure, verdict
+from .sweep import Task
 
 __all__ = ["GridWorld", "grid_run", "grid_setup", "run_grid_variant"]
 

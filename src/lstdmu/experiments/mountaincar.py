@@ -36,14 +36,14 @@ import numpy as np
 from ..data import Transitions, concatenate
 from ..envs.mountaincar import HIGH, LOW, MountainCarEnv
 from ..errors import DataError
-from ..features import RBF, StateAction
+from ..features.maps import RBF, StateAction
+from ..interaction.rollouts import simulate
 from ..irl import CSI, SCIRL, ApprenticeshipLearner, BatchProblem
-from ..policies import ConstantPolicy, GreedyBank, GreedyPolicy, UniformPolicy
-from ..rollouts import simulate
-from ..sweep import Task
+from ..policies.base import ConstantPolicy, GreedyBank, GreedyPolicy, UniformPolicy
 from .base import IRL_STOP, LSPI_STOP, Claim, Experiment, register
 from .configs import ExperimentConfig, _report, derive_seed
 from .report import Summary, bootstrap_ci, save_figure
+from .sweep import Task
 
 __all__ = [
     "PUBLISHED",
