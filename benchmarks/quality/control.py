@@ -326,7 +326,7 @@ def solver_choices(problem: BatchProblem, learnt: Any, seed: int) -> dict[str, A
     default's reward re-solved by FQI and kept if it agrees with ``D_E`` at least as
     often as the default's pick (``...+fqi``, as ``lstdmu learn --final-solver fqi``)."""
     from lstdmu.irl.final import keep_final, make_final_solver
-    from lstdmu.rewards import LinearReward
+    from lstdmu.policies.rewards import LinearReward
 
     fqi = make_final_solver(problem, "fqi", {"rng": seed})
     out = {TRUE_REWARD: single(problem.lspi_solver(problem.prepared()).solve(None)),
