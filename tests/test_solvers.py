@@ -391,3 +391,92 @@ def test_keep_final_keeps_the_policy_that_agrees_more_with_the_expert():
     assert keep_final(zeros, ones, None)["kept"] == "final"
     with pytest.raises(DataError, match=r"final_rule: expected one of"):
         keep_final(zeros, ones, expert, "best")
+
+
+def test_keep_final_by_estimate_keeps_the_policy_nearer_mu_expert():
+    from lstdmu.irl.final import keep_final
+
+    class Estimates:  # mu of each policy by name
+        def policy(self, policy):
+            return {"near": np.array([1.0, 0.9]), "far": np.array([0.0, 0.0])}[policy]
+
+    mu_e = np.array([1.0, 1.0])
+    got = keep_final("far", "near", None, "estimate", estimator=Estimates(), mu_expert=mu_e)
+    assert got["kept"] == "final"
+    assert got["error_final"] == pytest.approx(0.1)
+    assert got["error_loop"] == pytest.approx(np.sqrt(2))
+    got = keep_final("near", "far", None, "estimate", estimator=Estimates(), mu_expert=mu_e)
+    assert got["kept"] == "loop"
+    with pytest.raises(DataError, match=r"final_rule 'estimate': expected the loop's estimator"):
+        keep_final("near", "far", None, "estimate")
+
+
+def _chain_problem(gamma: float):
+    """A deterministic 6-state chain (action 1 right, 0 left; the right end absorbing), its
+    model as a weighted batch, and an expert that always goes right (3 episodes from 0)."""
+    n = 6
+    p = np.zeros((n, 2, n))
+    for s in range(n):
+        p[s, 0, max(s - 1, 0)] = p[s, 1, min(s + 1, n - 1)] = 1.0
+    terminal = np.arange(n) == n - 1
+    s = np.arange(n - 1)
+    one = lstdmu.Transitions(observations=s, actions=np.ones(n - 1, dtype=np.int64),
+                             next_observations=s + 1, terminations=s + 1 == n - 1,
+                             truncations=np.zeros(n - 1, dtype=bool))  # fmt: skip
+    expert = lstdmu.concatenate([one] * 3)
+    phi = Tabular(n)
+    problem = BatchProblem(expert=expert, data=exact.model_transitions(p, terminal), phi=phi,
+                           psi_sa=StateAction(phi, 2), gamma=gamma)  # fmt: skip
+    return problem, p, terminal
+
+
+def _chain_learner(gamma: float, max_iter: int, rule: str = "agreement"):
+    problem, p, terminal = _chain_problem(gamma)
+    learner = ApprenticeshipLearner.from_problem(
+        problem, max_iter=max_iter, final_solver="kernel", final_solver_options={"n_states": 6},
+        final_rule=rule,
+    ).fit(problem.expert)  # fmt: skip
+    # the learnt reward's own optimum (the kernel solver on the model batch is exact)
+    _, _, best = exact.value_iteration(p, learner.reward_.theta, gamma, terminal)
+    return learner, problem.expert, best
+
+
+@pytest.mark.filterwarnings("ignore::lstdmu.RidgeDominatesWarning")
+def test_final_re_solve_that_disagrees_with_the_expert_is_refused():
+    # gamma 0.9: the learnt reward's exact optimum turns back at cell 2 (2 of the 5 expert
+    # actions) where the loop's LSPI pick goes right everywhere: the loop's is kept
+    learner, expert, best = _chain_learner(0.9, 5)
+    states = expert.observations[:5]
+    want_final = float(np.mean(best[states] == 1))
+    assert want_final == pytest.approx(0.4)
+    np.testing.assert_array_equal(learner.loop_policy_(states), np.ones(5))
+    assert learner.final_ == {"kept": "loop", "rule": "agreement", "agreement_loop": 1.0,
+                              "agreement_final": want_final, "solver": "KernelSolver"}  # fmt: skip
+    assert learner.policy_ is learner.loop_policy_
+
+
+@pytest.mark.filterwarnings("ignore::lstdmu.RidgeDominatesWarning")
+def test_final_re_solve_that_agrees_with_the_expert_is_kept():
+    # gamma 0.8, 3 iterations: the exact optimum and the loop's pick both go right on
+    # cells 0-3 and turn at 4; a tie hands over the re-solve, the optimum itself
+    learner, expert, best = _chain_learner(0.8, 3)
+    states = expert.observations[:5]
+    share = float(np.mean(best[states] == 1))
+    assert share == pytest.approx(0.8)
+    assert learner.final_ == {"kept": "final", "rule": "agreement", "agreement_loop": share,
+                              "agreement_final": share, "solver": "KernelSolver"}  # fmt: skip
+    assert learner.policy_ is not learner.loop_policy_
+    np.testing.assert_array_equal(learner.policy_.table[:5], best[:5])
+
+
+@pytest.mark.filterwarnings("ignore::lstdmu.RidgeDominatesWarning")
+def test_final_rule_estimate_compares_by_the_loops_own_estimate():
+    learner, expert, best = _chain_learner(0.9, 5, "estimate")
+    est = learner.estimator.for_expert(expert)
+    mu_e = est.expert(expert)
+    picked = learner.result_.records[learner.result_.picks[learner.result_.selected]]
+    final = learner.final_solver.solve(learner.reward_)
+    assert learner.final_["error_loop"] == pytest.approx(picked.estimated_error)
+    assert learner.final_["error_final"] == pytest.approx(np.linalg.norm(mu_e - est.policy(final)))
+    assert learner.final_["error_final"] > learner.final_["error_loop"]
+    assert learner.final_["kept"] == "loop" and learner.policy_ is learner.loop_policy_

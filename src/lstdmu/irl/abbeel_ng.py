@@ -504,7 +504,7 @@ class ApprenticeshipLearner(LearnerMixin):
         Solves the picked reward once more after the loop; ``policy_`` is its policy
         if ``final_rule`` keeps it (:mod:`lstdmu.irl.final`: a fast solver in the loop,
         a strong one at the end).
-    final_rule : {"agreement", "always"}
+    final_rule : {"agreement", "estimate", "always"}
         :func:`lstdmu.irl.final.keep_final`'s rule (``final_`` records its decision).
 
     Attributes (after ``fit``)
@@ -686,7 +686,8 @@ class ApprenticeshipLearner(LearnerMixin):
             from .final import keep_final
 
             final = self.final_solver.solve(self.reward_)
-            self.final_ = keep_final(self.loop_policy_, final, expert_data, self.final_rule)
+            self.final_ = keep_final(self.loop_policy_, final, expert_data, self.final_rule,
+                                     estimator=estimator, mu_expert=mu_e)  # fmt: skip
             self.final_["solver"] = type(self.final_solver).__name__
             if self.final_["kept"] == "final":
                 self.policy_ = final

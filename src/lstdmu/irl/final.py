@@ -31,7 +31,7 @@ __all__ = [
 ]
 
 FINAL_SOLVERS = ("auto", "none", "lspi", "fqi", "kernel")
-FINAL_RULES = ("agreement", "always")
+FINAL_RULES = ("agreement", "estimate", "always")
 
 
 def default_final_solver(phi: FeatureMap) -> str | None:
@@ -74,16 +74,38 @@ def make_final_solver(
 
 
 def keep_final(
-    loop_policy: Any, final_policy: Any, expert_data: Any, rule: str = "agreement"
+    loop_policy: Any,
+    final_policy: Any,
+    expert_data: Any,
+    rule: str = "agreement",
+    *,
+    estimator: Any = None,
+    mu_expert: Any = None,
 ) -> dict[str, Any]:
-    """Which policy to hand over: ``{"kept": "final" or "loop", "rule", and for
-    "agreement" each policy's share of the expert's actions}``. ``"always"`` (or no
-    expert transitions): the final one; ``"agreement"``: the final one unless the loop's
-    pick agrees with the expert's actions more often (ties go to the final one)."""
+    """Which policy to hand over: ``{"kept": "final" or "loop", "rule", and each
+    policy's score}``; ties go to the final one.
+
+    - ``"always"``: the final one;
+    - ``"agreement"``: the one that takes the expert's action more often on
+      ``expert_data`` (the final one without expert transitions);
+    - ``"estimate"``: the one whose feature expectation, by the loop's ``estimator``,
+      is nearer ``mu_expert`` (the projection loop's own criterion: ``error_loop``,
+      ``error_final``).
+    """
+    import numpy as np
+
     from .selection import action_agreement
 
     if rule not in FINAL_RULES:
         raise DataError(f"final_rule: expected one of {list(FINAL_RULES)}, got {rule!r}")
+    if rule == "estimate":
+        if estimator is None or mu_expert is None:
+            raise DataError("final_rule 'estimate': expected the loop's estimator and mu_E")
+        mu_e = np.asarray(mu_expert, dtype=np.float64)
+        loop = float(np.linalg.norm(mu_e - estimator.policy(loop_policy)))
+        final = float(np.linalg.norm(mu_e - estimator.policy(final_policy)))
+        return {"kept": "final" if final <= loop else "loop", "rule": rule,
+                "error_loop": loop, "error_final": final}  # fmt: skip
     if rule == "always" or expert_data is None or len(expert_data) == 0:
         return {"kept": "final", "rule": rule}
     loop = float(action_agreement(loop_policy, expert_data)[0])
