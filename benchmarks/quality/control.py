@@ -27,6 +27,7 @@ from lstdmu.irl import BatchProblem, trajectory_mu
 
 from .methods import (
     DEFAULT_METHOD,
+    FINAL_ALWAYS,
     FINAL_METHOD,
     TRUE_FQI,
     TRUE_REWARD,
@@ -324,7 +325,8 @@ def solver_choices(problem: BatchProblem, learnt: Any, seed: int) -> dict[str, A
     rewards solved by the loop's LSPI (``reward:true``) and by fitted Q-iteration
     (``reward:true:fqi``), each the ceiling of its solver with these data, and the
     default's reward re-solved by FQI and kept if it agrees with ``D_E`` at least as
-    often as the default's pick (``...+fqi``, as ``lstdmu learn --final-solver fqi``)."""
+    often as the default's pick (``...+fqi``, as ``lstdmu learn --final-solver fqi``), and
+    that re-solve handed over unguarded (``...+fqi:always``)."""
     from lstdmu.irl.final import keep_final, make_final_solver
     from lstdmu.policies.rewards import LinearReward
 
@@ -338,6 +340,7 @@ def solver_choices(problem: BatchProblem, learnt: Any, seed: int) -> dict[str, A
         final = fqi.solve(LinearReward(rec.theta, problem.phi, gamma=problem.gamma))
         kept = keep_final(rec.policy, final, problem.expert)
         out[FINAL_METHOD] = single(final if kept["kept"] == "final" else rec.policy)
+        out[FINAL_ALWAYS] = single(final)
     return out
 
 

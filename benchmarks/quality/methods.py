@@ -72,6 +72,7 @@ MC_METHOD = "abbeel-ng:mc:estimate"
 TRUE_REWARD = "reward:true"
 TRUE_FQI = "reward:true:fqi"
 FINAL_METHOD = DEFAULT_METHOD + "+fqi"
+FINAL_ALWAYS = FINAL_METHOD + ":always"  # the re-solve handed over unguarded
 
 
 def knows_reward(method: str) -> bool:
