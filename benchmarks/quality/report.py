@@ -18,6 +18,7 @@ import numpy as np
 
 from .methods import (
     DEFAULT_METHOD,
+    FINAL_ALWAYS,
     FINAL_METHOD,
     TRUE_FQI,
     abbeel_ng,
@@ -580,24 +581,26 @@ def control_section(tab: Table, tasks: dict[str, Any]) -> list[str]:
              "**reward** (that ceiling - the learnt reward solved by it), for LSPI (the loop's "
              f"solver: `{DEFAULT_METHOD}`, `{TRUE}`) and fitted Q-iteration (`{FINAL_METHOD}`: "
              "the default's reward re-solved by FQI, kept if it agrees with the expert's "
-             f"actions at least as often as the default's pick; `{TRUE_FQI}`). Means over "
-             "seeds.", "",
+             f"actions at least as often as the default's pick; `{TRUE_FQI}`); unguarded: "
+             f"that re-solve always handed over (`{FINAL_ALWAYS}`). Means over seeds.", "",
              "| task | setting | expert | BC | default (LSPI) | solver / reward | true reward, "
-             "LSPI | default + FQI | solver / reward | true reward, FQI |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+             "LSPI | default + FQI | unguarded | solver / reward | true reward, FQI |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for n in present:
         metric = tasks[n].metric
         pct = _is_share(metric)
         for s in tab.order[n]:
             v = {m: tab.mean(n, s, m, metric) for m in
-                 ("expert", "bc", DEFAULT_METHOD, TRUE, FINAL_METHOD, TRUE_FQI)}  # fmt: skip
+                 ("expert", "bc", DEFAULT_METHOD, TRUE, FINAL_METHOD, FINAL_ALWAYS,
+                  TRUE_FQI)}  # fmt: skip
             e = v["expert"]
             split_lspi = f"{_fmt(e - v[TRUE], pct)} / {_fmt(v[TRUE] - v[DEFAULT_METHOD], pct)}"
             split_fqi = (f"{_fmt(e - v[TRUE_FQI], pct)} / "
                          f"{_fmt(v[TRUE_FQI] - v[FINAL_METHOD], pct)}")  # fmt: skip
             lines.append(f"| {n} | {s} | {_fmt(e, pct)} | {_fmt(v['bc'], pct)} | "
                          f"{_fmt(v[DEFAULT_METHOD], pct)} | {split_lspi} | {_fmt(v[TRUE], pct)} "
-                         f"| {_fmt(v[FINAL_METHOD], pct)} | {split_fqi} | "
+                         f"| {_fmt(v[FINAL_METHOD], pct)} | {_fmt(v[FINAL_ALWAYS], pct)} "
+                         f"| {split_fqi} | "
                          f"{_fmt(v[TRUE_FQI], pct)} |")  # fmt: skip
     return lines + [""]
 
