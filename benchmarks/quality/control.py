@@ -28,6 +28,7 @@ from lstdmu.irl import BatchProblem, trajectory_mu
 from .methods import (
     DEFAULT_METHOD,
     FINAL_ALWAYS,
+    FINAL_ESTIMATE,
     FINAL_METHOD,
     TRUE_FQI,
     TRUE_REWARD,
@@ -325,22 +326,32 @@ def solver_choices(problem: BatchProblem, learnt: Any, seed: int) -> dict[str, A
     rewards solved by the loop's LSPI (``reward:true``) and by fitted Q-iteration
     (``reward:true:fqi``), each the ceiling of its solver with these data, and the
     default's reward re-solved by FQI and kept if it agrees with ``D_E`` at least as
-    often as the default's pick (``...+fqi``, as ``lstdmu learn --final-solver fqi``), and
-    that re-solve handed over unguarded (``...+fqi:always``)."""
+    often as the default's pick (``...+fqi``, as ``lstdmu learn --final-solver fqi``),
+    that re-solve handed over unguarded (``...+fqi:always``) or kept if its ``mu``, by the
+    loop's estimator, is nearer the expert's (``...+fqi:estimate``)."""
+    from lstdmu.irl import resolve_estimator
     from lstdmu.irl.final import keep_final, make_final_solver
     from lstdmu.policies.rewards import LinearReward
 
     fqi = make_final_solver(problem, "fqi", {"rng": seed})
     out = {TRUE_REWARD: single(problem.lspi_solver(problem.prepared()).solve(None)),
            TRUE_FQI: single(fqi.solve(None))}  # fmt: skip
-    res = learnt.results.get(DEFAULT_METHOD.split(":")[1])
-    rule = DEFAULT_METHOD.split(":")[2]
-    if res is not None and rule in res.picks and res.records[res.picks[rule]].theta is not None:
+    name, rule = DEFAULT_METHOD.split(":")[1:]
+    res = learnt.results.get(name)
+    if res is not None and rule in res.picks:
         rec = res.records[res.picks[rule]]
-        final = fqi.solve(LinearReward(rec.theta, problem.phi, gamma=problem.gamma))
+        # the reward ApprenticeshipLearner hands over: the pick's, else the first one
+        theta = next((r.theta for r in [rec, *res.records] if r.theta is not None), None)
+        if theta is None:
+            return out
+        final = fqi.solve(LinearReward(theta, problem.phi, gamma=problem.gamma))
         kept = keep_final(rec.policy, final, problem.expert)
         out[FINAL_METHOD] = single(final if kept["kept"] == "final" else rec.policy)
         out[FINAL_ALWAYS] = single(final)
+        est = resolve_estimator(learnt.estimators[name], problem.expert)
+        kept = keep_final(rec.policy, final, problem.expert, "estimate", estimator=est,
+                          mu_expert=est.expert(problem.expert))  # fmt: skip
+        out[FINAL_ESTIMATE] = single(final if kept["kept"] == "final" else rec.policy)
     return out
 
 

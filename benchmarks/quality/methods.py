@@ -73,6 +73,7 @@ TRUE_REWARD = "reward:true"
 TRUE_FQI = "reward:true:fqi"
 FINAL_METHOD = DEFAULT_METHOD + "+fqi"
 FINAL_ALWAYS = FINAL_METHOD + ":always"  # the re-solve handed over unguarded
+FINAL_ESTIMATE = FINAL_METHOD + ":estimate"  # kept by final_rule="estimate"
 
 
 def knows_reward(method: str) -> bool:
@@ -154,6 +155,7 @@ class Learnt:
     failures: dict[str, str] = field(default_factory=dict)
     results: dict[str, ApprenticeshipResult] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
+    estimators: dict[str, Any] = field(default_factory=dict)  # each loop's, by name
 
 
 def _quiet(fn: Callable[[], Any]) -> Any:
@@ -268,7 +270,7 @@ def learn_all(
             for rule in RULES:
                 out.failures[abbeel_ng(name, rule)] = f"{type(exc).__name__}: {exc}"
             continue
-        out.results[name] = res
+        out.results[name], out.estimators[name] = res, est
         out.choices.update(rule_choices(res, name))
         for rule, why in res.pick_errors.items():
             out.failures[abbeel_ng(name, rule)] = why
