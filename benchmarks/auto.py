@@ -130,13 +130,27 @@ def _fqi(problem: Any, seed: int) -> Any:
     return make_final_solver(problem, "fqi", {"rng": derive_seed(seed, "auto", "fqi")})
 
 
+def _keep(fitted: Any, final: Any, d_e: Any) -> dict[str, Any]:
+    """:func:`lstdmu.irl.final.keep_final` by the learner's default rule, as
+    ``ApprenticeshipLearner.fit`` applies it (the loop's estimator and ``mu_E``)."""
+    from lstdmu.irl import resolve_estimator
+    from lstdmu.irl.final import DEFAULT_FINAL_RULE, keep_final
+
+    est = resolve_estimator(fitted.estimator, d_e)
+    return keep_final(fitted.policy_, final, d_e, DEFAULT_FINAL_RULE, estimator=est,
+                      mu_expert=est.expert(d_e))  # fmt: skip
+
+
+def _scores(kept: dict[str, Any]) -> str:
+    return "/".join(f"{v:.3f}" for k, v in kept.items() if k.endswith(("_loop", "_final")))
+
+
 def run_case(c: dict[str, Any], seed: int, methods: tuple[str, ...] = METHODS):
     import warnings
 
     from lstdmu.features import StateAction, Tabular
     from lstdmu.irl import ApprenticeshipLearner, BatchProblem
     from lstdmu.irl.bc import BehaviourCloning
-    from lstdmu.irl.final import keep_final
     from lstdmu.policies.rewards import LinearReward
 
     rows = []
@@ -163,11 +177,10 @@ def run_case(c: dict[str, Any], seed: int, methods: tuple[str, ...] = METHODS):
             fqi = _fqi(problem, seed).solve(default.reward_)
             if "default+fqi" in methods:
                 add("default+fqi", fqi, t0, note + "+fqi")
-            if "default+final" in methods:  # kept if it agrees with the expert as often
-                kept = keep_final(default.policy_, fqi, c["d_e"])
+            if "default+final" in methods:  # kept by the learner's default rule
+                kept = _keep(default, fqi, c["d_e"])
                 add("default+final", fqi if kept["kept"] == "final" else default.policy_, t0,
-                    f"{note}+{kept['kept']} {kept['agreement_loop']:.3f}/"
-                    f"{kept['agreement_final']:.3f}")  # fmt: skip
+                    f"{note}+{kept['kept']} {_scores(kept)}")  # fmt: skip
         if "main-default" in methods and isinstance(c["phi"], Tabular):
             t0 = time.perf_counter()  # main's default for tabular: lstd + agreement
             main = ApprenticeshipLearner.from_problem(
@@ -202,7 +215,7 @@ def run_case(c: dict[str, Any], seed: int, methods: tuple[str, ...] = METHODS):
                                   psi_sa=StateAction(c["feats"][row["features"]], c["n_actions"]),
                                   gamma=row["gamma"])  # fmt: skip
                     fqi = _fqi(won, seed).solve(fitted.reward_)
-                    kept = keep_final(fitted.policy_, fqi, c["d_e"])
+                    kept = _keep(fitted, fqi, c["d_e"])
                     add("auto+final", fqi if kept["kept"] == "final" else fitted.policy_, t0,
                         f"{note}+{kept['kept']}")  # fmt: skip
     for r in rows:

@@ -381,14 +381,14 @@ def test_keep_final_keeps_the_policy_that_agrees_more_with_the_expert():
     ones, zeros = ConstantPolicy(1, n_actions=2), ConstantPolicy(0, n_actions=2)
     share_one = float(np.mean(expert.actions == 1))
     assert share_one < 0.5  # so the constant 0 agrees more often
-    got = keep_final(zeros, ones, expert)
+    got = keep_final(zeros, ones, expert, "agreement")
     assert got["kept"] == "loop"
     assert got["agreement_loop"] == pytest.approx(1 - share_one)
     assert got["agreement_final"] == pytest.approx(share_one)
-    assert keep_final(ones, zeros, expert)["kept"] == "final"
-    assert keep_final(ones, ones, expert)["kept"] == "final"  # a tie: the final one
+    assert keep_final(ones, zeros, expert, "agreement")["kept"] == "final"
+    assert keep_final(ones, ones, expert, "agreement")["kept"] == "final"  # a tie: the final one
     assert keep_final(zeros, ones, expert, "always")["kept"] == "final"
-    assert keep_final(zeros, ones, None)["kept"] == "final"
+    assert keep_final(zeros, ones, None, "agreement")["kept"] == "final"
     with pytest.raises(DataError, match=r"final_rule: expected one of"):
         keep_final(zeros, ones, expert, "best")
 
@@ -430,11 +430,11 @@ def _chain_problem(gamma: float):
     return problem, p, terminal
 
 
-def _chain_learner(gamma: float, max_iter: int, rule: str = "agreement"):
+def _chain_learner(gamma: float, max_iter: int, rule: str | None = "agreement"):
     problem, p, terminal = _chain_problem(gamma)
     learner = ApprenticeshipLearner.from_problem(
         problem, max_iter=max_iter, final_solver="kernel", final_solver_options={"n_states": 6},
-        final_rule=rule,
+        **({} if rule is None else {"final_rule": rule}),
     ).fit(problem.expert)  # fmt: skip
     # the learnt reward's own optimum (the kernel solver on the model batch is exact)
     _, _, best = exact.value_iteration(p, learner.reward_.theta, gamma, terminal)
@@ -471,7 +471,8 @@ def test_final_re_solve_that_agrees_with_the_expert_is_kept():
 
 @pytest.mark.filterwarnings("ignore::lstdmu.RidgeDominatesWarning")
 def test_final_rule_estimate_compares_by_the_loops_own_estimate():
-    learner, expert, best = _chain_learner(0.9, 5, "estimate")
+    learner, expert, best = _chain_learner(0.9, 5, None)  # the default rule
+    assert learner.final_rule == "estimate" and learner.final_["rule"] == "estimate"
     est = learner.estimator.for_expert(expert)
     mu_e = est.expert(expert)
     picked = learner.result_.records[learner.result_.picks[learner.result_.selected]]

@@ -27,8 +27,8 @@ from lstdmu.irl import BatchProblem, trajectory_mu
 
 from .methods import (
     DEFAULT_METHOD,
+    FINAL_AGREEMENT,
     FINAL_ALWAYS,
-    FINAL_ESTIMATE,
     FINAL_METHOD,
     TRUE_FQI,
     TRUE_REWARD,
@@ -325,12 +325,12 @@ def solver_choices(problem: BatchProblem, learnt: Any, seed: int) -> dict[str, A
     """The solver / reward decomposition of issue 21 on one batch: the true (recorded)
     rewards solved by the loop's LSPI (``reward:true``) and by fitted Q-iteration
     (``reward:true:fqi``), each the ceiling of its solver with these data, and the
-    default's reward re-solved by FQI and kept if it agrees with ``D_E`` at least as
-    often as the default's pick (``...+fqi``, as ``lstdmu learn --final-solver fqi``),
-    that re-solve handed over unguarded (``...+fqi:always``) or kept if its ``mu``, by the
-    loop's estimator, is nearer the expert's (``...+fqi:estimate``)."""
+    default's reward re-solved by FQI, kept as ``lstdmu learn --final-solver fqi`` keeps
+    it (``...+fqi``: the learner's ``DEFAULT_FINAL_RULE``, the loop's estimate of ``mu``),
+    handed over unguarded (``...+fqi:always``) or kept if it agrees with ``D_E`` at least
+    as often as the default's pick (``...+fqi:agreement``)."""
     from lstdmu.irl import resolve_estimator
-    from lstdmu.irl.final import keep_final, make_final_solver
+    from lstdmu.irl.final import DEFAULT_FINAL_RULE, keep_final, make_final_solver
     from lstdmu.policies.rewards import LinearReward
 
     fqi = make_final_solver(problem, "fqi", {"rng": seed})
@@ -345,13 +345,13 @@ def solver_choices(problem: BatchProblem, learnt: Any, seed: int) -> dict[str, A
         if theta is None:
             return out
         final = fqi.solve(LinearReward(theta, problem.phi, gamma=problem.gamma))
-        kept = keep_final(rec.policy, final, problem.expert)
+        est = resolve_estimator(learnt.estimators[name], problem.expert)
+        kept = keep_final(rec.policy, final, problem.expert, DEFAULT_FINAL_RULE, estimator=est,
+                          mu_expert=est.expert(problem.expert))  # fmt: skip
         out[FINAL_METHOD] = single(final if kept["kept"] == "final" else rec.policy)
         out[FINAL_ALWAYS] = single(final)
-        est = resolve_estimator(learnt.estimators[name], problem.expert)
-        kept = keep_final(rec.policy, final, problem.expert, "estimate", estimator=est,
-                          mu_expert=est.expert(problem.expert))  # fmt: skip
-        out[FINAL_ESTIMATE] = single(final if kept["kept"] == "final" else rec.policy)
+        kept = keep_final(rec.policy, final, problem.expert, "agreement")
+        out[FINAL_AGREEMENT] = single(final if kept["kept"] == "final" else rec.policy)
     return out
 
 

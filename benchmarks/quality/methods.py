@@ -71,9 +71,9 @@ MC_METHOD = "abbeel-ng:mc:estimate"
 # reward re-solved by FQI (lstdmu learn --final-solver fqi)
 TRUE_REWARD = "reward:true"
 TRUE_FQI = "reward:true:fqi"
-FINAL_METHOD = DEFAULT_METHOD + "+fqi"
+FINAL_METHOD = DEFAULT_METHOD + "+fqi"  # kept by the learner's DEFAULT_FINAL_RULE
 FINAL_ALWAYS = FINAL_METHOD + ":always"  # the re-solve handed over unguarded
-FINAL_ESTIMATE = FINAL_METHOD + ":estimate"  # kept by final_rule="estimate"
+FINAL_AGREEMENT = FINAL_METHOD + ":agreement"  # kept by final_rule="agreement"
 
 
 def knows_reward(method: str) -> bool:

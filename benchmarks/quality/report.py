@@ -580,9 +580,10 @@ def control_section(tab: Table, tasks: dict[str, Any]) -> list[str]:
              "re-solved by the same solver, features and batch: the solver's ceiling) and "
              "**reward** (that ceiling - the learnt reward solved by it), for LSPI (the loop's "
              f"solver: `{DEFAULT_METHOD}`, `{TRUE}`) and fitted Q-iteration (`{FINAL_METHOD}`: "
-             "the default's reward re-solved by FQI, kept if it agrees with the expert's "
-             f"actions at least as often as the default's pick; `{TRUE_FQI}`); unguarded: "
-             f"that re-solve always handed over (`{FINAL_ALWAYS}`). Means over seeds.", "",
+             "the default's reward re-solved by FQI, kept as `lstdmu learn --final-solver fqi` "
+             "keeps it, if its feature expectation by the loop's estimator is at least as "
+             f"near the expert's; `{TRUE_FQI}`); unguarded: that re-solve always handed over "
+             f"(`{FINAL_ALWAYS}`). Means over seeds.", "",
              "| task | setting | expert | BC | default (LSPI) | solver / reward | true reward, "
              "LSPI | default + FQI | unguarded | solver / reward | true reward, FQI |",
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip

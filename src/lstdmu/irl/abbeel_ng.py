@@ -40,6 +40,7 @@ from ..policies.base import ConstantPolicy, MixturePolicy, feature_observation_s
 from ..policies.rewards import LinearReward
 from ..threads import blas_threads_for
 from .base import BatchProblem
+from .final import DEFAULT_FINAL_RULE
 from .learner import LearnerMixin
 
 __all__ = [
@@ -505,7 +506,8 @@ class ApprenticeshipLearner(LearnerMixin):
         if ``final_rule`` keeps it (:mod:`lstdmu.irl.final`: a fast solver in the loop,
         a strong one at the end).
     final_rule : {"agreement", "estimate", "always"}
-        :func:`lstdmu.irl.final.keep_final`'s rule (``final_`` records its decision).
+        :func:`lstdmu.irl.final.keep_final`'s rule (``final_`` records its decision);
+        default ``"estimate"`` (:data:`lstdmu.irl.final.DEFAULT_FINAL_RULE`).
 
     Attributes (after ``fit``)
     --------------------------
@@ -534,7 +536,7 @@ class ApprenticeshipLearner(LearnerMixin):
         true_theta: np.ndarray | None = None,
         verbose: bool = False,
         final_solver: Any = None,
-        final_rule: str = "agreement",
+        final_rule: str = DEFAULT_FINAL_RULE,
     ) -> None:
         self.estimator, self.solver, self.phi = estimator, solver, phi
         self.verbose, self.final_solver, self.final_rule = verbose, final_solver, final_rule
@@ -557,7 +559,7 @@ class ApprenticeshipLearner(LearnerMixin):
         verbose: bool = False,
         final_solver: str | None = None,
         final_solver_options: Any = None,
-        final_rule: str = "agreement",
+        final_rule: str = DEFAULT_FINAL_RULE,
     ) -> ApprenticeshipLearner:
         """Batch apprenticeship learning on ``problem`` (Klein et al. 2011): every MDP by
         LSPI on ``problem.data``, every policy's ``mu`` by the batch estimator ``estimator``

@@ -1,16 +1,24 @@
 """The final re-solve: the loop's chosen reward solved once more by a stronger solver.
 
 The projection loop solves one MDP per iteration, so it runs with a fast solver (LSPI);
-the reward its rule picks is then solved again by ``final_solver`` and that policy is
+the reward its rule picks can then be solved again by ``final_solver`` and that policy
 handed over (``ApprenticeshipLearner.policy_``; the loop's own pick stays in
 ``loop_policy_``) when :func:`keep_final` says so: by default (``final_rule=
-"agreement"``) only if it takes the expert's action at least as often as the loop's
-pick, on the expert's transitions (no simulator; neither policy was fitted to those
-actions). The policy handed over always comes from solving the learnt reward, never
-from the expert's actions. ``lstdmu learn --final-solver`` chooses it; ``"auto"`` is
-:func:`default_final_solver`: fitted Q-iteration for vector states (on CartPole and
-Acrobot LSPI is the ceiling: ``benchmarks/QUALITY21.md``), none for tabular features
-(where LSPI on the indicator features is already the empirical model's solution).
+"estimate"``, :data:`DEFAULT_FINAL_RULE`) only if its feature expectation, by the loop's
+own estimator, is at least as near the expert's as the loop's pick (no simulator). The
+policy handed over always comes from solving the learnt reward, never from the expert's
+actions. ``lstdmu learn --final-solver`` chooses the solver; ``"auto"`` is
+:func:`default_final_solver`: fitted Q-iteration for vector states, none for tabular
+features (where LSPI on the indicator features is already the empirical model's
+solution).
+
+Measured (``benchmarks/QUALITY21.md``: the quality benchmark, CartPole-v1 and Acrobot-v1,
+1 / 5 / 10 expert episodes, 3 seeds): the default's reward re-solved by FQI and kept by
+``"estimate"`` is never below the loop's pick in the mean (CartPole: the loop's pick kept
+on every batch; Acrobot: -129 / -98 / -90 against -237 / -110 / -110), where
+``"agreement"`` refused better re-solves and kept a worse one. No re-solve stays the
+default (:data:`DEFAULT_FINAL_SOLVER`): on CartPole it changes nothing, and one FQI solve
+on 49,000 CartPole transitions takes about 60 s of CPU, half of ``learn``'s budget.
 """
 
 from __future__ import annotations
@@ -22,6 +30,8 @@ from ..errors import DataError
 from ..features import FeatureMap, Tabular
 
 __all__ = [
+    "DEFAULT_FINAL_RULE",
+    "DEFAULT_FINAL_SOLVER",
     "FINAL_RULES",
     "FINAL_SOLVERS",
     "default_final_solver",
@@ -32,6 +42,8 @@ __all__ = [
 
 FINAL_SOLVERS = ("auto", "none", "lspi", "fqi", "kernel")
 FINAL_RULES = ("agreement", "estimate", "always")
+DEFAULT_FINAL_SOLVER = "none"  # lstdmu learn --final-solver (measured: the module docstring)
+DEFAULT_FINAL_RULE = "estimate"
 
 
 def default_final_solver(phi: FeatureMap) -> str | None:
@@ -77,7 +89,7 @@ def keep_final(
     loop_policy: Any,
     final_policy: Any,
     expert_data: Any,
-    rule: str = "agreement",
+    rule: str = DEFAULT_FINAL_RULE,
     *,
     estimator: Any = None,
     mu_expert: Any = None,
