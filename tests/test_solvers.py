@@ -350,7 +350,12 @@ def test_final_solver_re_solves_the_picked_reward():
 
 
 def test_final_solver_names_and_defaults():
-    from lstdmu.irl.final import default_final_solver, make_final_solver, resolve_final_solver
+    from lstdmu.irl.final import (
+        DEFAULT_FINAL_SOLVER,
+        default_final_solver,
+        make_final_solver,
+        resolve_final_solver,
+    )
 
     batch = _continuous_batch(60, 11)
     phi = RBF.from_data(batch.observations, 2)
@@ -360,6 +365,7 @@ def test_final_solver_names_and_defaults():
     assert resolve_final_solver("auto", phi) == "fqi"
     assert resolve_final_solver("auto", Tabular(4)) is None
     assert resolve_final_solver("none", phi) is None and make_final_solver(problem, None) is None
+    assert make_final_solver(problem, DEFAULT_FINAL_SOLVER) is None  # QUALITY21.md: no re-solve
     assert isinstance(make_final_solver(problem, "auto"), FQISolver)
     lspi_final = make_final_solver(problem, "lspi")
     assert isinstance(lspi_final, LSPISolver) and lspi_final.ridge == 0.5

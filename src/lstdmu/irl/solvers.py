@@ -279,8 +279,11 @@ class FQISolver(_BatchSolver):
       ``early_estimators`` trees while the targets move and ``n_estimators`` for at
       least the last ``full_iter``.
 
-    Measured (``benchmarks/solvers.py``, CartPole, true reward, gamma 0.9, 10 expert
-    episodes + 5,000 random transitions, 3 batches): see ``benchmarks/QUALITY21.md``.
+    Measured (``benchmarks/QUALITY21.md``: the quality benchmark's batches, the true
+    reward, 3 seeds): CartPole-v1 (``rbf:3``, gamma 0.9) 351 / 427 / 473 at 1 / 5 / 10
+    expert episodes, where LSPI gets 270 / 327 / 364; Acrobot-v1 (gamma 0.99) -88 at 5
+    and 10 episodes, LSPI -145 / -119. One solve on 49,120 CartPole transitions: about
+    60 s of CPU.
 
     Parameters
     ----------
