@@ -66,6 +66,19 @@ def abbeel_ng(estimator: str, rule: str) -> str:
 
 DEFAULT_METHOD = abbeel_ng(DEFAULT_ESTIMATOR, DEFAULT_SELECT)
 MC_METHOD = "abbeel-ng:mc:estimate"
+# the solver / reward decomposition (issue 21): the true reward re-solved by LSPI and by
+# fitted Q-iteration (they know the reward: references, not methods), and the default's
+# reward re-solved by FQI (lstdmu learn --final-solver fqi)
+TRUE_REWARD = "reward:true"
+TRUE_FQI = "reward:true:fqi"
+FINAL_METHOD = DEFAULT_METHOD + "+fqi"  # kept by the learner's DEFAULT_FINAL_RULE
+FINAL_ALWAYS = FINAL_METHOD + ":always"  # the re-solve handed over unguarded
+FINAL_AGREEMENT = FINAL_METHOD + ":agreement"  # kept by final_rule="agreement"
+
+
+def knows_reward(method: str) -> bool:
+    """The true reward re-solved: a solver's ceiling, not a method a user can run."""
+    return method.startswith(TRUE_REWARD)
 
 
 def needs_simulator(method: str) -> bool:
@@ -142,6 +155,7 @@ class Learnt:
     failures: dict[str, str] = field(default_factory=dict)
     results: dict[str, ApprenticeshipResult] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
+    estimators: dict[str, Any] = field(default_factory=dict)  # each loop's, by name
 
 
 def _quiet(fn: Callable[[], Any]) -> Any:
@@ -256,7 +270,7 @@ def learn_all(
             for rule in RULES:
                 out.failures[abbeel_ng(name, rule)] = f"{type(exc).__name__}: {exc}"
             continue
-        out.results[name] = res
+        out.results[name], out.estimators[name] = res, est
         out.choices.update(rule_choices(res, name))
         for rule, why in res.pick_errors.items():
             out.failures[abbeel_ng(name, rule)] = why

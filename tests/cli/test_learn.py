@@ -817,3 +817,21 @@ def test_options_reach_the_algorithm_and_are_part_of_the_checkpoint(grid_files, 
     assert again.exit_code == 0 and "resuming: 3 iterations" in again.output, again.output
     other = invoke(*args, "--option", "n_iter=3")  # another game: another run's folder
     assert other.exit_code == 2 and "other data or settings" in other.output, other.output
+
+
+def test_the_final_re_solve_is_an_option_and_its_decision_is_in_the_summary(grid_files, tmp_path):
+    """``--option final_solver=kernel`` re-solves the chosen reward after the loop
+    (lstdmu.irl.final); ``final_rule=always`` hands that policy over, and summary.json
+    says which policy was kept and by what rule."""
+    paths, _ = grid_files
+    out = tmp_path / "f"
+    res = _grid_learn(paths, out, "--max-iter", "3", "--option", "final_solver=kernel",
+                      "--option", "final_rule=always")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["options"] == {"final_solver": "kernel", "final_rule": "always"}
+    assert summary["final"]["kept"] == "final" and summary["final"]["rule"] == "always"
+    assert summary["final"]["solver"] == "KernelSolver"
+    bad = _grid_learn(paths, tmp_path / "bad", "--option", "final_solver=nope")
+    assert bad.exit_code == 2 and len(_error_lines(bad)) == 1, bad.output
+    assert "final_solver" in _error_lines(bad)[0]

@@ -41,6 +41,7 @@ from ..policies.rewards import LinearReward
 from ..registry import register
 from ..threads import blas_threads_for
 from .base import BatchProblem
+from .final import DEFAULT_FINAL_RULE
 from .learner import LearnerMixin, shows_progress
 
 __all__ = [
@@ -504,11 +505,21 @@ class ApprenticeshipLearner(LearnerMixin):
         A progress bar on stderr during ``fit``, shown on a terminal (or in Jupyter) only.
         None (the default): on, unless ``fit`` gets a ``callback``, another live display
         is running, or it runs in a worker (:func:`lstdmu.irl.learner.shows_progress`).
+    final_solver : object with ``solve(reward)``, optional
+        Solves the picked reward once more after the loop; ``policy_`` is its policy
+        if ``final_rule`` keeps it (:mod:`lstdmu.irl.final`: a fast solver in the loop,
+        a strong one at the end).
+    final_rule : {"agreement", "estimate", "always"}
+        :func:`lstdmu.irl.final.keep_final`'s rule (``final_`` records its decision);
+        default ``"estimate"`` (:data:`lstdmu.irl.final.DEFAULT_FINAL_RULE`).
 
     Attributes (after ``fit``)
     --------------------------
     result_ : ApprenticeshipResult (with ``picks`` of every rule)
-    policy_ : the selected policy (a ``MixturePolicy`` for ``select="mixture"``)
+    policy_ : the selected policy (a ``MixturePolicy`` for ``select="mixture"``), or
+        ``final_solver``'s for ``reward_``
+    loop_policy_ : the loop's selected policy (``policy_`` without a final solver)
+    final_ : dict or None, the final solver's decision (:func:`lstdmu.irl.final.keep_final`)
     reward_ : LinearReward of the picked policy's ``theta`` (``pi^(0)``: the first ``theta``)
     """
 
@@ -528,9 +539,11 @@ class ApprenticeshipLearner(LearnerMixin):
         evaluator: Any = None,
         true_theta: np.ndarray | None = None,
         verbose: bool | None = None,
+        final_solver: Any = None,
+        final_rule: str = DEFAULT_FINAL_RULE,
     ) -> None:
         self.estimator, self.solver, self.phi = estimator, solver, phi
-        self.verbose = verbose
+        self.verbose, self.final_solver, self.final_rule = verbose, final_solver, final_rule
         self.method, self.eps, self.max_iter, self.stop = method, eps, max_iter, stop
         self.initial_policy, self.evaluator, self.true_theta = initial_policy, evaluator, true_theta
         self.select, self.record_picks = select, record_picks
@@ -548,6 +561,9 @@ class ApprenticeshipLearner(LearnerMixin):
         select: Any = None,
         record_picks: bool = True,
         verbose: bool | None = None,
+        final_solver: str | None = None,
+        final_solver_options: Any = None,
+        final_rule: str = DEFAULT_FINAL_RULE,
     ) -> ApprenticeshipLearner:
         """Batch apprenticeship learning on ``problem`` (Klein et al. 2011): every MDP by
         LSPI on ``problem.data``, every policy's ``mu`` by the batch estimator ``estimator``
@@ -555,8 +571,12 @@ class ApprenticeshipLearner(LearnerMixin):
         prepared data; ``"averager"``, the bounded kNN averager, the default except for
         tabular features, where LSTD-mu is the regularised empirical model), and the
         policy kept by the rule ``select`` (default ``DEFAULT_SELECT``; ``TABULAR_SELECT``,
-        the loop's own estimate, for tabular features)."""
+        the loop's own estimate, for tabular features). ``final_solver`` (a name of
+        :data:`lstdmu.irl.final.FINAL_SOLVERS`, with ``final_solver_options``) re-solves
+        the picked reward on ``problem.data`` (default None: no re-solve), kept by
+        ``final_rule``."""
         from .estimators import DEFAULT_ESTIMATOR, make_estimator
+        from .final import make_final_solver
 
         # tabular features: LSTD-mu with its ridge is the empirical model, regularised where
         # the data lack an action (where the averager is undefined)
@@ -587,6 +607,8 @@ class ApprenticeshipLearner(LearnerMixin):
             select=select,
             record_picks=record_picks,
             verbose=verbose,
+            final_solver=make_final_solver(problem, final_solver, final_solver_options),
+            final_rule=final_rule,
         )
 
     def fit(
@@ -666,4 +688,14 @@ class ApprenticeshipLearner(LearnerMixin):
             theta = np.zeros_like(mu_e)
         gamma = getattr(self.solver, "gamma", getattr(self.estimator, "gamma", None))
         self.reward_ = LinearReward(theta, phi, gamma=gamma)  # SPEC's terminal convention
+        self.loop_policy_, self.final_ = self.policy_, None
+        if self.final_solver is not None:
+            from .final import keep_final
+
+            final = self.final_solver.solve(self.reward_)
+            self.final_ = keep_final(self.loop_policy_, final, expert_data, self.final_rule,
+                                     estimator=estimator, mu_expert=mu_e)  # fmt: skip
+            self.final_["solver"] = type(self.final_solver).__name__
+            if self.final_["kept"] == "final":
+                self.policy_ = final
         return self

@@ -225,6 +225,9 @@ class OutputFolder:
                     ],
                 }
             )
+        final = getattr(learner, "final_", None)
+        if final is not None:  # the final re-solve's decision (lstdmu.irl.final.keep_final)
+            out["final"] = {k: v if isinstance(v, str) else float(v) for k, v in final.items()}
         self.write_json(SUMMARY, out)
         written.append(SUMMARY)
         return written
