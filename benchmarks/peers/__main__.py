@@ -99,9 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     b = sub.add_parser("build", help="the peers' venv (imitation, d3rlpy)")
     b.add_argument("--venv", type=Path, default=build_mod.DEFAULT_VENV)
-    b.add_argument("--torch", default="torch",
-                   help="torch's requirement (default: whatever pip picks; e.g. "
-                        "'torch==2.13.0+cpu' for a CPU build your pip can reach)")  # fmt: skip
+    b.add_argument("--torch", default=build_mod.TORCH,
+                   help=f"torch's requirement, installed first (default {build_mod.TORCH}: "
+                        "a CPU build; a plain 'torch' pulls a CUDA build)")  # fmt: skip
     b.add_argument("--lock", type=Path, default=build_mod.DEFAULT_LOCK)
     e = sub.add_parser("export", help="the control batches as npz files")
     e.add_argument("--tasks", default="all")

@@ -3,7 +3,13 @@
 imitation and d3rlpy pin their own dependency versions (gymnasium, torch, ...), so
 they are installed by pip, as it resolves them, into a venv of their own
 (default ``.venv-peers/`` at the repository root, git-ignored); the project's env
-never imports them. ``pip freeze`` of that venv is written to a lock-like text file
+never imports them.
+
+PyTorch is installed first, on its own, as ``torch==2.13.0`` (``TORCH``): on this
+project's machines pip finds that version as a CPU build on local disk, whereas a
+plain ``torch`` requirement (what imitation and d3rlpy ask for) pulls a multi-GB CUDA
+build from the index. The peers are then installed with the same pin, so pip keeps
+that torch. ``pip freeze`` of that venv is written to a lock-like text file
 (default ``benchmarks/peers/peers-lock.txt``) that the results quote. A stamp in the
 venv records what was asked for: a rerun with the same request and a venv that
 imports every package does nothing.
@@ -20,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_VENV = ROOT / ".venv-peers"
 DEFAULT_LOCK = Path(__file__).resolve().parent / "peers-lock.txt"
 PACKAGES = ("imitation", "d3rlpy")
+TORCH = "torch==2.13.0"  # the CPU build on local disk (see above)
 # what the peers' script imports: the venv is complete when all of them import
 IMPORTS = ("numpy", "gymnasium", "torch", "imitation", "d3rlpy")
 STAMP = "peers-build.json"
@@ -58,7 +65,9 @@ def build(venv: Path, torch: str, lock: Path, python: str = sys.executable) -> i
         subprocess.run([python, "-m", "venv", str(venv)], check=True)
     reqs = requirements(torch)
     pip = [str(py), "-m", "pip", "install", "--disable-pip-version-check"]
-    done = subprocess.run([*pip, *reqs])
+    done = subprocess.run([*pip, torch])  # first and alone: see the module's docstring
+    if done.returncode == 0:
+        done = subprocess.run([*pip, *reqs])
     if done.returncode != 0:
         print(f"error: pip install {' '.join(reqs)} failed in {venv} (exit {done.returncode})",
               file=sys.stderr)  # fmt: skip
