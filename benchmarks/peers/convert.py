@@ -116,21 +116,28 @@ def d3rlpy_dataset(batch: dict[str, Any], expert_only: bool) -> dict[str, np.nda
     """Keyword arguments of ``d3rlpy.dataset.MDPDataset`` (``observations, actions,
     rewards, terminals, timeouts``), ``D_E``'s rows or every row.
 
-    d3rlpy stores observations, not transitions: an episode is the rows up to a
-    terminal or a timeout, and the next observation of a row is the next row's
-    observation. So every episode's last row is flagged (``terminals`` where the
-    environment terminated, ``timeouts`` elsewhere: time limits and the ends of
-    episodes cut by the batch), and a within-episode row whose next observation is
-    not the next row's observation is refused.
+    d3rlpy (2.6) stores observations, not transitions: an episode is the rows up to a
+    terminal or a timeout flag; row ``t``'s next observation is row ``t + 1``'s; an
+    episode that terminated yields all its rows as transitions (the last one terminal),
+    one that did not yields all but its last row. So an episode that ended by
+    termination keeps its rows, ``terminals`` on the last; any other (a time limit, or
+    cut by the batch) gets one row more: its last next observation, with action 0,
+    reward 0 and ``timeouts`` set, never a transition itself. d3rlpy then yields
+    exactly the batch's transitions. A within-episode row whose next observation is
+    not the next row's, or a termination inside an episode, is refused.
     """
     rows = batch["is_expert"] if expert_only else np.ones(len(batch["is_expert"]), dtype=bool)
     obs = np.asarray(batch["observations"])[rows]
     nxt = np.asarray(batch["next_observations"])[rows]
+    acts = np.asarray(batch["actions"])[rows]
+    rew = np.asarray(batch["rewards"])[rows]
+    term = np.asarray(batch["terminals"], dtype=bool)[rows]
     starts = np.asarray(batch["episode_starts"], dtype=bool)[rows].copy()
-    if len(starts):
+    n = len(starts)
+    if n:
         starts[0] = True
-    ends = np.zeros(len(starts), dtype=bool)
-    if len(starts):
+    ends = np.zeros(n, dtype=bool)
+    if n:
         ends[:-1], ends[-1] = starts[1:], True
     inner = np.flatnonzero(~ends)
     if inner.size and not np.array_equal(nxt[inner], obs[inner + 1]):
@@ -138,11 +145,21 @@ def d3rlpy_dataset(batch: dict[str, Any], expert_only: bool) -> dict[str, np.nda
                                               axis=tuple(range(1, obs.ndim))))[0]])  # fmt: skip
         raise ExportError(f"row {bad}: expected next_observations to be the next row's "
                           "observations within an episode, got a different one")  # fmt: skip
-    terminals = np.asarray(batch["terminals"], dtype=bool)[rows] & ends
-    return {
-        "observations": np.ascontiguousarray(obs, dtype=np.float32),
-        "actions": np.ascontiguousarray(batch["actions"][rows], dtype=np.int64),
-        "rewards": np.ascontiguousarray(batch["rewards"][rows], dtype=np.float32),
-        "terminals": terminals.astype(np.float32),
-        "timeouts": (ends & ~terminals).astype(np.float32),
-    }
+    if np.any(term & ~ends):
+        bad = int(np.flatnonzero(term & ~ends)[0])
+        raise ExportError(f"row {bad}: expected a termination on an episode's last row, "
+                          "got one inside an episode")  # fmt: skip
+    pad = ends & ~term  # episodes whose last next observation d3rlpy needs as a row
+    pos = np.arange(n) + np.concatenate([[0], np.cumsum(pad)[:-1]]).astype(np.int64)
+    m = n + int(pad.sum())
+    out_obs = np.zeros((m, *obs.shape[1:]), dtype=np.float32)
+    out_obs[pos], out_obs[pos[pad] + 1] = obs, nxt[pad]
+    out_acts = np.zeros(m, dtype=np.int64)
+    out_acts[pos] = acts
+    out_rew = np.zeros(m, dtype=np.float32)
+    out_rew[pos] = rew
+    terminals, timeouts = np.zeros(m, dtype=np.float32), np.zeros(m, dtype=np.float32)
+    terminals[pos[term]] = 1.0
+    timeouts[pos[pad] + 1] = 1.0
+    return {"observations": out_obs, "actions": out_acts, "rewards": out_rew,
+            "terminals": terminals, "timeouts": timeouts}  # fmt: skip
