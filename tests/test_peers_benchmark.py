@@ -12,6 +12,8 @@ from benchmarks.peers import convert
 from benchmarks.peers.__main__ import main
 from benchmarks.quality import TASKS, report
 from benchmarks.quality.methods import DEFAULT_METHOD
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 def toy_batch() -> dict:
@@ -76,18 +78,110 @@ def test_imitation_transitions_layout():
     assert len(every["obs"]) == 7 and every["dones"][-1]  # the batch's cut episode ends
 
 
+def d3rlpy_transitions(kw: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The transitions d3rlpy 2.6 draws from ``MDPDataset(**kw)``, by its rules written in
+    numpy (``EpisodeGenerator``: an episode ends on a terminal or timeout flag;
+    ``Episode.transition_count``: all its rows if terminated, else all but the last;
+    ``BasicTransitionPicker``: the next row's observation, zeros after a terminal)."""
+    flags = np.flatnonzero((kw["terminals"] > 0) | (kw["timeouts"] > 0))
+    assert not np.any((kw["terminals"] > 0) & (kw["timeouts"] > 0))  # d3rlpy asserts it
+    out: dict[str, list] = {k: [] for k in ("obs", "acts", "rews", "next_obs", "terminal")}
+    start = 0
+    for end in flags + 1:
+        terminated = bool(kw["terminals"][end - 1])
+        for i in range(start, end if terminated else end - 1):
+            last = terminated and i == end - 1
+            out["obs"].append(kw["observations"][i])
+            out["acts"].append(kw["actions"][i])
+            out["rews"].append(kw["rewards"][i])
+            nxt = kw["observations"][i + 1] if not last else np.zeros_like(kw["observations"][i])
+            out["next_obs"].append(nxt)
+            out["terminal"].append(last)
+        start = end
+    assert start == len(kw["observations"]), "rows after the last flag: d3rlpy drops them"
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def assert_same_transitions(kw: dict[str, np.ndarray], batch: dict, rows: np.ndarray) -> None:
+    got = d3rlpy_transitions(kw)
+    term = batch["terminals"][rows]
+    np.testing.assert_array_equal(got["obs"], batch["observations"][rows].astype(np.float32))
+    np.testing.assert_array_equal(got["acts"], batch["actions"][rows])
+    np.testing.assert_array_equal(got["rews"], batch["rewards"][rows].astype(np.float32))
+    np.testing.assert_array_equal(got["terminal"], term)
+    np.testing.assert_array_equal(
+        got["next_obs"][~term], batch["next_observations"][rows][~term].astype(np.float32)
+    )
+
+
 def test_d3rlpy_dataset_layout():
     kw = convert.d3rlpy_dataset(toy_batch(), expert_only=False)
     assert list(kw) == ["observations", "actions", "rewards", "terminals", "timeouts"]
-    np.testing.assert_array_equal(kw["observations"], np.arange(14).reshape(7, 2))
-    np.testing.assert_array_equal(kw["terminals"], [0, 0, 1, 0, 0, 0, 0])
-    # the time limit and the batch's cut episode are timeouts: d3rlpy splits there
-    np.testing.assert_array_equal(kw["timeouts"], [0, 0, 0, 0, 1, 0, 1])
-    np.testing.assert_array_equal(kw["rewards"], np.arange(7))
+    # the truncated episode (rows 3-4) and the one cut by the batch (rows 5-6) each get
+    # their last next observation as a row of their own, flagged as a timeout
+    obs = np.arange(14).reshape(7, 2)
+    np.testing.assert_array_equal(kw["observations"],
+                                  [*obs[:5], [-2, -2], *obs[5:], [-3, -3]])  # fmt: skip
+    np.testing.assert_array_equal(kw["actions"], [0, 1, 0, 1, 1, 0, 0, 1, 0])
+    np.testing.assert_array_equal(kw["rewards"], [0, 1, 2, 3, 4, 0, 5, 6, 0])
+    np.testing.assert_array_equal(kw["terminals"], [0, 0, 1, 0, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(kw["timeouts"], [0, 0, 0, 0, 0, 1, 0, 0, 1])
     assert {kw[k].dtype for k in ("observations", "rewards", "terminals", "timeouts")} == {
         np.dtype(np.float32)}  # fmt: skip
+    assert kw["actions"].dtype == np.int64
+    assert_same_transitions(kw, toy_batch(), np.ones(7, dtype=bool))
     expert = convert.d3rlpy_dataset(toy_batch(), expert_only=True)
-    np.testing.assert_array_equal(expert["terminals"] + expert["timeouts"], [0, 0, 1, 0, 1])
+    np.testing.assert_array_equal(expert["terminals"], [0, 0, 1, 0, 0, 0])
+    np.testing.assert_array_equal(expert["timeouts"], [0, 0, 0, 0, 0, 1])
+    assert_same_transitions(expert, toy_batch(), toy_batch()["is_expert"])
+
+
+@st.composite
+def episode_batches(draw) -> dict:
+    """Episodes of 1-5 rows ending terminated, truncated or cut (neither flag), chained
+    observations; the first ``k`` episodes are ``D_E``."""
+    lengths = draw(st.lists(st.integers(1, 5), min_size=1, max_size=6))
+    kinds = draw(st.lists(st.sampled_from("TUC"), min_size=len(lengths),
+                          max_size=len(lengths)))  # fmt: skip
+    k = draw(st.integers(1, len(lengths)))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    obs, nxt, term, trunc, starts, expert = [], [], [], [], [], []
+    for e, (n, kind) in enumerate(zip(lengths, kinds, strict=True)):
+        path = rng.normal(size=(n + 1, 3))
+        obs += list(path[:-1])
+        nxt += list(path[1:])
+        term += [False] * (n - 1) + [kind == "T"]
+        trunc += [False] * (n - 1) + [kind == "U"]
+        starts += [True] + [False] * (n - 1)
+        expert += [e < k] * n
+    m = len(obs)
+    return {**toy_batch(), "observations": np.array(obs), "next_observations": np.array(nxt),
+            "actions": rng.integers(0, 3, m), "rewards": rng.normal(size=m),
+            "terminals": np.array(term), "truncations": np.array(trunc),
+            "episode_starts": np.array(starts), "is_expert": np.array(expert)}  # fmt: skip
+
+
+@settings(max_examples=60, deadline=None)
+@given(batch=episode_batches(), expert_only=st.booleans())
+def test_d3rlpy_yields_exactly_the_batch_transitions(batch, expert_only):
+    rows = batch["is_expert"] if expert_only else np.ones(len(batch["is_expert"]), dtype=bool)
+    kw = convert.d3rlpy_dataset(batch, expert_only=expert_only)
+    n_pad = int((convert.episode_ends(batch) & ~batch["terminals"])[rows].sum())
+    assert len(kw["observations"]) == int(rows.sum()) + n_pad
+    assert_same_transitions(kw, batch, rows)
+    it = convert.imitation_transitions(batch, expert_only=expert_only)
+    np.testing.assert_array_equal(it["obs"], batch["observations"][rows].astype(np.float32))
+    np.testing.assert_array_equal(it["next_obs"],
+                                  batch["next_observations"][rows].astype(np.float32))  # fmt: skip
+    np.testing.assert_array_equal(it["acts"], batch["actions"][rows])
+    np.testing.assert_array_equal(it["dones"], convert.episode_ends(batch)[rows])
+
+
+def test_d3rlpy_dataset_refuses_a_termination_inside_an_episode():
+    b = toy_batch()
+    b["terminals"][1] = True
+    with pytest.raises(convert.ExportError, match="row 1: expected a termination on an"):
+        convert.d3rlpy_dataset(b, expert_only=True)
 
 
 def test_d3rlpy_dataset_refuses_unchained_rows():
@@ -114,6 +208,7 @@ def test_export_of_a_control_task(tmp_path):
     assert np.array_equal(b["eval_seeds"], episode_seeds(b["eval_seed"], 10))
     kw = convert.d3rlpy_dataset(b, expert_only=False)
     assert int(kw["terminals"].sum() + kw["timeouts"].sum()) == 301
+    assert_same_transitions(kw, b, np.ones(len(e), dtype=bool))
     assert len(convert.imitation_transitions(b)["obs"]) == int(e.sum())
 
 

@@ -29,8 +29,8 @@ def batches(task: str, seed: int, expert_episodes: tuple[int, ...] | None = None
     """One exported batch per expert-episode count, as ``control.run`` builds them."""
     import lstdmu
     from benchmarks.quality import control
-    from lstdmu.interaction.evaluation import episode_seeds
     from lstdmu.experiments.configs import derive_seed
+    from lstdmu.interaction.evaluation import episode_seeds
 
     s = settings_of(task)
     counts = s.expert_episodes if expert_episodes is None else expert_episodes
