@@ -135,23 +135,31 @@ TRAIN = {"imitation-bc": train_imitation_bc, "d3rlpy-bc": train_d3rlpy_bc,
 
 
 def evaluate(act, batch: dict) -> dict[str, float]:
-    """Mean return and success share over the exported evaluation seeds."""
+    """Mean return and success share over the exported evaluation seeds: one environment
+    per seed, stepped in lockstep, the policy asked once per step for every running one
+    (a greedy policy: the same episodes as one at a time, in fewer calls)."""
     import gymnasium as gym
 
-    env = gym.make(batch["env_id"])
-    returns, ok = [], []
-    for seed, start in zip(batch["eval_seeds"], batch["eval_start_observations"], strict=True):
-        obs, _ = env.reset(seed=int(seed))
-        if not np.allclose(obs, start, rtol=0, atol=1e-6):
-            raise RuntimeError(f"reset seed {seed}: expected the start {start}, got {obs}")
-        total, terminated, truncated = 0.0, False, False
-        while not (terminated or truncated):
-            a = int(np.asarray(act(np.asarray(obs)[None]))[0])
-            obs, r, terminated, truncated, _ = env.step(a)
-            total += float(r)
-        returns.append(total)
-        ok.append(terminated if batch["success"] == "terminated" else not terminated)
-    env.close()
+    envs = [gym.make(batch["env_id"]) for _ in batch["eval_seeds"]]
+    obs = []
+    for env, seed, start in zip(envs, batch["eval_seeds"], batch["eval_start_observations"],
+                                strict=True):  # fmt: skip
+        o, _ = env.reset(seed=int(seed))
+        if not np.allclose(o, start, rtol=0, atol=1e-6):
+            raise RuntimeError(f"reset seed {seed}: expected the start {start}, got {o}")
+        obs.append(np.asarray(o))
+    n = len(envs)
+    returns, terminated, running = np.zeros(n), np.zeros(n, dtype=bool), np.ones(n, dtype=bool)
+    while running.any():
+        idx = np.flatnonzero(running)
+        acts = np.asarray(act(np.stack([obs[i] for i in idx]))).reshape(-1)
+        for i, a in zip(idx, acts, strict=True):
+            o, r, term, trunc, _ = envs[i].step(int(a))
+            obs[i], returns[i] = np.asarray(o), returns[i] + float(r)
+            terminated[i], running[i] = term, not (term or trunc)
+    for env in envs:
+        env.close()
+    ok = terminated if batch["success"] == "terminated" else ~terminated
     return {"return": float(np.mean(returns)), "success": float(np.mean(ok))}
 
 
