@@ -9,7 +9,8 @@
   only) in the peers' venv: trains imitation's BC, d3rlpy's DiscreteBC and DiscreteCQL
   on those files and writes their rows (``peer:...``) in the quality benchmark's CSV form;
 - ``lstdmu``: lstdmu's BC and default method on the same files (the project's env);
-- ``table``: the comparison table of both CSVs (``RESULTS.md``).
+- ``table``: the comparison table of both CSVs (``docs/quality/peers/``: the results and
+  the commands that made them).
 
 ``python -m benchmarks.quality --report-only --peers FILE`` puts the peers' rows in
 the quality report's tables.

@@ -46,8 +46,8 @@ import convert  # noqa: E402
 
 COLUMNS = ("task", "setting", "method", "seed", "metric", "value", "note")
 METHODS = ("imitation-bc", "d3rlpy-bc", "d3rlpy-cql")
-# the budget (see RESULTS.md): both BCs reach 500 on CartPole's 10 episodes in 1000 steps,
-# and a d3rlpy step costs 8 ms on an idle core, 45 ms on this shared machine under load
+# the budget (docs/quality/peers/README.md): both BCs reach 500 on CartPole's 10 episodes
+# in 1000 steps; a d3rlpy step costs 8 ms on an idle core, 45 ms on a shared, loaded one
 BC_STEPS = 1000
 CQL_STEPS = 3000
 # d3rlpy's CQL defaults are Atari's (lr 6.25e-5, target network every 8000 steps): too
