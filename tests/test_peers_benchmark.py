@@ -298,3 +298,46 @@ def test_files_filter_and_order(tmp_path):
     names = [f.name for f in _files(tmp_path, ["acrobot", "cartpole"], {"acrobot": (5,)})]
     assert names == ["cartpole-seed1-expert10.npz", "acrobot-seed0-expert5.npz",
                      "cartpole-seed0-expert1.npz"]  # fmt: skip
+
+
+def test_peer_run_lockstep_evaluation_is_the_one_at_a_time_loop():
+    """peer_run.evaluate steps the evaluation episodes together: the same returns and
+    successes as each episode run alone (a greedy CartPole policy, three reset seeds)."""
+    import importlib.util
+
+    import gymnasium as gym
+    from benchmarks.peers import build
+
+    path = build.ROOT / "benchmarks" / "peers" / "peer_run.py"
+    spec = importlib.util.spec_from_file_location("peer_run", path)
+    peer_run = importlib.util.module_from_spec(spec)
+    had_alias = hasattr(np, "float_")
+    try:
+        spec.loader.exec_module(peer_run)
+    finally:
+        if not had_alias and hasattr(np, "float_"):
+            delattr(np, "float_")  # peer_run's alias for the peers' gymnasium: not for this process
+
+    def act(obs):
+        assert obs.ndim == 2  # a batch of the running episodes
+        return (obs[:, 2] > 0).astype(np.int64)  # the angle alone: falls after a while
+
+    seeds = np.array([3, 17, 40])
+    env = gym.make("CartPole-v1")
+    starts = np.stack([env.reset(seed=int(s))[0] for s in seeds])
+    batch = {"env_id": "CartPole-v1", "eval_seeds": seeds, "eval_start_observations": starts,
+             "success": "truncated"}  # fmt: skip
+    returns, ok = [], []
+    for s in seeds:
+        obs, _ = env.reset(seed=int(s))
+        total, term, trunc = 0.0, False, False
+        while not (term or trunc):
+            obs, r, term, trunc, _ = env.step(int(act(obs[None])[0]))
+            total += r
+        returns.append(total)
+        ok.append(not term)
+    assert len(set(returns)) > 1  # episodes of different lengths: the lockstep matters
+    got = peer_run.evaluate(act, batch)
+    assert got == {"return": float(np.mean(returns)), "success": float(np.mean(ok))}
+    with pytest.raises(RuntimeError, match="reset seed 3: expected the start"):
+        peer_run.evaluate(act, {**batch, "eval_start_observations": starts + 1.0})
