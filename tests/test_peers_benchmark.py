@@ -341,3 +341,12 @@ def test_peer_run_lockstep_evaluation_is_the_one_at_a_time_loop():
     assert got == {"return": float(np.mean(returns)), "success": float(np.mean(ok))}
     with pytest.raises(RuntimeError, match="reset seed 3: expected the start"):
         peer_run.evaluate(act, {**batch, "eval_start_observations": starts + 1.0})
+
+
+def test_table_on_some_seeds(tmp_path, capsys):
+    report.write_csv(peer_rows(), tmp_path / "rows.csv")
+    assert main(["table", "--only-seeds", "1", str(tmp_path / "rows.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "(return, 1 seeds)" in out and "| 490 [490, 490] |" in out  # seed 1's 480 + 10
+    assert main(["table", "--only-seeds", "1-x", str(tmp_path / "rows.csv")]) == 2
+    assert capsys.readouterr().err.startswith("error: --only-seeds: expected seeds")

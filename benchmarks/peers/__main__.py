@@ -143,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
                        help="only these seeds' files, e.g. 5-9 or 0,3 (default: all)")  # fmt: skip
     t = sub.add_parser("table", help="the comparison table (markdown) of the CSVs")
     t.add_argument("csv", type=Path, nargs="+")
+    t.add_argument("--only-seeds", default=None, help="only these seeds' rows, e.g. 0-3")
     args = p.parse_args(argv)
 
     if args.command == "build":
@@ -155,7 +156,10 @@ def main(argv: list[str] | None = None) -> int:
         missing = [str(c) for c in args.csv if not c.is_file()]
         if missing:
             return _fail(f"expected CSV files, got no file at {', '.join(missing)}")
-        print(comparison(args.csv))
+        seeds = _seed_list(args.only_seeds)
+        if isinstance(seeds, str):
+            return _fail(seeds)
+        print(comparison(args.csv, seeds))
         return 0
     tasks = _tasks(args.tasks)
     if isinstance(tasks, str):

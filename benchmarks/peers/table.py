@@ -5,13 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def comparison(paths: list[Path]) -> str:
+def comparison(paths: list[Path], seeds: set[int] | None = None) -> str:
     """The markdown of :func:`benchmarks.quality.report.peers_section` over ``paths``' rows
-    (the control tasks present), with each method's mean fit time."""
+    (the control tasks present; ``seeds``: only those seeds' rows), with each method's
+    mean fit time."""
     from benchmarks.quality import TASKS
     from benchmarks.quality.report import Table, peers_section, read_csv
 
-    rows = [r for p in paths for r in read_csv(p)]
+    rows = [r for p in paths for r in read_csv(p) if seeds is None or r["seed"] in seeds]
     tasks = {n: t for n, t in TASKS.items() if any(r["task"] == n for r in rows)}
     lines = peers_section(rows, tasks)
     tab = Table(rows)
