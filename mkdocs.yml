@@ -23,6 +23,7 @@ nav:
   - Conventions: conventions.md
   - Quality: quality.md
   - Quality report: quality/report.md
+  - Peers on the control tasks: quality/peers/README.md
   - Reproducing the paper: reproduction.md
   - Reproduction report: reproduction/report.md
   - Mountain-car report: reproduction/mountaincar/report.md
