@@ -99,9 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     b = sub.add_parser("build", help="the peers' venv (imitation, d3rlpy)")
     b.add_argument("--venv", type=Path, default=build_mod.DEFAULT_VENV)
-    b.add_argument("--torch", default="torch",
-                   help="torch's requirement (default: whatever pip picks; e.g. "
-                        "'torch==2.13.0+cpu' for a CPU build your pip can reach)")  # fmt: skip
+    b.add_argument("--torch", default=build_mod.TORCH,
+                   help=f"torch's requirement, installed first (default {build_mod.TORCH}: "
+                        "a CPU build; a plain 'torch' pulls a CUDA build)")  # fmt: skip
     b.add_argument("--lock", type=Path, default=build_mod.DEFAULT_LOCK)
     e = sub.add_parser("export", help="the control batches as npz files")
     e.add_argument("--tasks", default="all")
@@ -143,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
                        help="only these seeds' files, e.g. 5-9 or 0,3 (default: all)")  # fmt: skip
     t = sub.add_parser("table", help="the comparison table (markdown) of the CSVs")
     t.add_argument("csv", type=Path, nargs="+")
+    t.add_argument("--only-seeds", default=None, help="only these seeds' rows, e.g. 0-3")
     args = p.parse_args(argv)
 
     if args.command == "build":
@@ -155,7 +156,10 @@ def main(argv: list[str] | None = None) -> int:
         missing = [str(c) for c in args.csv if not c.is_file()]
         if missing:
             return _fail(f"expected CSV files, got no file at {', '.join(missing)}")
-        print(comparison(args.csv))
+        seeds = _seed_list(args.only_seeds)
+        if isinstance(seeds, str):
+            return _fail(seeds)
+        print(comparison(args.csv, seeds))
         return 0
     tasks = _tasks(args.tasks)
     if isinstance(tasks, str):
