@@ -23,6 +23,7 @@ __all__ = [
     "assert_same_estimate",
     "assert_same_transitions",
     "grid_data",
+    "grid_problem",
     "grid_reward",
     "pendulum_data",
     "pendulum_reward",
@@ -59,3 +60,26 @@ class CountingRBF(RBF):
     def _dense(self, observations):
         type(self).rows += len(observations)
         return super()._dense(observations)
+
+
+def grid_problem(grid, n_expert: int, n_batch: int):
+    """A tabular ``BatchProblem`` on the GridWorld model ``grid`` (the ``grid`` fixture):
+    ``n_expert`` steps of its optimal policy from s0 (seeded, restarting at the goal) and
+    ``n_batch`` uniform transitions beside them."""
+    from lstdmu.data import concatenate
+    from lstdmu.features import StateAction, Tabular
+    from lstdmu.irl import BatchProblem
+
+    rng = np.random.default_rng(0)
+    rows, s = [], 0
+    for _ in range(n_expert):
+        a = int(grid.pi_star[s])
+        s2 = int(rng.choice(25, p=grid.p[s, a]))
+        rows.append((s, a, s2, bool(grid.terminal[s2])))
+        s = 0 if grid.terminal[s2] else s2
+    o, a, o2, t = (np.array(c) for c in zip(*rows, strict=True))
+    expert = Transitions(observations=o, actions=a, next_observations=o2, terminations=t,
+                         truncations=np.zeros(len(o), dtype=bool))  # fmt: skip
+    batch = grid_data(n_batch, seed=4).replace(rewards=None)
+    return BatchProblem(expert=expert, data=concatenate([expert, batch]), phi=Tabular(25),
+                        psi_sa=StateAction(Tabular(25), 4), gamma=0.9)  # fmt: skip

@@ -14,8 +14,6 @@ import pytest
 from typer.testing import CliRunner
 
 import lstdmu
-from lstdmu.data import Transitions, concatenate
-from lstdmu.features import StateAction, Tabular
 from lstdmu.irl import (
     CSI,
     MWAL,
@@ -30,7 +28,7 @@ from lstdmu.irl import (
 from lstdmu.irl.checkpoint import settings_digest
 from lstdmu.irl.solvers import KernelSolver
 from lstdmu.policies.serialize import load_policy
-from tests.helpers import grid_data
+from tests.helpers import grid_problem
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 # a ridge of 0.1 on 25 one-hot features is large; it is the same in every fit compared
@@ -43,19 +41,7 @@ class Stop(Exception):
 
 @pytest.fixture(scope="module")
 def problem(grid):
-    rng = np.random.default_rng(0)
-    rows, s = [], 0
-    for _ in range(200):  # expert steps from s0
-        a = int(grid.pi_star[s])
-        s2 = int(rng.choice(25, p=grid.p[s, a]))
-        rows.append((s, a, s2, bool(grid.terminal[s2])))
-        s = 0 if grid.terminal[s2] else s2
-    o, a, o2, t = (np.array(c) for c in zip(*rows, strict=True))
-    expert = Transitions(observations=o, actions=a, next_observations=o2, terminations=t,
-                         truncations=np.zeros(len(o), dtype=bool))  # fmt: skip
-    batch = grid_data(1500, seed=4).replace(rewards=None)
-    return BatchProblem(expert=expert, data=concatenate([expert, batch]), phi=Tabular(25),
-                        psi_sa=StateAction(Tabular(25), 4), gamma=0.9)  # fmt: skip
+    return grid_problem(grid, 200, 1500)
 
 
 LEARNERS = {

@@ -9,33 +9,19 @@ import numpy as np
 import pytest
 from sklearn.base import clone
 
-from lstdmu import concatenate
-from lstdmu.data import Transitions
 from lstdmu.errors import DataError
-from lstdmu.features import StateAction, Tabular
+from lstdmu.features import Tabular
 from lstdmu.irl import CSI, LPAL, MWAL, SCIRL, ApprenticeshipLearner, BatchProblem
 from lstdmu.irl.bc import BehaviourCloning
 from lstdmu.irl.learner import shows_progress
-from tests.helpers import grid_data
+from tests.helpers import grid_problem
 
 LEARNERS = ["abbeel-ng", "scirl", "csi", "mwal", "lpal", "bc"]
 
 
 @pytest.fixture(scope="module")
 def problem(grid):
-    rng = np.random.default_rng(0)
-    rows, s = [], 0
-    for _ in range(300):  # expert steps from s0
-        a = int(grid.pi_star[s])
-        s2 = int(rng.choice(25, p=grid.p[s, a]))
-        rows.append((s, a, s2, bool(grid.terminal[s2])))
-        s = 0 if grid.terminal[s2] else s2
-    o, a, o2, t = (np.array(c) for c in zip(*rows, strict=True))
-    expert = Transitions(observations=o, actions=a, next_observations=o2, terminations=t,
-                         truncations=np.zeros(len(o), dtype=bool))  # fmt: skip
-    batch = grid_data(2000, seed=4).replace(rewards=None)
-    return BatchProblem(expert=expert, data=concatenate([expert, batch]), phi=Tabular(25),
-                        psi_sa=StateAction(Tabular(25), 4), gamma=0.9)  # fmt: skip
+    return grid_problem(grid, 300, 2000)
 
 
 def make(name: str, problem: BatchProblem):
