@@ -10,7 +10,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import lstdmu
-from lstdmu import DataError, exact
+from lstdmu import DataError, exact, registry
 from lstdmu.features import RBF, StateAction, Tabular
 from lstdmu.irl import (
     SOLVERS,
@@ -19,9 +19,11 @@ from lstdmu.irl import (
     FQISolver,
     KernelSolver,
     LSPISolver,
+    ValueIterationSolver,
     make_solver,
 )
 from lstdmu.irl.solvers import transition_rewards
+from lstdmu.td.lstd import prepare
 from lstdmu.policies.nonparametric import KernelQPolicy, TreeQPolicy
 from lstdmu.policies.rewards import LinearReward
 from lstdmu.policies.serialize import load_policy, save_policy
@@ -205,9 +207,21 @@ def test_kernel_q_is_the_fixed_point_on_the_batch():
 def test_make_solver_names_the_choices():
     batch = _continuous_batch(50, 7)
     sa = StateAction(RBF.from_data(batch.observations, 2), 2)
-    assert set(SOLVERS) == {"lspi", "fqi", "kernel"}
+    assert set(SOLVERS) == {"lspi", "fqi", "kernel", "value-iteration"}  # the registry's
+    registry.register("solver", "later")(LSPISolver)  # a live view: what registers later shows
+    try:
+        assert SOLVERS["later"] is LSPISolver
+        assert isinstance(make_solver("later", batch, psi_sa=sa, gamma=0.9), LSPISolver)
+    finally:
+        registry.unregister("solver", "later")
+    assert "later" not in SOLVERS
+    assert SOLVERS["value-iteration"] is ValueIterationSolver
     with pytest.raises(DataError, match=r"expected one of \['fqi', 'kernel', 'lspi'\], got 'dqn'"):
         make_solver("dqn", batch, psi_sa=sa, gamma=0.9)
+    with pytest.raises(DataError, match=r"got 'value-iteration' \(value iteration needs a finite"):
+        make_solver("value-iteration", batch, psi_sa=sa, gamma=0.9)  # no batch solver
+    with pytest.raises(DataError, match=r"solver 'fqi': expected Transitions, got a PreparedData"):
+        make_solver("fqi", prepare(batch, sa), psi_sa=sa, gamma=0.9)
     with pytest.raises(DataError, match=r"solver 'fqi': expected options among .*got 'k'"):
         make_solver("fqi", batch, psi_sa=sa, gamma=0.9, k=3)
     with pytest.raises(DataError, match=r"FQISolver.model: expected one of"):

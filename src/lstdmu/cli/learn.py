@@ -352,7 +352,8 @@ def learn(
     changed after lstdmu wrote it is refused, and --fresh discards it and starts over.
     """
     from ..errors import LstdmuError
-    from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES, SOLVERS
+    from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES
+    from ..irl.solvers import batch_solvers
     from ..irl.output import OutputFolder
 
     import_modules(import_)  # the user's registered types, before any name is checked
@@ -377,8 +378,8 @@ def learn(
         fail(f"--select: expected one of {sorted(SELECTION_RULES)}, got {select!r}")
     if method is not None and method not in METHODS:
         fail(f"--method: expected one of {list(METHODS)}, got {method!r}")
-    if solver is not None and solver not in SOLVERS:
-        fail(f"--solver: expected one of {sorted(SOLVERS)}, got {solver!r}")
+    if solver is not None and solver not in batch_solvers():  # a user's too (--import)
+        fail(f"--solver: expected one of {batch_solvers()}, got {solver!r}")
     given = {
         "gamma": gamma, "ridge": ridge, "lspi_eps": lspi_eps, "lspi_max_iter": lspi_max_iter,
         "solver": solver, "method": method, "eps": eps, "max_iter": max_iter,

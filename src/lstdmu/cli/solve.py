@@ -138,8 +138,8 @@ def solve_command(
             "--import",
             metavar="MODULE",
             help="Import MODULE first (from the current folder or the environment), so the "
-            "feature maps and reward types it registers load; repeatable. A saved file never "
-            "names a module to import.",
+            "feature maps, reward types and solvers it registers are known; repeatable. A saved "
+            "file never names a module to import.",
         ),
     ] = None,
 ) -> None:
@@ -157,11 +157,13 @@ def solve_command(
     """
     from ..errors import LstdmuError
     from ..irl.output import OutputFolder
-    from ..irl.solving import SOLVERS, check_options, reward_gamma, solve
+    from ..irl.solvers import batch_solvers
+    from ..irl.solving import check_options, reward_gamma, solve
     from ..policies.serialize import load_reward
 
-    if solver not in SOLVERS:
-        fail(f"--solver: expected one of {list(SOLVERS)}, got {solver!r}")
+    import_modules(import_)  # the user's registered types (a solver too), before names
+    if solver not in batch_solvers():
+        fail(f"--solver: expected one of {batch_solvers()}, got {solver!r}")
     lspi_given = {"--ridge": ridge, "--lspi-eps": lspi_eps, "--lspi-max-iter": lspi_max_iter}
     if solver != "lspi" and any(v is not None for v in lspi_given.values()):
         names = ", ".join(k for k, v in lspi_given.items() if v is not None)
@@ -183,7 +185,6 @@ def solve_command(
     except LstdmuError as exc:
         fail(f"--option: {exc}")
     check_output_dir(out)
-    import_modules(import_)
     folder = OutputFolder(out)
     try:
         folder.check()

@@ -94,7 +94,8 @@ class BatchProblem:
         Treat time-limit truncation as termination (the authors' code).
     solver : str
         The MDP solver of the algorithms built from this problem (a key of
-        ``lstdmu.irl.SOLVERS``: ``"lspi"``, ``"fqi"``, ``"kernel"``), see :meth:`mdp_solver`.
+        ``lstdmu.irl.SOLVERS``: ``"lspi"``, ``"fqi"``, ``"kernel"`` or a user's own, built
+        by its ``from_batch``), see :meth:`mdp_solver`.
     solver_options : mapping, optional
         Its options (:func:`lstdmu.irl.make_solver`); LSPI's default to ``ridge``,
         ``lspi_eps`` and ``lspi_max_iter``.

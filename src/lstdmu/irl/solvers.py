@@ -11,13 +11,17 @@
 
 The batch solvers see one scalar reward per transition, SPEC 2's convention
 (:func:`transition_rewards`): ``r_t = R(s_t) + gamma term_t R(s'_t)``, nothing
-bootstraps after an absorbing transition. :func:`make_solver` builds one by name
-(``SOLVERS``: ``"lspi"``, ``"fqi"``, ``"kernel"``), as ``lstdmu learn --solver`` does.
+bootstraps after an absorbing transition. Each registers itself as a ``"solver"``
+(:mod:`lstdmu.registry`); :func:`make_solver` builds one from a batch by name (``SOLVERS``:
+``"lspi"``, ``"fqi"``, ``"kernel"``, and a user's own, registered with
+``@register("solver", NAME)`` and a classmethod ``from_batch``), as ``lstdmu learn
+--solver`` does. ``"value-iteration"`` needs a finite MDP's exact model, not a batch.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import itertools
 import math
 from collections.abc import Callable, Sequence
@@ -28,6 +32,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .. import registry
 from .._params import short_repr
 from ..data import Transitions
 from ..errors import DataError
@@ -52,6 +57,7 @@ __all__ = [
     "KernelSolver",
     "LSPISolver",
     "ValueIterationSolver",
+    "batch_solvers",
     "check_solver_options",
     "make_solver",
     "solver_options",
@@ -59,6 +65,7 @@ __all__ = [
 ]
 
 
+@registry.register("solver", "lspi")
 @dataclass(eq=False)
 class LSPISolver:
     """LSPI on a fixed batch of transitions (prepared once, reused for every reward);
@@ -83,6 +90,20 @@ class LSPISolver:
             return self.data
         return prepare(self.data, self.psi_sa, truncation_as_terminal=self.truncation_as_terminal)
 
+    @classmethod
+    def from_batch(
+        cls,
+        data: Transitions | PreparedData,
+        *,
+        psi_sa: StateAction,
+        gamma: float,
+        truncation_as_terminal: bool = False,
+        **options: Any,
+    ) -> LSPISolver:
+        """:func:`make_solver`'s constructor (``options``: ridge, eps, max_iter, stop)."""
+        return cls(data, psi_sa, gamma=gamma, truncation_as_terminal=truncation_as_terminal,
+                   **options)  # fmt: skip
+
     def solve(self, reward: LinearReward) -> Any:
         return lspi(
             self.prepared,
@@ -97,6 +118,7 @@ class LSPISolver:
         ).policy
 
 
+@registry.register("solver", "value-iteration")
 @dataclass(eq=False)
 class ValueIterationSolver:
     """Exact optimal policy of a finite MDP for ``R(s) = theta . phi(s)``."""
@@ -192,6 +214,23 @@ class _BatchSolver:
     def solve_rewards(self, rewards: np.ndarray) -> Any:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    @classmethod
+    def from_batch(
+        cls,
+        data: Transitions | PreparedData,
+        *,
+        psi_sa: StateAction,
+        gamma: float,
+        truncation_as_terminal: bool = False,
+        **options: Any,
+    ) -> Any:
+        """:func:`make_solver`'s constructor: ``psi_sa`` gives the number of actions."""
+        if isinstance(data, PreparedData):
+            name = registry.name_of("solver", cls)
+            raise DataError(f"solver {name!r}: expected Transitions, got a PreparedData")
+        return cls(data, psi_sa.n_actions, gamma=gamma,
+                   truncation_as_terminal=truncation_as_terminal, **options)  # fmt: skip
+
     @property
     def _alive(self) -> np.ndarray:
         d = self.data
@@ -258,6 +297,7 @@ class _Leaves:
             v[:, 0, 0] = self.values[start : start + len(v)]
 
 
+@registry.register("solver", "fqi")
 @dataclass(eq=False)
 class FQISolver(_BatchSolver):
     """Fitted Q-iteration with extremely randomised trees (Ernst et al. 2005).
@@ -530,6 +570,7 @@ def _check_bandwidth(value: Any, name: str) -> float:
     return _check_positive(value, name)
 
 
+@registry.register("solver", "kernel")
 @dataclass(eq=False)
 class KernelSolver(_BatchSolver):
     """Kernel-based RL on the batch's own transitions (Ormoneit & Sen 2002).
@@ -747,20 +788,42 @@ class KernelSolver(_BatchSolver):
 
 
 # ----------------------------------------------------------------------------- by name
-SOLVERS: dict[str, type] = {"lspi": LSPISolver, "fqi": FQISolver, "kernel": KernelSolver}
+# the solvers by name: a live view of the registry's "solver" kind (a class registered
+# with @lstdmu.registry.register("solver", NAME) and a from_batch classmethod joins it)
+SOLVERS = registry.table("solver")
 _GIVEN = ("data", "psi_sa", "n_actions", "gamma", "truncation_as_terminal")
 
 
-def solver_options(name: str) -> tuple[str, ...]:
-    """The options :func:`make_solver` takes for solver ``name``."""
+def solver_options(name: str) -> tuple[str, ...] | None:
+    """The options :func:`make_solver` takes for solver ``name`` (a dataclass's fields, or
+    ``from_batch``'s keyword arguments); None when ``from_batch`` takes any (``**options``)."""
     cls = _solver_class(name)
-    return tuple(f.name for f in dataclasses.fields(cls) if f.init and f.name not in _GIVEN)
+    if dataclasses.is_dataclass(cls):
+        return tuple(f.name for f in dataclasses.fields(cls) if f.init and f.name not in _GIVEN)
+    params = inspect.signature(cls.from_batch).parameters.values()
+    if any(p.kind is p.VAR_KEYWORD for p in params):
+        return None
+    return tuple(p.name for p in params if p.kind is p.KEYWORD_ONLY and p.name not in _GIVEN)
+
+
+def batch_solvers() -> list[str]:
+    """The names :func:`make_solver` builds from a batch (a ``from_batch``), sorted."""
+    return sorted(n for n, c in SOLVERS.items() if callable(getattr(c, "from_batch", None)))
 
 
 def _solver_class(name: str) -> type:
-    if name not in SOLVERS:
-        raise DataError(f"solver: expected one of {sorted(SOLVERS)}, got {name!r}")
-    return SOLVERS[name]
+    cls = SOLVERS.get(name) if isinstance(name, str) else None
+    if cls is None or not callable(getattr(cls, "from_batch", None)):
+        if cls is ValueIterationSolver:
+            hint = " (value iteration needs a finite MDP's exact model; 'kernel' solves the batch's"
+            hint += " empirical MDP)"
+        elif cls is None:
+            hint = " (a solver of one's own is known once the module that registers it is "
+            hint += "imported: --import MODULE on the command line)"
+        else:
+            hint = f" ({cls.__name__} has no from_batch classmethod)"
+        raise DataError(f"solver: expected one of {batch_solvers()}, got {name!r:.80}{hint}")
+    return cls
 
 
 def check_solver_options(name: str, options: Any) -> type:
@@ -768,7 +831,7 @@ def check_solver_options(name: str, options: Any) -> type:
     or one of the ``options`` (their names) is unknown."""
     cls = _solver_class(name)
     allowed = solver_options(name)
-    unknown = sorted(set(options) - set(allowed))
+    unknown = [] if allowed is None else sorted(set(options) - set(allowed))
     if unknown:
         raise DataError(
             f"solver {name!r}: expected options among {list(allowed)}, got {unknown[0]!r}"
@@ -785,7 +848,8 @@ def make_solver(
     truncation_as_terminal: bool = False,
     **options: Any,
 ) -> Any:
-    """The solver ``name`` (a key of ``SOLVERS``) on ``data``, with its ``options``.
+    """The solver ``name`` (a key of ``SOLVERS``) on ``data``, with its ``options``:
+    ``cls.from_batch(data, psi_sa=, gamma=, truncation_as_terminal=, **options)``.
 
     ``psi_sa`` is LSPI's basis (its ``n_actions`` gives the others' actions). Options:
     ``lspi``: ridge, eps, max_iter; ``fqi``: n_estimators, early_estimators, full_iter, max_iter,
@@ -793,9 +857,6 @@ def make_solver(
     validation, tol, max_iter, rng. An unknown name or option is a :class:`DataError`.
     """
     cls = check_solver_options(name, options)
-    common = {"gamma": gamma, "truncation_as_terminal": truncation_as_terminal}
-    if cls is LSPISolver:
-        return LSPISolver(data, psi_sa, **common, **options)
-    if isinstance(data, PreparedData):
-        raise DataError(f"solver {name!r}: expected Transitions, got a PreparedData")
-    return cls(data, psi_sa.n_actions, **common, **options)
+    return cls.from_batch(
+        data, psi_sa=psi_sa, gamma=gamma, truncation_as_terminal=truncation_as_terminal, **options
+    )

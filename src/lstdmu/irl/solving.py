@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import registry
 from ..data import Transitions
 from ..errors import DataError
 from ..features.maps import StateAction
@@ -38,8 +39,9 @@ from ..td.lspi import LSPIResult, lspi, relative_change, stop_rule_holds
 
 __all__ = ["SOLVERS", "SolveResult", "check_options", "reward_gamma", "solve"]
 
-#: The solvers :func:`solve` takes (those of :data:`lstdmu.irl.solvers.SOLVERS`).
-SOLVERS = ("lspi", "fqi", "kernel")
+#: The solvers :func:`solve` takes: the registry's "solver" kind, a live view (as
+#: :data:`lstdmu.irl.solvers.SOLVERS`; importing :mod:`lstdmu.irl` registers the library's).
+SOLVERS = registry.table("solver")
 _LSPI_ONLY = ("ridge", "eps", "max_iter")
 
 
@@ -135,7 +137,7 @@ def solve(
         Default the discount the reward was learnt with (recorded in its file).
     ridge, eps, max_iter, truncation_as_terminal
         As in :func:`lstdmu.lspi` (``ridge``, ``eps``, ``max_iter``: LSPI's only).
-    solver : "lspi", "fqi" or "kernel"
+    solver : "lspi", "fqi", "kernel" or a user's (``SOLVERS``)
     solver_options : mapping, optional
         The FQI or kernel solver's options (:func:`lstdmu.irl.make_solver`), or LSPI's
         ``stop``; JSON values (a seed, not a Generator) with ``checkpoint_dir``.
@@ -160,9 +162,7 @@ def solve(
         from ..policies.serialize import load_reward
 
         reward = load_reward(reward)
-    if solver not in SOLVERS:
-        raise DataError(f"solver: expected one of {SOLVERS}, got {solver!r}")
-    options = check_options(solver, solver_options)
+    options = check_options(solver, solver_options)  # the name too
     if not isinstance(data, Transitions):
         raise DataError(f"data: expected Transitions, got {type(data).__name__}")
     if not (callable(reward) and (is_state_action(reward) or hasattr(reward, "phi"))):
@@ -218,7 +218,7 @@ def check_options(solver: str, options: Mapping[str, Any] | None) -> dict[str, A
                 f"solver_options {taken[0]!r}: expected LSPI's {taken[0]} as solve's own "
                 f"argument ({', '.join(_LSPI_ONLY)}), got it in solver_options"
             )
-        allowed = [k for k in solver_options("lspi") if k not in _LSPI_ONLY]
+        allowed = [k for k in solver_options("lspi") or () if k not in _LSPI_ONLY]
         unknown = [k for k in options if k not in allowed]
         if unknown:
             raise DataError(f"solver 'lspi': expected options among {allowed}, got {unknown[0]!r}")
@@ -260,7 +260,8 @@ def _solve(
     from .solvers import make_solver
 
     batch = make_solver(name, data, psi_sa=basis, gamma=g, truncation_as_terminal=tat, **options)
-    policy = batch.solve_rewards(r)
+    # a user's solver without solve_rewards (one reward per transition) gets the reward
+    policy = batch.solve_rewards(r) if hasattr(batch, "solve_rewards") else batch.solve(reward)
     n = getattr(batch, "n_iterations_", None)
     history = [float(h) for h in getattr(batch, "history_", None) or []]  # FQI's
     return SolveResult(policy, name, n if isinstance(n, int) else None, None, history)
