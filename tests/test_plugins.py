@@ -1,9 +1,10 @@
-"""A user's own feature map, policy type and IRL algorithm, each added in one place (a
-decorated class below), then used end to end: saved, loaded, evaluated, from the CLI.
+"""A user's own feature map, policy type, IRL algorithm and MDP solver, each added in one
+place (a decorated class below), then used end to end: saved, loaded, evaluated, from the CLI.
 
 This module is the user's module: ``--features tests.test_plugins:Squash`` names its map,
-``--algorithm lean`` its algorithm, and ``lstdmu evaluate --import tests.test_plugins``
-loads the files they write (a file names registered types only, never a module).
+``--algorithm lean`` its algorithm, ``--solver mine`` its solver, and ``lstdmu evaluate
+--import tests.test_plugins`` loads the files they write (a file names registered types
+only, never a module).
 """
 
 from __future__ import annotations
@@ -26,8 +27,10 @@ from lstdmu.cli import app
 from lstdmu.errors import DataError
 from lstdmu.features import FeatureMap, StateAction
 from lstdmu.interaction.evaluation import load_results
-from lstdmu.irl import ALGORITHMS, BatchProblem, trajectory_mu
+from lstdmu.irl import ALGORITHMS, SOLVERS, ApprenticeshipLearner, BatchProblem, trajectory_mu
 from lstdmu.irl.learner import LearnerMixin
+from lstdmu.irl.solvers import LSPISolver
+from lstdmu.irl.solving import default_basis
 from lstdmu.policies import GreedyPolicy
 from lstdmu.policies.base import Policy
 from lstdmu.policies.rewards import LinearReward
@@ -103,6 +106,25 @@ class LeanLearner(LearnerMixin):
         mu = trajectory_mu(expert_data, self.phi, self.gamma)
         self.reward_ = LinearReward(mu / np.linalg.norm(mu), self.phi, gamma=self.gamma)
         return self
+
+
+@register("solver", "mine")
+class MineSolver:
+    """LSPI under the user's name: ``from_batch`` builds it from a batch (``eps`` and
+    ``max_iter`` its options), ``solve`` delegates."""
+
+    def __init__(self, inner: LSPISolver) -> None:
+        self.inner = inner
+
+    @classmethod
+    def from_batch(cls, data: Any, *, psi_sa: StateAction, gamma: float,
+                   truncation_as_terminal: bool = False, eps: float = 0.1,
+                   max_iter: int = 20) -> MineSolver:  # fmt: skip
+        return cls(LSPISolver(data, psi_sa, gamma=gamma, eps=eps, max_iter=max_iter,
+                              truncation_as_terminal=truncation_as_terminal))  # fmt: skip
+
+    def solve(self, reward: LinearReward) -> Any:
+        return self.inner.solve(reward)
 
 
 def plain(obs):
@@ -363,3 +385,63 @@ def test_learn_knows_the_users_algorithm_only_with_import(expert, tmp_path):
     doc = json.loads((tmp_path / "o" / "policy.json").read_text())
     assert doc["policy"]["type"] == "Lean" and doc["policy"]["params"]["margin"] == 1e9
     assert load_reward(tmp_path / "o" / "reward.json").phi.describe()["type"] == "RBF"
+
+
+def test_the_users_solver_from_python(expert):
+    data = lio.load(expert)
+    phi = Squash()
+    psi_sa = StateAction(phi, 2)
+
+    def fitted(solver: str, **options: Any) -> ApprenticeshipLearner:
+        problem = BatchProblem(expert=data, data=data, phi=phi, psi_sa=psi_sa, gamma=0.9,
+                               solver=solver, solver_options=options)  # fmt: skip
+        return ApprenticeshipLearner.from_problem(problem, max_iter=2).fit(data)
+
+    assert SOLVERS["mine"] is MineSolver
+    mine, lspi = fitted("mine", max_iter=4), fitted("lspi", eps=0.1, max_iter=4)
+    assert isinstance(mine.solver, MineSolver) and mine.solver.inner.max_iter == 4
+    np.testing.assert_array_equal(mine.reward_.theta, lspi.reward_.theta)  # LSPI, delegated
+    with pytest.raises(DataError, match=r"solver 'mine': expected options among \['eps', 'max_"):
+        fitted("mine", k=3)
+    batch = lstdmu.collect("CartPole-v1", "random", n_episodes=3, seed=5)
+    got = lstdmu.solve(mine.reward_, batch, solver="mine", solver_options={"max_iter": 3})
+    want = LSPISolver(batch, default_basis(mine.reward_, 2), gamma=0.9, max_iter=3)
+    x = batch.observations
+    assert got.solver == "mine"
+    np.testing.assert_array_equal(got.policy.q_values(x), want.solve(mine.reward_).q_values(x))
+
+
+def test_learn_and_solve_know_the_users_solver_only_with_import(expert, tmp_path):
+    """In a new process ``--solver mine`` is known once ``--import`` names its module, in
+    ``learn`` and ``solve``; it gives what LSPI (its delegate, same settings) gives."""
+    base = ["learn", str(expert), "--env", "CartPole-v1", "--features", "rbf:2", "--max-iter", "2",
+            "--no-progress"]  # fmt: skip
+    r = runner.invoke(app, [*base, "--out", str(tmp_path / "lspi")])
+    assert r.exit_code == 0, r.output
+    argv = [*base, "--solver", "mine", "--out", "o"]
+    bare = _fresh_cli(tmp_path, *argv)
+    assert bare.returncode == 2, bare.stderr
+    text = " ".join(bare.stderr.split())
+    assert text.startswith("error: --solver: expected one of ['fqi', 'kernel', 'lspi'], got 'mine'")
+    assert not (tmp_path / "o").exists()
+    done = _fresh_cli(tmp_path, *argv, "--import", "tests.test_plugins")
+    assert done.returncode == 0, done.stderr
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["solver"] == "mine"
+    learnt = load_reward(tmp_path / "o" / "reward.json")
+    np.testing.assert_array_equal(
+        learnt.theta, load_reward(tmp_path / "lspi" / "reward.json").theta
+    )
+    batch = lstdmu.collect("CartPole-v1", "random", n_episodes=3, seed=6)
+    other = lio.save(batch, tmp_path / "random.npz")
+    argv = ["solve", str(tmp_path / "o" / "reward.json"), str(other), "--env", "CartPole-v1",
+            "--solver", "mine", "--option", "max_iter=3", "--no-progress",
+            "--out", "solved"]  # fmt: skip
+    bare = _fresh_cli(tmp_path, *argv)
+    assert bare.returncode == 2 and "got 'mine'" in bare.stderr, bare.stderr
+    assert not (tmp_path / "solved").exists()
+    done = _fresh_cli(tmp_path, *argv, "--import", "tests.test_plugins")
+    assert done.returncode == 0, done.stderr
+    solved = load_policy(tmp_path / "solved" / "policy.json")
+    want = lstdmu.solve(learnt, batch, solver="mine", solver_options={"max_iter": 3}).policy
+    x = batch.observations
+    np.testing.assert_array_equal(solved.q_values(x), want.q_values(x))

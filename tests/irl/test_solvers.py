@@ -23,10 +23,10 @@ from lstdmu.irl import (
     make_solver,
 )
 from lstdmu.irl.solvers import transition_rewards
-from lstdmu.td.lstd import prepare
 from lstdmu.policies.nonparametric import KernelQPolicy, TreeQPolicy
 from lstdmu.policies.rewards import LinearReward
 from lstdmu.policies.serialize import load_policy, save_policy
+from lstdmu.td.lstd import prepare
 
 
 def _sampled_batch(m, n_per_pair: int, rng: np.random.Generator) -> lstdmu.Transitions:

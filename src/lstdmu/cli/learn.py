@@ -353,8 +353,8 @@ def learn(
     """
     from ..errors import LstdmuError
     from ..irl import ALGORITHMS, ESTIMATORS, SELECTION_RULES
-    from ..irl.solvers import batch_solvers
     from ..irl.output import OutputFolder
+    from ..irl.solvers import batch_solvers
 
     import_modules(import_)  # the user's registered types, before any name is checked
     _check_numbers(
