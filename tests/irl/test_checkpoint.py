@@ -246,6 +246,34 @@ def test_fit_without_a_folder_reports_every_iteration(problem):
     assert lstdmu.fit is fit
 
 
+def test_fit_shows_the_learners_bar_unless_something_follows_the_loop(problem, tmp_path,
+                                                                     monkeypatch):  # fmt: skip
+    """``verbose=None``: fit's own bookkeeping callback leaves the learner's bar on (shown on
+    a terminal); an ``on_step`` (the CLI draws its bar from it) or ``verbose=False`` turns
+    it off."""
+    from lstdmu.irl import abbeel_ng
+    from lstdmu.irl.learner import bookkeeping, shows_progress
+
+    assert shows_progress(None, bookkeeping(lambda record: None))
+    assert not shows_progress(None, lambda record: None)
+    assert not shows_progress(False, bookkeeping(lambda record: None))
+    asked: list[bool] = []
+
+    def recorded(verbose, callback=None):
+        asked.append(shows_progress(verbose, callback))
+        return asked[-1]
+
+    monkeypatch.setattr(abbeel_ng, "shows_progress", recorded)
+    learner = LEARNERS["projection"](problem)
+    assert learner.verbose is None
+    fit(learner, problem, checkpoint_dir=tmp_path / "a")
+    fit(learner, problem)
+    fit(learner, problem, checkpoint_dir=tmp_path / "b", on_step=lambda step: None)
+    fit(learner, problem, on_step=lambda step: None)
+    fit(learner.set_params(verbose=False), problem, checkpoint_dir=tmp_path / "c")
+    assert asked == [True, True, False, False, False]
+
+
 def test_the_digest_hashes_the_flat_description(problem, monkeypatch):
     """Descriptions in the ``{"type", "params"}`` form hash as the flat ones did (the
     registry's ``flat_form``; a stand-in where the registry has none yet)."""

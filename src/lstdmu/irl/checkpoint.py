@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DataError
+from .learner import bookkeeping
 from .output import CHECKPOINT, POLICIES, OutputFolder, learner_options, plain_list
 
 __all__ = [
@@ -493,7 +494,8 @@ class ResumableFit:
                     )
                 step(replayed, record.estimated_error, record.t)
 
-            kwargs["callback"] = on_record
+            # with no on_step nothing follows the loop: the learner's own bar may show
+            kwargs["callback"] = on_record if on_step is not None else bookkeeping(on_record)
         if solver is not None and any(callable(getattr(solver, m, None)) for m in _REPLAYED):
             learner.solver = _replaying(solver, replay)
         try:
@@ -545,7 +547,9 @@ def fit(
     it, every step is saved there as it finishes and the folder receives the outputs
     (:func:`fit_resumable`): a fit stopped by an exception (Ctrl-C, a crash, a raising
     ``on_step``) and run again on the same folder, data and settings replays the saved
-    steps and ends with the result an uninterrupted fit gives, bit for bit.
+    steps and ends with the result an uninterrupted fit gives, bit for bit. A learner
+    with ``verbose=None`` shows its own progress bar on a terminal unless ``on_step`` is
+    given (something else follows the loop: ``lstdmu learn`` draws its bar from it).
 
     Examples
     --------

@@ -208,20 +208,29 @@ def _decode(value: Any, where: str) -> Any:
 
 
 # ------------------------------------------------------------------ progress
+def bookkeeping(callback: Any) -> Any:
+    """``callback`` marked as drawing nothing (:func:`lstdmu.fit`'s records for its
+    checkpoint): given it, a ``verbose=None`` learner still shows its own bar."""
+    callback._lstdmu_draws_nothing = True
+    return callback
+
+
 def shows_progress(verbose: bool | None, callback: Any = None) -> bool:
     """Whether ``fit`` asks for its bar (:func:`lstdmu._params.progress` still shows it on
     a terminal or in Jupyter only). ``True`` or ``False``: as given. ``None`` (the default):
     on, except where something else follows the loop or shares the terminal: a ``fit``
-    given a ``callback`` (``lstdmu learn`` draws its own bar from it), inside another live
-    display (rich then proxies ``sys.stderr``), in a worker process or thread (a sweep's
-    tasks)."""
+    given a ``callback`` (``lstdmu learn`` draws its own bar from it; not one marked
+    :func:`bookkeeping`, as :func:`lstdmu.fit` passes without ``on_step``), inside another
+    live display (rich then proxies ``sys.stderr``), in a worker process or thread (a
+    sweep's tasks)."""
     import multiprocessing
     import sys
     import threading
 
     if verbose is not None:
         return bool(verbose)
-    if callback is not None or type(sys.stderr).__name__ == "FileProxy":
+    follower = callback is not None and not getattr(callback, "_lstdmu_draws_nothing", False)
+    if follower or type(sys.stderr).__name__ == "FileProxy":
         return False
     return (
         multiprocessing.parent_process() is None
