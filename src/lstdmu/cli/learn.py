@@ -301,8 +301,9 @@ def learn(
         str | None,
         typer.Option(
             help="MDP solver of every intermediate problem: lspi (the paper's, the default), fqi "
-            "(fitted Q-iteration with extra trees: better policies, minutes per solve) or kernel "
-            "(the batch as a finite MDP: exact on tabular data)."
+            "(fitted Q-iteration with extra trees: better policies, minutes per solve), kernel "
+            "(the batch as a finite MDP: exact on tabular data), or one registered by an "
+            "--import module."
         ),
     ] = None,
     lspi_eps: Annotated[float | None, typer.Option(help="LSPI threshold [default: 0.1].")] = None,
