@@ -270,8 +270,16 @@ def test_a_sweep_task_that_kills_its_dask_worker_is_a_worker_lost_error(tmp_path
         dashboard_address=":0",
         silence_logs=logging.CRITICAL,
     ) as cluster:
-        with pytest.raises(WorkerLostError, match="k/0.*run the same sweep again"):
-            run_sweep(tasks, tmp_path, scheduler=cluster.scheduler_address, progress=False)
+        with distributed.Client(cluster) as client:
+            before = set(client.scheduler_info()["workers"])
+            with pytest.raises(WorkerLostError, match="k/0.*run the same sweep again"):
+                run_sweep(tasks, tmp_path, scheduler=cluster.scheduler_address, progress=False)
+            # the nanny restarts the killed worker; closing the cluster in the middle of
+            # that restart fails inside distributed ("can only join a started process")
+            deadline = time.monotonic() + 120
+            while not set(client.scheduler_info()["workers"]) - before:
+                assert time.monotonic() < deadline, "the killed worker was not restarted"
+                time.sleep(0.1)
 
 
 # ------------------------------------------------------------------ item 12
