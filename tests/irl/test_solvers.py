@@ -207,7 +207,12 @@ def test_kernel_q_is_the_fixed_point_on_the_batch():
 def test_make_solver_names_the_choices():
     batch = _continuous_batch(50, 7)
     sa = StateAction(RBF.from_data(batch.observations, 2), 2)
-    assert set(SOLVERS) == {"lspi", "fqi", "kernel", "value-iteration"}  # the registry's
+    # the built-ins (a test module may have registered its own: test_plugins' "mine")
+    assert {"lspi", "fqi", "kernel", "value-iteration"} <= set(SOLVERS)
+    assert all(
+        SOLVERS[n].__module__ != "lstdmu.irl.solvers"
+        for n in set(SOLVERS) - {"lspi", "fqi", "kernel", "value-iteration"}
+    )
     registry.register("solver", "later")(LSPISolver)  # a live view: what registers later shows
     try:
         assert SOLVERS["later"] is LSPISolver
@@ -216,7 +221,8 @@ def test_make_solver_names_the_choices():
         registry.unregister("solver", "later")
     assert "later" not in SOLVERS
     assert SOLVERS["value-iteration"] is ValueIterationSolver
-    with pytest.raises(DataError, match=r"expected one of \['fqi', 'kernel', 'lspi'\], got 'dqn'"):
+    known = r"expected one of \['fqi', 'kernel', 'lspi'[^]]*\], got 'dqn'"  # + test_plugins' 'mine'
+    with pytest.raises(DataError, match=known):
         make_solver("dqn", batch, psi_sa=sa, gamma=0.9)
     with pytest.raises(DataError, match=r"got 'value-iteration' \(value iteration needs a finite"):
         make_solver("value-iteration", batch, psi_sa=sa, gamma=0.9)  # no batch solver
