@@ -344,8 +344,13 @@ def test_files_of_format_2_load_as_the_objects_they_were_written_from(name, kind
     assert got_arrays.keys() == want_arrays.keys()
     for key in got_arrays:
         np.testing.assert_array_equal(got_arrays[key], want_arrays[key])
-    expected = json.loads((V1 / "expected.json").read_text())[name]
-    np.testing.assert_array_equal(objects.probe(loaded), np.asarray(expected))
+    expected = np.asarray(json.loads((V1 / "expected.json").read_text())[name])
+    got_probe = objects.probe(loaded)
+    if np.issubdtype(np.asarray(got_probe).dtype, np.floating):
+        # expected.json was computed on another machine: BLAS may differ in the last bits
+        np.testing.assert_allclose(got_probe, expected, rtol=1e-12, atol=1e-15)
+    else:  # actions
+        np.testing.assert_array_equal(got_probe, expected)
 
 
 def test_a_learn_folder_and_a_saved_learner_of_format_2_load():
