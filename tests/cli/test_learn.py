@@ -273,6 +273,15 @@ def test_feature_specs(tmp_path):
     np.testing.assert_allclose(rbf.centers[:, 1].max(), box_obs[:, 1].max())  # the data's
     box = parse_features("rbf:2:0,1,-5,5", box_obs)
     np.testing.assert_allclose(box.centers, [[0, -5], [0, 5], [1, -5], [1, 5]])
+    # a width after '@': that share of the box's range in each dimension (--auto's names)
+    wide = parse_features("rbf:7@0.1", box_obs, observation_space=space)
+    lo, hi = np.array([-2.0, box_obs[:, 1].min()]), np.array([2.0, box_obs[:, 1].max()])
+    np.testing.assert_allclose(wide.sigma, 0.1 * (hi - lo))
+    grid7 = parse_features("rbf:7", box_obs, observation_space=space)
+    np.testing.assert_allclose(wide.centers, grid7.centers)
+    boxed = parse_features("rbf:2:0,1,-5,5@0.25", box_obs)
+    np.testing.assert_allclose(boxed.sigma, [0.25, 2.5])
+    np.testing.assert_allclose(boxed.centers, box.centers)
     four = parse_features("fourier:2", box_obs)
     assert isinstance(four, Fourier) and four.n_features == 9
     tab = parse_features("tabular", np.arange(7), observation_space=gym.spaces.Discrete(9))
@@ -294,6 +303,9 @@ def user_features(obs):
         ("rbf:0", "expected a positive integer count per dimension, got '0'"),
         ("rbf", "expected rbf:N"),
         ("rbf:2:0,1", "expected 4 numbers"),
+        ("rbf:7@", "expected a positive width after '@'"),
+        ("rbf:7@-0.1", "expected a positive width after '@'"),
+        ("rbf:7@wide", "expected a positive width after '@'"),
         ("fourier:-1", "expected a non-negative integer order"),
         ("cubic", "expected one of tabular"),
         ("no_such_module_x:f", "could not be imported"),

@@ -10,6 +10,9 @@
                            elsewhere
 ``rbf:K:l1,h1,l2,h2,...``  the same over the given box (one ``low,high`` pair per
                            dimension)
+``rbf:K@W``, ``rbf:K:box@W`` the same grid with every Gaussian's sigma ``W`` times
+                           the box's range in each dimension (``rbf:7@0.1``: the
+                           SCIRL/CSI mountain-car width; ``--auto``'s names)
 ``fourier:ORDER``          the Fourier basis of that order, over the same bounds
                            as ``rbf:K``
 ``pendulum``               the paper's pendulum basis (SPEC 3): 9 Gaussians + bias
@@ -48,7 +51,9 @@ from .maps import RBF, FeatureMap, Fourier, Tabular, _Callable, as_feature_map
 
 __all__ = ["SPEC_HELP", "feature_bounds", "parse_features"]
 
-SPEC_HELP = "tabular[:N], rbf:K, rbf:K:l1,h1,..., fourier:ORDER, pendulum or module:attribute"
+SPEC_HELP = (
+    "tabular[:N], rbf:K, rbf:K:l1,h1,..., rbf:K@WIDTH, fourier:ORDER, pendulum or module:attribute"
+)
 
 
 def _positive(text: str, what: str, spec: str) -> int:
@@ -248,10 +253,24 @@ def _vector_box(kind: str, arg: str, obs: np.ndarray, observation_space: Any, sp
 
 @registry.register("spec", "rbf")
 def _rbf(arg: str, obs: np.ndarray, observation_space: Any, spec: str) -> RBF:
+    arg, at, width_text = arg.partition("@")
     size = arg.partition(":")[0]
     count = _positive(size, "count per dimension", spec) if size else 0  # 0: refused below
     _, lo, hi = _vector_box("rbf", arg, obs, observation_space, spec)
-    return RBF.from_bounds(lo, hi, count)
+    if not at:
+        return RBF.from_bounds(lo, hi, count)
+    try:
+        width = float(width_text)
+    except ValueError:
+        width = float("nan")
+    if not (np.isfinite(width) and width > 0):
+        raise DataError(
+            f"--features {spec!r}: expected a positive width after '@' (a share of the "
+            f"range, e.g. rbf:7@0.1), got {width_text!r}"
+        )
+    # a dimension of zero range keeps sigma 1, as from_bounds' default does
+    span = np.where(hi > lo, hi - lo, 1.0)
+    return RBF.from_bounds(lo, hi, count, sigma=width * span)
 
 
 @registry.register("spec", "fourier")
