@@ -195,3 +195,58 @@ def test_user_models_are_not_fitted():
         regressor=reg,
     ).fit(exact.model_transitions(p, term, action_probs=pi))
     assert not hasattr(clf, "classes_") and not hasattr(reg, "coef_")
+
+
+def _regression_set(model, data):
+    """The regression inputs and targets CSI fitted (sample order, then the heuristic's)."""
+    obs, act, tgt, w = csi_regression_set(
+        data.observations, data.actions, model.targets_, data.sample_weights, model.n_actions
+    )
+    return StateAction(Tabular(25), 4)(obs, act), tgt, w
+
+
+@pytest.mark.parametrize("kernel_gamma", [0.5, 10.0])
+def test_svr_by_name_is_the_authors_kernel_regression(grid, kernel_gamma):
+    """regressor="svr": R_hat is sklearn's SVR(C=1, epsilon=0.2, gamma=g) on the regression
+    set, as a saveable KernelStateActionReward, and the policy is value iteration's on it."""
+    from sklearn.svm import SVR
+
+    from lstdmu.policies.rewards import KernelStateActionReward
+
+    data = exact.model_transitions(grid.p, grid.terminal, action_probs=grid.pi_star)
+    model = CSI(
+        Tabular(25),
+        n_actions=4,
+        gamma=0.9,
+        solver=_vi(grid),
+        classifier=LogisticRegression(C=100.0, max_iter=5000),
+        regressor="svr",
+        kernel_gamma=kernel_gamma,
+    ).fit(data)
+    assert isinstance(model.reward_, KernelStateActionReward)
+    x, y, w = _regression_set(model, data)
+    want = SVR(C=1.0, epsilon=0.2, gamma=kernel_gamma).fit(x, y, sample_weight=w)
+    s = np.arange(25)
+    sa = StateAction(Tabular(25), 4)
+    r_sa = model.reward_.all_actions(s)
+    for a in range(4):
+        want_a = want.predict(sa(s, np.full(25, a)))
+        np.testing.assert_allclose(r_sa[:, a], want_a, rtol=1e-12, atol=1e-12)
+    _, _, best = value_iteration_sa(grid.p, r_sa, 0.9, grid.terminal)
+    np.testing.assert_array_equal(model.policy_(s), best)
+    nt = ~grid.terminal
+    if kernel_gamma == 10.0:  # a kernel narrower than the one-hot distances: a table
+        np.testing.assert_array_equal(model.policy_(s)[nt], grid.pi_star[nt])
+
+
+def test_named_regressors_refuse_what_they_do_not_know(grid):
+    data = exact.model_transitions(grid.p, grid.terminal, action_probs=grid.pi_star)
+    make = lambda **kw: CSI(Tabular(25), n_actions=4, gamma=0.9, solver=_vi(grid), **kw)  # noqa: E731
+    with pytest.raises(DataError, match=r"regressor: expected one of \('ridge', 'svr'\).*'lasso'"):
+        make(regressor="lasso").fit(data)
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(DataError, match="kernel_gamma: expected a positive number"):
+            make(regressor="svr", kernel_gamma=bad).fit(data)
+    ridge = make(regressor="ridge").fit(data)
+    default = make().fit(data)
+    np.testing.assert_array_equal(ridge.reward_.theta, default.reward_.theta)

@@ -309,6 +309,36 @@ def test_stochastic_tabular_policies_scaled_features_and_state_action_rewards_ro
     np.testing.assert_allclose(back_sa.all_actions(obs), np.c_[each[0], each[1]], rtol=1e-14)
 
 
+def test_kernel_state_action_reward_equals_a_plain_loop_and_round_trips(tmp_path):
+    """R(s, a) = sum_i c_i exp(-g ||psi(s, a) - x_i||^2) + b, saved and loaded bit for bit."""
+    from lstdmu.policies.rewards import KernelStateActionReward
+
+    rng = np.random.default_rng(1)
+    sa = StateAction(RBF(grid([0.0, 1.0], [0.0, 1.0]), 0.5), 3)
+    support = sa(rng.uniform(0, 1, (9, 2)), rng.integers(3, size=9))
+    coef, b, g = rng.normal(size=9), 0.3, 2.5
+    reward = KernelStateActionReward(support, coef, b, g, sa, gamma=0.9)
+    obs, acts = rng.uniform(0, 1, (6, 2)), rng.integers(3, size=6)
+    z = sa(obs, acts)
+    pairs = list(zip(support, coef, strict=True))
+    want = [sum(c * np.exp(-g * np.sum((z[j] - x) ** 2)) for x, c in pairs) + b for j in range(6)]
+    np.testing.assert_allclose(reward(obs, acts), want, rtol=1e-12)
+    each = [reward(obs, np.full(6, a)) for a in range(3)]
+    np.testing.assert_array_equal(reward.all_actions(obs), np.column_stack(each))
+    back = load_reward(save_reward(reward, tmp_path / "k"))
+    assert isinstance(back, KernelStateActionReward) and back.gamma == 0.9
+    np.testing.assert_array_equal(back(obs, acts), reward(obs, acts))
+    for bad, words in [
+        ({"kernel_gamma": 0.0}, "kernel_gamma: expected a positive number"),
+        ({"coef": coef[:3]}, "expected support"),
+        ({"support": support[:, :5]}, "expected support"),
+        ({"intercept": np.nan}, "expected finite"),
+    ]:
+        args = {"support": support, "coef": coef, "intercept": b, "kernel_gamma": g, **bad}
+        with pytest.raises(DataError, match=words):
+            KernelStateActionReward(**args, psi_sa=sa)
+
+
 # ------------------------------------------- files written before the registry
 V1 = Path(__file__).resolve().parents[1] / "data" / "v1"
 

@@ -29,6 +29,16 @@ every state and the regression exact, the heuristic makes ``pi_C`` optimal for
 ``R_hat``: ``Q^{pi_C}(s, a != pi_C(s)) = min r_hat - 1 + gamma E q`` is below
 ``Q^{pi_C}(s, pi_C(s)) = r_hat(s) + gamma E q`` because ``gamma |E q - E q'| <= gamma < 1``.
 
+Regressor: any scikit-learn regressor, or by name ``"ridge"`` (the default,
+``Ridge(alpha=0.1, fit_intercept=False)``: ``R_hat = theta . psi``) or ``"svr"``
+(``SVR(C=1, epsilon=0.2, gamma=kernel_gamma)``, a Gaussian kernel on ``psi(s, a)``, as the
+authors' RBF-kernel SVR: their regressor; its reward is a
+:class:`~lstdmu.policies.rewards.KernelStateActionReward`, saved by ``lstdmu learn``).
+On the authors' mountain car (fig6 settings, 100 expert samples, 10 runs) the ridge
+gives 88 steps to the goal and ``"svr"`` 61 (published 64.5): the linear reward on
+the 7 x 7 grid spreads the expert's targets over the whole box, the kernel keeps them
+at the expert's state-actions (``benchmarks/MOUNTAINCAR21.md``).
+
 Scores: ``decision_function`` or ``predict_proba`` of any scikit-learn classifier
 (``scores="auto"`` takes ``decision_function`` where it exists); a binary
 ``decision_function`` ``d`` is read as the scores ``(-d/2, d/2)`` (the logits of a
@@ -46,6 +56,7 @@ from ..data import Transitions
 from ..errors import DataError
 from ..features.maps import FeatureMap, StateAction, as_feature_map
 from ..policies.base import TabularPolicy, greedy_actions
+from ..policies.rewards import KernelStateActionReward
 from ..registry import register
 from ..td.lspi import lspi
 from ..td.statistics import check_params
@@ -63,6 +74,7 @@ __all__ = [
 ]
 
 SCORES = ("auto", "decision_function", "predict_proba")
+REGRESSORS = ("ridge", "svr")
 
 
 def _score_method(classifier: Any, scores: str) -> str:
@@ -293,9 +305,12 @@ class CSI(LearnerMixin):
     classifier : scikit-learn classifier, optional
         With ``predict_proba`` or ``decision_function``; cloned before fitting.
         Default ``LogisticRegression(C=1.0, max_iter=1000)``.
-    regressor : scikit-learn regressor, optional
-        Cloned before fitting; default ``Ridge(alpha=0.1, fit_intercept=False)``, so
-        that ``R_hat(s, a) = theta . psi(s, a)``.
+    regressor : scikit-learn regressor, "ridge" or "svr", optional
+        Cloned before fitting; default (``"ridge"``) ``Ridge(alpha=0.1,
+        fit_intercept=False)``, so that ``R_hat(s, a) = theta . psi(s, a)``; ``"svr"``:
+        ``SVR(C=1.0, epsilon=0.2, gamma=kernel_gamma)`` (module doc).
+    kernel_gamma : float
+        The ``"svr"`` kernel's ``g`` in ``exp(-g ||psi - psi'||^2)``; > 0.
     reward_features : StateAction, optional
         The regressor's inputs ``psi(s, a)``; default ``StateAction(features, n_actions)``.
     scores : "auto", "decision_function" or "predict_proba"
@@ -322,7 +337,8 @@ class CSI(LearnerMixin):
         gamma: float,
         solver: Any,
         classifier: Any = None,
-        regressor: Any = None,
+        regressor: Any = "ridge",
+        kernel_gamma: float = 10.0,
         reward_features: StateAction | None = None,
         scores: str = "auto",
         heuristic: bool = True,
@@ -336,6 +352,7 @@ class CSI(LearnerMixin):
         self.solver = solver
         self.classifier = classifier
         self.regressor = regressor
+        self.kernel_gamma = kernel_gamma
         self.reward_features = reward_features
         self.scores = scores
         self.heuristic = heuristic
@@ -344,12 +361,14 @@ class CSI(LearnerMixin):
     def _models(self) -> tuple[Any, Any, str]:
         """Unfitted clones of the classifier and regressor, and the score method."""
         from sklearn.base import clone
-        from sklearn.linear_model import LogisticRegression, Ridge
+        from sklearn.linear_model import LogisticRegression
 
         clf = (
             LogisticRegression(C=1.0, max_iter=1000) if self.classifier is None else self.classifier
         )
-        reg = Ridge(alpha=0.1, fit_intercept=False) if self.regressor is None else self.regressor
+        reg = "ridge" if self.regressor is None else self.regressor  # None: as before
+        if isinstance(reg, str):
+            reg = self._named_regressor(reg)
         method = _score_method(clf, self.scores)
         if not callable(getattr(reg, "predict", None)) or not callable(getattr(reg, "fit", None)):
             raise DataError(
@@ -365,6 +384,21 @@ class CSI(LearnerMixin):
                     f"{type(model).__name__}"
                 ) from exc
         return out[0], out[1], method
+
+    def _named_regressor(self, name: str) -> Any:
+        from sklearn.linear_model import Ridge
+        from sklearn.svm import SVR
+
+        if name not in REGRESSORS:
+            raise DataError(
+                f"regressor: expected one of {REGRESSORS} or a scikit-learn regressor, got {name!r}"
+            )
+        if name == "ridge":
+            return Ridge(alpha=0.1, fit_intercept=False)
+        g = self.kernel_gamma
+        if isinstance(g, bool) or not isinstance(g, (int, float)) or not (np.isfinite(g) and g > 0):
+            raise DataError(f"kernel_gamma: expected a positive number, got {g!r}")
+        return SVR(C=1.0, epsilon=0.2, gamma=float(g))
 
     @classmethod
     def from_problem(cls, problem: Any, **options: Any) -> CSI:
@@ -439,6 +473,16 @@ class CSI(LearnerMixin):
         self.classifier_policy_ = policy_c
         self.scores_method_ = method
         self.targets_ = r_hat
-        self.reward_ = StateActionReward(reg, psi_sa, gamma=float(self.gamma))
+        if self.regressor == "svr":  # by name: a reward lstdmu can save
+            self.reward_ = KernelStateActionReward(
+                reg.support_vectors_,
+                reg.dual_coef_[0],
+                float(reg.intercept_[0]),
+                float(self.kernel_gamma),
+                psi_sa,
+                gamma=float(self.gamma),
+            )
+        else:
+            self.reward_ = StateActionReward(reg, psi_sa, gamma=float(self.gamma))
         self.policy_ = _solve(self.solver, self.reward_)
         return self

@@ -1,5 +1,6 @@
 """Linearly parameterised rewards: ``R(s) = theta . phi(s)`` (Abbeel & Ng 2004) and
-``R(s, a) = theta . psi(s, a)`` (CSI's regression on state-action features).
+``R(s, a) = theta . psi(s, a)`` (CSI's regression on state-action features), and CSI's
+kernel regression ``R(s, a) = sum_i c_i exp(-g ||psi(s, a) - x_i||^2) + b``.
 
 A learnt reward carries the convention it was learnt under, so that it can be
 optimised again (:func:`lstdmu.solve`) or handed to an online agent
@@ -35,7 +36,13 @@ from ..features.maps import (
 )
 from . import _data
 
-__all__ = ["TERMINAL_CONVENTIONS", "LinearReward", "LinearStateActionReward", "transition_rewards"]
+__all__ = [
+    "TERMINAL_CONVENTIONS",
+    "KernelStateActionReward",
+    "LinearReward",
+    "LinearStateActionReward",
+    "transition_rewards",
+]
 
 TERMINAL_CONVENTIONS = ("absorbing", "self_loop")
 
@@ -189,6 +196,104 @@ class LinearStateActionReward:
 def is_state_action(reward: Any) -> bool:
     """Whether ``reward`` is ``R(s, a)`` (it has a state-action basis ``psi_sa``)."""
     return isinstance(getattr(reward, "psi_sa", None), StateAction)
+
+
+@registry.register("reward")
+class KernelStateActionReward:
+    """``R(s, a) = sum_i c_i exp(-g ||psi(s, a) - x_i||^2) + b``: a Gaussian-kernel
+    regression on state-action features (CSI's ``regressor="svr"``, an SVR's support
+    vectors ``x_i``, dual coefficients ``c_i`` and intercept ``b``).
+
+    Parameters
+    ----------
+    support : ndarray (m, q), coef : ndarray (m,), intercept : float, kernel_gamma : g > 0
+    psi_sa : StateAction with ``q`` features
+    gamma : float, optional, the discount the reward was learnt with
+    """
+
+    terminal = "absorbing"  # no action in s_T, so no term for it
+    theta = None  # not linear: nothing for a checkpoint to recognise it by
+
+    def __init__(
+        self,
+        support: np.ndarray,
+        coef: np.ndarray,
+        intercept: float,
+        kernel_gamma: float,
+        psi_sa: StateAction,
+        *,
+        gamma: float | None = None,
+    ) -> None:
+        who = "KernelStateActionReward"
+        _, self.gamma = check_convention("absorbing", gamma, who)
+        if not isinstance(psi_sa, StateAction):
+            raise DataError(f"{who}: expected a StateAction basis, got {psi_sa!r}")
+        x = np.asarray(support, dtype=np.float64)
+        c = np.asarray(coef, dtype=np.float64).reshape(-1)
+        q = known_n_features(psi_sa)
+        if x.ndim != 2 or (q is not None and x.shape[1] != q) or c.shape != (len(x),):
+            raise DataError(
+                f"{who}: expected support (m, {q}) and coef (m,), got {x.shape} and {c.shape}"
+            )
+        g, b = float(kernel_gamma), float(intercept)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(c)) and np.isfinite(b)):
+            raise DataError(f"{who}: expected finite support, coef and intercept")
+        if not (np.isfinite(g) and g > 0):
+            raise DataError(f"{who}: kernel_gamma: expected a positive number, got {g}")
+        self.support, self.coef, self.intercept, self.kernel_gamma = x, c, b, g
+        self.psi_sa = psi_sa
+        self._sq = np.einsum("ij,ij->i", x, x)
+
+    def _predict(self, z: np.ndarray) -> np.ndarray:
+        # ||z - x||^2 = |z|^2 + |x|^2 - 2 z.x, clipped at 0 against rounding
+        d2 = np.einsum("ij,ij->i", z, z)[:, None] + self._sq[None, :] - 2.0 * (z @ self.support.T)
+        return np.exp(-self.kernel_gamma * np.maximum(d2, 0.0)) @ self.coef + self.intercept
+
+    def __call__(self, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """``R(s_t, a_t)``, shape ``(n,)``."""
+        return self._predict(self.psi_sa(observations, np.asarray(actions)))
+
+    def all_actions(self, observations: np.ndarray) -> np.ndarray:
+        """``R(s, a)`` for every action, shape ``(n, n_actions)``."""
+        n = len(observations)
+        return np.column_stack(
+            [
+                self(observations, np.full(n, a, dtype=np.int64))
+                for a in range(self.psi_sa.n_actions)
+            ]
+        )
+
+    def to_data(self, arrays: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+        return {
+            "psi_sa": _data.features_of(self.psi_sa, "KernelStateActionReward.psi_sa"),
+            "support": _data.ref(arrays, prefix, "support", self.support),
+            "coef": _data.ref(arrays, prefix, "coef", self.coef),
+            "intercept": self.intercept,
+            "kernel_gamma": self.kernel_gamma,
+            "terminal": "absorbing",
+            "gamma": self.gamma,
+        }
+
+    @classmethod
+    def from_data(cls, params: dict[str, Any], arrays: dict[str, Any], where: str) -> Any:
+        terminal, gamma = check_convention(
+            params.get("terminal", "absorbing"), params.get("gamma"), where
+        )
+        if terminal != "absorbing":
+            raise DataError(
+                f"{where}: terminal: expected 'absorbing' for R(s, a), got {terminal!r}"
+            )
+        psi_sa = _data.feature_map(params["psi_sa"], f"{where}: psi_sa")
+        support = _data.array(params.get("support"), arrays, where)
+        coef = _data.array(params.get("coef"), arrays, where)
+        for key in ("intercept", "kernel_gamma"):
+            value = params.get(key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise DataError(f"{where}: {key}: expected a number, got {value!r}")
+        return cls(support, coef, params["intercept"], params["kernel_gamma"], psi_sa, gamma=gamma)
+
+    def __repr__(self) -> str:
+        return f"KernelStateActionReward({len(self.support)} support vectors, {self.psi_sa!r})"
 
 
 def transition_rewards(
