@@ -447,6 +447,26 @@ def test_every_registered_algorithm_learns_from_the_command_line(grid_files, tmp
     assert len(ev.returns) == 5
 
 
+def test_csi_with_the_authors_kernel_regressor_from_the_command_line(grid_files, tmp_path):
+    """--option regressor=svr: the reward saved is the SVR's kernel reward, with its options
+    in summary.json; a regressor CSI does not know is one error line, exit 2."""
+    from lstdmu.policies.rewards import KernelStateActionReward
+
+    paths, _ = grid_files
+    args = ["learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress"]
+    args += ["--other", paths["random.npz"], "--algorithm", "csi"]
+    res = invoke(*args, "--option", "regressor=svr", "--option", "kernel_gamma=5", "--out",
+                 tmp_path / "o")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    reward = load_reward(tmp_path / "o" / "reward.json")
+    assert isinstance(reward, KernelStateActionReward) and reward.kernel_gamma == 5.0
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["options"] == {"regressor": "svr", "kernel_gamma": 5}
+    bad = invoke(*args, "--option", "regressor=lasso", "--out", tmp_path / "bad")
+    assert bad.exit_code == 2 and len(_error_lines(bad)) == 1, bad.output
+    assert "expected one of ('ridge', 'svr')" in bad.output and "'lasso'" in bad.output
+
+
 # ------------------------------------------- a checkpoint is verified, not trusted
 def _grid_learn(paths, out, *extra):
     return _learn(paths["expert.npz"], out, "--other", paths["random.npz"], *extra)
