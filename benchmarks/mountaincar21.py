@@ -3,15 +3,16 @@ from the command line (issue 21): ``lstdmu learn --algorithm scirl`` and ``--alg
 on 100 expert transitions and the random batch, then ``lstdmu evaluate``; mean steps to the
 goal per data seed, with a 95% bootstrap CI over the seeds.
 
-Data of seed ``r``: the fig6 experiment's run ``r`` (:func:`lstdmu.experiments.mountaincar.
-run_data`, base seed 0): the first 100 transitions of the expert's episodes (the last one
-marked truncated) and 1000 random-action episodes of 5 steps from uniform start states,
-each written to an ``.npz``. Every command is the real CLI in a child process.
-
-Importing this module registers ``lstdmu-bench/MountainCarAuthors-v0`` (``lstdmu evaluate
---import benchmarks.mountaincar21``): mountain car with start states uniform outside the
-goal (position U[-1.2, 0.5], velocity U[-0.07, 0.07], as fig6's) and episodes cut at 300
-steps (fig6's cap), so the mean episode length is fig6's mean steps to the goal.
+Data of seed ``r``: ``examples/mountaincar_authors.py --seed r`` (the fig6 experiment's run
+``r``, base seed 0): the first 100 transitions of the expert's episodes (the last one marked
+truncated) and 1000 random-action episodes of 5 steps from uniform start states, each in an
+``.npz``. Every command is the real CLI in a child process, from the repository's folder;
+``lstdmu evaluate --import examples.mountaincar_authors`` runs each policy on
+``examples/MountainCarAuthors-v0``: start states uniform outside the goal (fig6's box) and
+episodes cut at 300 steps (fig6's cap), so the mean episode length is fig6's mean steps to
+the goal (on 100 start states per seed, where fig6 draws 10 per run). ``scirl-rbf7`` is
+SCIRL with the grid-spacing width (``rbf:7``, 1/6 of the range), ``csi-ridge`` CSI with its
+default ridge regressor.
 """
 
 from __future__ import annotations
@@ -24,17 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import gymnasium
 import numpy as np
-
-AUTHORS_ID = "lstdmu-bench/MountainCarAuthors-v0"
-if AUTHORS_ID not in gymnasium.registry:
-    gymnasium.register(
-        id=AUTHORS_ID,
-        entry_point="lstdmu.envs.mountaincar:MountainCarEnv",
-        max_episode_steps=300,
-        kwargs={"start_low": (-1.2, -0.07), "start_high": (0.5, 0.07)},
-    )
+from examples.mountaincar_authors import AUTHORS_ID, write
 
 #: lstdmu learn's settings: fig6's (gamma, ridge, LSPI threshold and cap), the authors' width
 LEARN = [
@@ -45,21 +37,9 @@ ALGORITHMS = {
     "scirl": ["--algorithm", "scirl"],
     "csi": ["--algorithm", "csi", "--option", "regressor=svr"],
     "csi-ridge": ["--algorithm", "csi"],
+    "scirl-rbf7": ["--algorithm", "scirl", "--features", "rbf:7"],  # the last --features wins
 }
-PUBLISHED = {"scirl": 58.8, "csi": 64.5, "csi-ridge": 64.5}
-
-
-def write_data(run: int, folder: Path, n_expert: int = 100) -> tuple[Path, Path]:
-    """fig6's run ``run`` (base seed 0): ``expert.npz`` (its first ``n_expert`` transitions)
-    and ``batch.npz``."""
-    from lstdmu import io as lio
-    from lstdmu.experiments.mountaincar import MountainCarExperiment, first_transitions, run_data
-
-    episodes, batch, _ = run_data(MountainCarExperiment(), 0, run)
-    folder.mkdir(parents=True, exist_ok=True)
-    expert = lio.save(first_transitions(episodes, n_expert), folder / "expert.npz")
-    other = lio.save(batch, folder / "batch.npz")
-    return Path(expert), Path(other)
+PUBLISHED = {"scirl": 58.8, "csi": 64.5, "csi-ridge": 64.5, "scirl-rbf7": 58.8}
 
 
 def cli(*args: str) -> str:
@@ -73,7 +53,8 @@ def cli(*args: str) -> str:
 
 def one_seed(run: int, folder: Path, episodes: int) -> dict[str, float]:
     """Mean steps to the goal of each algorithm's policy, data of ``run``."""
-    expert, other = write_data(run, folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    expert, other = write(run, 100, str(folder / "mcar"))
     compare = []
     for name, flags in ALGORITHMS.items():
         out = folder / name
@@ -81,7 +62,7 @@ def one_seed(run: int, folder: Path, episodes: int) -> dict[str, float]:
         compare.append(f"{name}={out / 'policy.json'}")
     res = folder / "evaluate.json"
     first, *rest = compare
-    args = [first, AUTHORS_ID, "--import", "benchmarks.mountaincar21", "--episodes"]
+    args = [first, AUTHORS_ID, "--import", "examples.mountaincar_authors", "--episodes"]
     args += [str(episodes), "--seed", str(run), "--out", str(res)]
     cli("evaluate", *args, *[x for c in rest for x in ("--compare", c)])
     results = json.loads(res.read_text())["results"]
