@@ -1,0 +1,140 @@
+"""``python -m benchmarks.mountaincar_csi [--runs 10] [--samples 100]``: where CSI's steps to
+the goal go on fig6's mountain car (issue 21), step by step.
+
+Per run of the fig6 experiment (``run_data``, base seed 0; D_E its first ``--samples``
+expert transitions; the run's 10 start states; 300-step cap), mean steps of: the
+classifier's rule alone; CSI with the default ridge regressor and with ``regressor="svr"``,
+each solved by LSPI on the random batch (as fig6) and by an exact solver; CSI without the
+heuristic; the true reward (-1 per step) with both solvers. The exact solver, used only
+to measure, is value iteration on a 181 x 141 grid of the known dynamics (bilinear
+interpolation of V at the next state), acting by a one-step look-ahead with the true model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+import numpy as np
+
+from lstdmu.envs.mountaincar import HIGH, LOW, MountainCarEnv
+from lstdmu.experiments.base import LSPI_STOP
+from lstdmu.experiments.mountaincar import (
+    MountainCarExperiment,
+    _features,
+    first_transitions,
+    run_data,
+    steps_to_goal,
+)
+from lstdmu.experiments.report import bootstrap_ci
+from lstdmu.irl import CSI, BatchProblem
+from lstdmu.td.lspi import lspi
+
+GRID = (181, 141)
+
+
+class GridSolver:
+    """Value iteration on a grid of the true dynamics for a reward ``R(s, a)``."""
+
+    def __init__(self, gamma: float, shape: tuple[int, int] = GRID) -> None:
+        self.gamma, self.shape, self.env = gamma, shape, MountainCarEnv()
+        axes = [np.linspace(LOW[d], HIGH[d], shape[d]) for d in range(2)]
+        self.states = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 2)
+        self.next = [self._step(self.states, a) for a in range(3)]
+
+    def _step(self, obs: np.ndarray, a: int):
+        nxt, _, term = self.env.step_batch(obs, np.full(len(obs), a))
+        return self._weights(nxt), term
+
+    def _weights(self, x: np.ndarray):
+        n_p, n_v = self.shape
+        f = (x - LOW) / (HIGH - LOW) * (np.array(self.shape) - 1)
+        i = np.clip(np.floor(f).astype(int), 0, np.array(self.shape) - 2)
+        u = np.clip(f - i, 0, 1)
+        idx = np.stack(
+            [i[:, 0] * n_v + i[:, 1], (i[:, 0] + 1) * n_v + i[:, 1],
+             i[:, 0] * n_v + i[:, 1] + 1, (i[:, 0] + 1) * n_v + i[:, 1] + 1], 1,
+        )  # fmt: skip
+        w = np.stack(
+            [(1 - u[:, 0]) * (1 - u[:, 1]), u[:, 0] * (1 - u[:, 1]),
+             (1 - u[:, 0]) * u[:, 1], u[:, 0] * u[:, 1]], 1,
+        )  # fmt: skip
+        return idx, w
+
+    def policy(self, reward, tol: float = 1e-8, max_iter: int = 5000):
+        g = self.gamma
+        r = np.column_stack([reward(self.states, np.full(len(self.states), a)) for a in range(3)])
+        v = np.zeros(len(self.states))
+        for _ in range(max_iter):
+            q = [
+                r[:, a] + g * ~t * (v[idx] * w).sum(1) for a, ((idx, w), t) in enumerate(self.next)
+            ]
+            v_new = np.max(q, axis=0)
+            done = np.abs(v_new - v).max() < tol
+            v = v_new
+            if done:
+                break
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            q = []
+            for a in range(3):
+                (idx, w), t = self._step(obs, a)
+                q.append(reward(obs, np.full(len(obs), a)) + g * ~t * (v[idx] * w).sum(1))
+            return np.argmax(np.column_stack(q), axis=1)
+
+        return act
+
+
+def true_reward(obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    return -np.ones(len(obs))
+
+
+def one_run(cfg: MountainCarExperiment, run: int, n: int, exact: GridSolver) -> dict[str, float]:
+    phi, sa = _features(cfg)
+    episodes, batch, starts = run_data(cfg, 0, run)
+    d_e = first_transitions(episodes, n)
+    problem = BatchProblem(
+        expert=d_e, data=batch, phi=phi, psi_sa=sa, gamma=cfg.gamma, ridge=cfg.ridge,
+        lspi_eps=cfg.lspi_eps, lspi_max_iter=cfg.lspi_max_iter, lspi_stop=LSPI_STOP,
+    )  # fmt: skip
+    ridge = CSI.from_problem(problem).fit(d_e)
+    svr = CSI.from_problem(problem, regressor="svr").fit(d_e)
+    bare = CSI.from_problem(problem, heuristic=False).fit(d_e)
+    true_lspi = lspi(
+        batch.replace(rewards=true_reward(batch.observations, batch.actions)), None, sa,
+        gamma=cfg.gamma, ridge=cfg.ridge, eps=cfg.lspi_eps, max_iter=cfg.lspi_max_iter,
+        stop=LSPI_STOP,
+    ).policy  # fmt: skip
+    policies = {
+        "classifier rule alone": ridge.classifier_policy_,
+        "CSI ridge (default), LSPI": ridge.policy_,
+        "CSI ridge (default), exact solver": exact.policy(ridge.reward_),
+        "CSI ridge without the heuristic, LSPI": bare.policy_,
+        'CSI regressor="svr", LSPI': svr.policy_,
+        'CSI regressor="svr", exact solver': exact.policy(svr.reward_),
+        "true reward, LSPI": true_lspi,
+        "true reward, exact solver": exact.policy(true_reward),
+    }
+    steps = steps_to_goal(list(policies.values()), starts, max_steps=cfg.max_steps).mean(axis=1)
+    return dict(zip(policies, steps, strict=True))
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--samples", type=int, default=100)
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    cfg = MountainCarExperiment()
+    exact = GridSolver(cfg.gamma)
+    rows = [one_run(cfg, r, args.samples, exact) for r in range(args.runs)]
+    print(f"fig6 data, {args.samples} expert samples, runs 0-{args.runs - 1}: mean steps [95% CI]")
+    print("| policy | mean steps |\n| --- | --- |")
+    for name in rows[0]:
+        v = np.array([r[name] for r in rows])
+        lo, hi = bootstrap_ci(v)
+        print(f"| {name} | {v.mean():.1f} [{lo:.1f}, {hi:.1f}] |")
+
+
+if __name__ == "__main__":
+    main()
