@@ -192,6 +192,12 @@ def solve_command(
         fail(f"--out: {exc}")
     try:
         learnt = load_reward(reward)
+        if getattr(learnt, "theta", None) is None:
+            fail(
+                f"{reward}: expected a linear reward (with theta), got "
+                f"{type(learnt).__name__}: a kernel reward (CSI's regressor='svr') is solved "
+                "by lstdmu learn, not solve"
+            )
         if gamma is None and learnt.gamma is None:
             fail(f"--gamma: expected a discount ({reward} records none), got none")
         g = reward_gamma(learnt, gamma)

@@ -170,6 +170,11 @@ def solve(
             "reward: expected a LinearReward, a LinearStateActionReward or a reward file, got "
             f"{type(reward).__name__}"
         )
+    if getattr(reward, "theta", None) is None:  # the checkpoint knows a reward by theta
+        raise DataError(
+            f"reward: expected a linear reward (with theta), got {type(reward).__name__}: "
+            "a kernel reward (CSI's regressor='svr') is solved by lstdmu learn, not solve"
+        )
     g = reward_gamma(reward, gamma)
     if n_actions is None:
         n_actions = psi_sa.n_actions if psi_sa is not None else int(data.actions.max()) + 1
