@@ -34,10 +34,11 @@ Regressor: any scikit-learn regressor, or by name ``"ridge"`` (the default,
 (``SVR(C=1, epsilon=0.2, gamma=kernel_gamma)``, a Gaussian kernel on ``psi(s, a)``, as the
 authors' RBF-kernel SVR: their regressor; its reward is a
 :class:`~lstdmu.policies.rewards.KernelStateActionReward`, saved by ``lstdmu learn``).
-On the authors' mountain car (fig6 settings, 100 expert samples, 10 runs) the ridge
-gives 88 steps to the goal and ``"svr"`` 61 (published 64.5): the linear reward on
-the 7 x 7 grid spreads the expert's targets over the whole box, the kernel keeps them
-at the expert's state-actions (``benchmarks/MOUNTAINCAR21.md``).
+On the authors' mountain car (fig6's data, 100 expert samples, LSPI) the ridge needs
+94.5 steps to the goal and ``"svr"`` 70.9 (runs 0-19; published 64.5), and from
+``lstdmu learn`` (100 start states per run) 94 and 59 (``benchmarks/MOUNTAINCAR21.md``):
+the linear reward on the 7 x 7 grid spreads the expert's targets over the whole box, the
+kernel keeps them at the expert's state-actions.
 
 Scores: ``decision_function`` or ``predict_proba`` of any scikit-learn classifier
 (``scores="auto"`` takes ``decision_function`` where it exists); a binary
