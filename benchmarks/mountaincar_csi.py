@@ -8,6 +8,13 @@ each solved by LSPI on the random batch (as fig6) and by an exact solver; CSI wi
 heuristic; the true reward (-1 per step) with both solvers. The exact solver, used only
 to measure, is value iteration on a 181 x 141 grid of the known dynamics (bilinear
 interpolation of V at the next state), acting by a one-step look-ahead with the true model.
+
+``--fig6 10 100 1000``: instead, fig6's CSI (as ``fit_methods`` builds it) with the
+default ridge and with ``regressor="svr"``, at those numbers of expert samples.
+
+``--variants``: instead, CSI + LSPI with other models on the same runs (the classifier's
+``C`` and scores, ridge strengths, robust and kernel regressors, the authors' SVC / SVR on
+the raw state of ``benchmarks/mountaincar_irl.py``).
 """
 
 from __future__ import annotations
@@ -119,15 +126,112 @@ def one_run(cfg: MountainCarExperiment, run: int, n: int, exact: GridSolver) -> 
     return dict(zip(policies, steps, strict=True))
 
 
+def variants() -> dict:
+    """CSI + LSPI variants: name -> CSI options, or a callable ``(problem) -> CSI``."""
+    from sklearn.linear_model import HuberRegressor, LogisticRegression, Ridge
+    from sklearn.svm import SVC, SVR, LinearSVR
+
+    from benchmarks.mountaincar_irl import authors_csi_models
+
+    def authors(problem, classifier=True, regressor=True):
+        m = authors_csi_models()
+        opts = {}
+        if classifier:
+            opts.update(features=m["features"], classifier=m["classifier"], scores="predict_proba")
+        else:
+            opts["features"] = problem.phi
+        if regressor:
+            opts.update(regressor=m["regressor"], reward_features=m["reward_features"])
+        else:
+            opts["reward_features"] = problem.psi_sa
+        feats = opts.pop("features")
+        return CSI(feats, n_actions=3, gamma=problem.gamma, solver=problem.mdp_solver(), **opts)
+
+    out: dict = {
+        "default": {},
+        "predict_proba": {"scores": "predict_proba"},
+        "logistic C=100": {"classifier": LogisticRegression(C=100, max_iter=5000)},
+        "ridge alpha 1e-3": {"regressor": Ridge(alpha=1e-3, fit_intercept=False)},
+        "ridge alpha 1": {"regressor": Ridge(alpha=1.0, fit_intercept=False)},
+        "ridge alpha 10": {"regressor": Ridge(alpha=10.0, fit_intercept=False)},
+        "ridge with intercept": {"regressor": Ridge(alpha=0.1)},
+        "Huber": {"regressor": HuberRegressor(alpha=0.1, fit_intercept=False, max_iter=1000)},
+        "linear SVR": {"regressor": LinearSVR(epsilon=0.2, fit_intercept=False, max_iter=20000)},
+        "SVC on phi + ridge": {
+            "classifier": SVC(probability=True, random_state=0),
+            "scores": "predict_proba",
+        },  # fmt: skip
+        'SVR gamma="scale"': {"regressor": SVR(epsilon=0.2)},
+        "authors' SVC + SVR (raw state)": authors,
+        "authors' SVC + ridge": lambda pb: authors(pb, regressor=False),
+        "logistic + authors' SVR": lambda pb: authors(pb, classifier=False),
+    }
+    for g in (3.0, 10.0, 30.0, 100.0):
+        out[f'regressor="svr", kernel_gamma={g:g}'] = {"regressor": "svr", "kernel_gamma": g}
+    return out
+
+
+def variant_run(cfg, run: int, n: int, table: dict) -> dict[str, float]:
+    phi, sa = _features(cfg)
+    episodes, batch, starts = run_data(cfg, 0, run)
+    d_e = first_transitions(episodes, n)
+    problem = BatchProblem(
+        expert=d_e, data=batch, phi=phi, psi_sa=sa, gamma=cfg.gamma, ridge=cfg.ridge,
+        lspi_eps=cfg.lspi_eps, lspi_max_iter=cfg.lspi_max_iter, lspi_stop=LSPI_STOP,
+    )  # fmt: skip
+    policies = {}
+    for name, how in table.items():
+        est = how(problem) if callable(how) else CSI.from_problem(problem, **how)
+        policies[name] = est.fit(d_e).policy_
+    steps = steps_to_goal(list(policies.values()), starts, max_steps=cfg.max_steps).mean(axis=1)
+    return dict(zip(policies, steps, strict=True))
+
+
+def fig6_csi(cfg, runs: int, samples: list[int]) -> None:
+    """fig6's CSI (one action in D_E: that action everywhere, as fit_methods), ridge vs svr."""
+    from lstdmu.policies.base import ConstantPolicy
+
+    phi, sa = _features(cfg)
+    for n in samples:
+        out: dict[str, list[float]] = {"ridge (default)": [], 'regressor="svr"': []}
+        for run in range(runs):
+            episodes, batch, starts = run_data(cfg, 0, run)
+            d_e = first_transitions(episodes, n)
+            problem = BatchProblem(
+                expert=d_e, data=batch, phi=phi, psi_sa=sa, gamma=cfg.gamma, ridge=cfg.ridge,
+                lspi_eps=cfg.lspi_eps, lspi_max_iter=cfg.lspi_max_iter, lspi_stop=LSPI_STOP,
+            )  # fmt: skip
+            for name, opts in zip(out, ({}, {"regressor": "svr"}), strict=True):
+                if np.unique(d_e.actions).size < 2:
+                    policy = ConstantPolicy(int(d_e.actions[0]), 3)
+                else:
+                    policy = CSI.from_problem(problem, **opts).fit(d_e).policy_
+                steps = steps_to_goal([policy], starts, max_steps=cfg.max_steps)
+                out[name].append(float(steps.mean()))
+        for name, v in out.items():
+            lo, hi = bootstrap_ci(np.array(v))
+            print(f"| {n} | CSI {name} | {np.mean(v):.1f} [{lo:.1f}, {hi:.1f}] |", flush=True)
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--samples", type=int, default=100)
+    ap.add_argument("--variants", action="store_true")
+    ap.add_argument("--fig6", type=int, nargs="+", default=None, metavar="N")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     cfg = MountainCarExperiment()
-    exact = GridSolver(cfg.gamma)
-    rows = [one_run(cfg, r, args.samples, exact) for r in range(args.runs)]
+    if args.fig6:
+        print(f"fig6's CSI, runs 0-{args.runs - 1}: mean steps [95% CI]")
+        print("| expert samples | method | mean steps |\n| --- | --- | --- |")
+        return fig6_csi(cfg, args.runs, args.fig6)
+    if args.variants:
+        table = variants()
+        rows = [variant_run(cfg, r, args.samples, table) for r in range(args.runs)]
+    else:
+        exact = GridSolver(cfg.gamma)
+        rows = [one_run(cfg, r, args.samples, exact) for r in range(args.runs)]
     print(f"fig6 data, {args.samples} expert samples, runs 0-{args.runs - 1}: mean steps [95% CI]")
     print("| policy | mean steps |\n| --- | --- |")
     for name in rows[0]:
