@@ -265,8 +265,9 @@ def _rbf(arg: str, obs: np.ndarray, observation_space: Any, spec: str) -> RBF:
         width = float("nan")
     if not (np.isfinite(width) and width > 0):
         raise DataError(
-            f"--features {spec!r}: expected a positive width after '@' (a share of the "
-            f"range, e.g. rbf:7@0.1), got {width_text!r}"
+            f"--features {spec!r}: expected a positive finite width at the end, after '@' "
+            f"(rbf:K@W or rbf:K:box@W, W a share of the range, e.g. rbf:7@0.1), got "
+            f"{width_text!r}"
         )
     # a dimension of zero range keeps sigma 1, as from_bounds' default does
     span = np.where(hi > lo, hi - lo, 1.0)
