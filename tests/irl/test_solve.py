@@ -112,22 +112,8 @@ def test_cli_solve_writes_a_policy_evaluate_reads(tmp_path):
     data = lio.save(covering_batch(100, seed=1), tmp_path / "new.npz")
     reward = true_reward_file(tmp_path)
     out = tmp_path / "solved"
-    res = invoke(
-        "solve",
-        reward,
-        data,
-        "--env",
-        GRID,
-        "--ridge",
-        1e-6,
-        "--lspi-eps",
-        1e-8,
-        "--lspi-max-iter",
-        50,
-        "--out",
-        out,
-        "--no-progress",
-    )
+    res = invoke("solve", reward, data, "--env", GRID, "--ridge", 1e-6, "--lspi-eps", 1e-8,
+                 "--lspi-max-iter", 50, "--out", out, "--no-progress")
     assert res.exit_code == 0, res.output
     policy = load_policy(out / "policy.json")
     v, v_star = exact_values(policy)
@@ -135,17 +121,8 @@ def test_cli_solve_writes_a_policy_evaluate_reads(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["terminal"] == "absorbing" and summary["gamma"] == GAMMA
     assert summary["n_transitions"] == 24 * 4 * 100 and summary["converged"]
-    ev = invoke(
-        "evaluate",
-        out / "policy.json",
-        GRID,
-        "--episodes",
-        10,
-        "--seed",
-        0,
-        "--out",
-        tmp_path / "eval.json",
-    )
+    ev = invoke("evaluate", out / "policy.json", GRID, "--episodes", 10, "--seed", 0,
+                "--out", tmp_path / "eval.json")
     assert ev.exit_code == 0, ev.output
 
 
@@ -175,17 +152,9 @@ def test_transition_rewards_follow_the_terminal_convention():
     nxt = np.array([1, 24, 24])
     term = np.array([False, True, True])
     theta = np.arange(25) / 10.0
-    r = {
-        t: transition_rewards(
-            LinearReward(theta, Tabular(25), terminal=t),
-            obs,
-            np.zeros(3, int),
-            nxt,
-            term,
-            gamma=GAMMA,
-        )
-        for t in ("absorbing", "self_loop")
-    }
+    r = {t: transition_rewards(LinearReward(theta, Tabular(25), terminal=t), obs,
+                               np.zeros(3, int), nxt, term, gamma=GAMMA)
+         for t in ("absorbing", "self_loop")}
     np.testing.assert_allclose(r["absorbing"], [0.0, 2.3 + GAMMA * 2.4, 1.9 + GAMMA * 2.4])
     np.testing.assert_allclose(
         r["self_loop"], [0.0, 2.3 + GAMMA * 2.4 / (1 - GAMMA), 1.9 + GAMMA * 2.4 / (1 - GAMMA)]
@@ -269,28 +238,15 @@ def learnt(tmp_path_factory):
     p, r, term = grid_model()
     best = exact.value_iteration(p, r, GAMMA, term)[2]
     env = gym.make(GRID)
-    expert = lio.save(
-        lstdmu.collect(env, TabularPolicy(best, 4), n_episodes=30, seed=0), folder / "expert.npz"
-    )
+    expert = lio.save(lstdmu.collect(env, TabularPolicy(best, 4), n_episodes=30, seed=0),
+                      folder / "expert.npz")
     other = lio.save(lstdmu.collect(env, "random", n_episodes=100, seed=1), folder / "other.npz")
     outs = {}
     for name in CONVENTION:  # the built-in ones (a test module may register its own)
         out = folder / name
         short = ["--max-iter", 3] if name == "abbeel-ng" else []  # abbeel-ng's option only
-        res = invoke(
-            "learn",
-            expert,
-            "--other",
-            other,
-            "--env",
-            GRID,
-            "--algorithm",
-            name,
-            *short,
-            "--no-progress",
-            "--out",
-            out,
-        )
+        res = invoke("learn", expert, "--other", other, "--env", GRID, "--algorithm", name,
+                     *short, "--no-progress", "--out", out)
         assert res.exit_code == 0, (name, res.output)
         outs[name] = out
     return folder, expert, other, outs
@@ -298,13 +254,8 @@ def learnt(tmp_path_factory):
 
 # learn's own policy is LSPI's for its reward on its data (the others: a mixture, an LP's)
 SOLVED_BY_LSPI = ("abbeel-ng", "scirl", "csi")
-CONVENTION = {
-    "abbeel-ng": "absorbing",
-    "scirl": "self_loop",
-    "csi": "absorbing",
-    "mwal": "self_loop",
-    "lpal": "absorbing",
-}
+CONVENTION = {"abbeel-ng": "absorbing", "scirl": "self_loop", "csi": "absorbing",
+              "mwal": "self_loop", "lpal": "absorbing"}
 
 
 @pytest.mark.parametrize("name", sorted(CONVENTION))
@@ -316,7 +267,8 @@ def test_every_algorithms_reward_solves_shows_and_wraps(learnt, tmp_path, name):
     reward = load_reward(reward_file)
     # lstdmu solve on the data learn used: learn's policy again, where learn solved by LSPI
     out = tmp_path / "solved"
-    res = invoke("solve", reward_file, expert, other, "--env", GRID, "--out", out, "--no-progress")
+    res = invoke("solve", reward_file, expert, other, "--env", GRID, "--out", out,
+                 "--no-progress")
     assert res.exit_code == 0, res.output
     policy = load_policy(out / "policy.json")
     states = np.flatnonzero(~grid_model()[2])
@@ -340,14 +292,8 @@ def test_every_algorithms_reward_solves_shows_and_wraps(learnt, tmp_path, name):
     for _ in range(30):
         a = int(rng.integers(4))
         nxt, r, terminated, truncated, info = env.step(a)
-        want = transition_rewards(
-            reward,
-            np.array([obs]),
-            np.array([a]),
-            np.array([nxt]),
-            np.array([terminated]),
-            gamma=GAMMA,
-        )[0]
+        want = transition_rewards(reward, np.array([obs]), np.array([a]), np.array([nxt]),
+                                  np.array([terminated]), gamma=GAMMA)[0]
         assert r == want and "true_reward" in info
         obs = nxt
         if terminated or truncated:

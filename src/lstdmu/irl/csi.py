@@ -475,7 +475,7 @@ class CSI(LearnerMixin):
         self.classifier_policy_ = policy_c
         self.scores_method_ = method
         self.targets_ = r_hat
-        if self.regressor == "svr":  # by name: a reward lstdmu can save
+        if isinstance(self.regressor, str) and self.regressor == "svr":  # a reward lstdmu saves
             self.reward_ = KernelStateActionReward(
                 reg.support_vectors_,
                 reg.dual_coef_[0],
