@@ -217,6 +217,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--samples", type=int, default=100)
+    ap.add_argument("--first", type=int, default=0, help="first run (decomposition)")
     ap.add_argument("--variants", action="store_true")
     ap.add_argument("--fig6", type=int, nargs="+", default=None, metavar="N")
     args = ap.parse_args(argv)
@@ -231,8 +232,11 @@ def main(argv: list[str] | None = None) -> None:
         rows = [variant_run(cfg, r, args.samples, table) for r in range(args.runs)]
     else:
         exact = GridSolver(cfg.gamma)
-        rows = [one_run(cfg, r, args.samples, exact) for r in range(args.runs)]
-    print(f"fig6 data, {args.samples} expert samples, runs 0-{args.runs - 1}: mean steps [95% CI]")
+        runs = range(args.first, args.first + args.runs)
+        rows = [one_run(cfg, r, args.samples, exact) for r in runs]
+    last = args.first + args.runs - 1 if not args.variants else args.runs - 1
+    first = args.first if not args.variants else 0
+    print(f"fig6 data, {args.samples} expert samples, runs {first}-{last}: mean steps [95% CI]")
     print("| policy | mean steps |\n| --- | --- |")
     for name in rows[0]:
         v = np.array([r[name] for r in rows])
