@@ -36,8 +36,8 @@ authors' RBF-kernel SVR: their regressor; its reward is a
 :class:`~lstdmu.policies.rewards.KernelStateActionReward`, saved by ``lstdmu learn``).
 On the authors' mountain car (fig6's data, 100 expert samples, LSPI) the ridge needs
 94.5 steps to the goal and ``"svr"`` 70.9 (runs 0-19; published 64.5), and from
-``lstdmu learn`` (100 start states per run, 20 runs) 97.9 and 62.8
-(``benchmarks/MOUNTAINCAR21.md``):
+``lstdmu learn`` (100 start states per run, 20 runs) 97.9 and 62.8 (66.7 on the 10
+runs not used to choose ``kernel_gamma``; ``benchmarks/MOUNTAINCAR21.md``):
 the linear reward on the 7 x 7 grid spreads the expert's targets over the whole box, the
 kernel keeps them at the expert's state-actions.
 
