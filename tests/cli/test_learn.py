@@ -273,6 +273,15 @@ def test_feature_specs(tmp_path):
     np.testing.assert_allclose(rbf.centers[:, 1].max(), box_obs[:, 1].max())  # the data's
     box = parse_features("rbf:2:0,1,-5,5", box_obs)
     np.testing.assert_allclose(box.centers, [[0, -5], [0, 5], [1, -5], [1, 5]])
+    # a width after '@': that share of the box's range in each dimension (--auto's names)
+    wide = parse_features("rbf:7@0.1", box_obs, observation_space=space)
+    lo, hi = np.array([-2.0, box_obs[:, 1].min()]), np.array([2.0, box_obs[:, 1].max()])
+    np.testing.assert_allclose(wide.sigma, 0.1 * (hi - lo))
+    grid7 = parse_features("rbf:7", box_obs, observation_space=space)
+    np.testing.assert_allclose(wide.centers, grid7.centers)
+    boxed = parse_features("rbf:2:0,1,-5,5@0.25", box_obs)
+    np.testing.assert_allclose(boxed.sigma, [0.25, 2.5])
+    np.testing.assert_allclose(boxed.centers, box.centers)
     four = parse_features("fourier:2", box_obs)
     assert isinstance(four, Fourier) and four.n_features == 9
     tab = parse_features("tabular", np.arange(7), observation_space=gym.spaces.Discrete(9))
@@ -294,6 +303,11 @@ def user_features(obs):
         ("rbf:0", "expected a positive integer count per dimension, got '0'"),
         ("rbf", "expected rbf:N"),
         ("rbf:2:0,1", "expected 4 numbers"),
+        ("rbf:7@", "expected a positive finite width at the end, after '@'"),
+        ("rbf:7@-0.1", "expected a positive finite width at the end, after '@'"),
+        ("rbf:7@wide", "expected a positive finite width at the end, after '@'"),
+        ("rbf:7@inf", "got 'inf'"),
+        ("rbf:3@0.1:0,1,0,1", "(rbf:K@W or rbf:K:box@W"),
         ("fourier:-1", "expected a non-negative integer order"),
         ("cubic", "expected one of tabular"),
         ("no_such_module_x:f", "could not be imported"),
@@ -433,6 +447,26 @@ def test_every_registered_algorithm_learns_from_the_command_line(grid_files, tmp
     assert reward.theta.ndim == 1
     ev = lstdmu.evaluate(policy, "lstdmu/GridWorld-v0", n_episodes=5, seed=0)
     assert len(ev.returns) == 5
+
+
+def test_csi_with_the_authors_kernel_regressor_from_the_command_line(grid_files, tmp_path):
+    """--option regressor=svr: the reward saved is the SVR's kernel reward, with its options
+    in summary.json; a regressor CSI does not know is one error line, exit 2."""
+    from lstdmu.policies.rewards import KernelStateActionReward
+
+    paths, _ = grid_files
+    args = ["learn", paths["expert.npz"], "--env", "lstdmu/GridWorld-v0", "--no-progress"]
+    args += ["--other", paths["random.npz"], "--algorithm", "csi"]
+    res = invoke(*args, "--option", "regressor=svr", "--option", "kernel_gamma=5", "--out",
+                 tmp_path / "o")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    reward = load_reward(tmp_path / "o" / "reward.json")
+    assert isinstance(reward, KernelStateActionReward) and reward.kernel_gamma == 5.0
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["options"] == {"regressor": "svr", "kernel_gamma": 5}
+    bad = invoke(*args, "--option", "regressor=lasso", "--out", tmp_path / "bad")
+    assert bad.exit_code == 2 and len(_error_lines(bad)) == 1, bad.output
+    assert "expected one of ('ridge', 'svr')" in bad.output and "'lasso'" in bad.output
 
 
 # ------------------------------------------- a checkpoint is verified, not trusted

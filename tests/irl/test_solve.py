@@ -126,6 +126,26 @@ def test_cli_solve_writes_a_policy_evaluate_reads(tmp_path):
     assert ev.exit_code == 0, ev.output
 
 
+def test_a_kernel_reward_is_refused_by_solve_with_what_it_expects(tmp_path):
+    """CSI's kernel reward has no theta to recognise it by in a checkpoint: solve refuses
+    it (one error line, exit 2, nothing in OUT), and lstdmu.solve with a DataError."""
+    from lstdmu.policies.rewards import KernelStateActionReward
+
+    sa = StateAction(Tabular(25), 4)
+    x = sa(np.arange(3), np.array([0, 1, 2]))
+    reward = KernelStateActionReward(x, np.ones(3), 0.0, 1.0, sa, gamma=GAMMA)
+    path = save_reward(reward, tmp_path / "kernel")
+    data = covering_batch(2, seed=0)
+    with pytest.raises(DataError, match="expected a linear reward.*KernelStateActionReward"):
+        lstdmu.solve(reward, data)
+    npz = lio.save(data, tmp_path / "d.npz")
+    res = invoke("solve", path, npz, "--env", GRID, "--out", tmp_path / "o", "--no-progress")
+    assert res.exit_code == 2
+    errors = [line for line in res.output.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "expected a linear reward" in errors[0], res.output
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
 # -------------------------------------------------------------- conventions
 def test_transition_rewards_follow_the_terminal_convention():
     obs = np.array([0, 23, 19])
