@@ -255,12 +255,13 @@ def learn(
         int | None, typer.Option(help="Actions (default: --env's, else the data's max + 1).")
     ] = None,
     algorithm: Annotated[
-        str,
+        str | None,
         typer.Option(
             help="An algorithm of lstdmu.irl.ALGORITHMS (bc: behaviour cloning on the "
-            "features, a policy.json and no reward)."
+            "features, a policy.json and no reward) [default: abbeel-ng; with --auto and no "
+            "--algorithm, --auto chooses among abbeel-ng, scirl, csi and bc]."
         ),
-    ] = "abbeel-ng",
+    ] = None,
     option: Annotated[
         list[str] | None,
         typer.Option(
@@ -322,9 +323,11 @@ def learn(
         bool,
         typer.Option(
             help="Choose the features (tabular, or rbf grids and widths for vector states; a "
-            "user's other map is kept), --gamma, --ridge, the estimator and the rule by "
-            "cross-validation on held-out expert episodes (no simulator); the candidates "
-            "tried are printed and saved in summary.json (auto_search). abbeel-ng only."
+            "user's other map is kept), --gamma, --ridge, the estimator and the rule, and the "
+            "algorithm (abbeel-ng, scirl, csi, csi's classifier policy, bc; only the variants "
+            "of --algorithm if given) by cross-validation on held-out expert episodes (no "
+            "simulator); the candidates tried are printed and saved in summary.json "
+            "(auto_search)."
         ),
     ] = False,
     auto_seed: Annotated[int, typer.Option(help="Seed of --auto's folds.")] = 0,
@@ -368,6 +371,8 @@ def learn(
         n_actions=n_actions,
     )
     known = dict(ALGORITHMS)
+    algorithm_given = algorithm is not None
+    algorithm = "abbeel-ng" if algorithm is None else algorithm
     if algorithm not in known:
         fail(
             f"--algorithm: expected one of {sorted(known)}, got {algorithm!r} (an algorithm of "
@@ -387,10 +392,9 @@ def learn(
         "estimator": estimator, "select": select,
     }  # fmt: skip
     cls = known[algorithm]
-    _check_auto(auto, algorithm, cls, given)
-    settings, options = resolve_options(
-        algorithm, cls, given, parse_options(list(option or [])), known
-    )
+    user_options = parse_options(list(option or []))
+    searched = _check_auto(auto, algorithm if algorithm_given else None, given, user_options)
+    settings, options = resolve_options(algorithm, cls, given, user_options, known)
     folder = OutputFolder(out)
     try:
         folder.check()
@@ -398,6 +402,7 @@ def learn(
         fail(f"--out: {exc}")
     if auto:
         settings["auto_seed"] = auto_seed
+        settings["auto_algorithms"] = searched
     try:
         with folder.held("learn", settings, notify=_warn), ridge_advice():
             _learn(
@@ -411,6 +416,7 @@ def learn(
                 out,
                 fresh,
                 progress,
+                (given, user_options),
             )
     except LstdmuError as exc:
         fail(exc)
@@ -546,19 +552,21 @@ def _learn(
     out: Path,
     fresh: bool,
     progress: bool,
+    asked: tuple[dict[str, Any], dict[str, Any]] = ({}, {}),
 ) -> None:
-    """The run itself, with ``out`` held."""
+    """The run itself, with ``out`` held (``asked``: the options given and --option's,
+    which --auto's winner takes where they apply)."""
     from ..irl import ALGORITHMS, BatchProblem
     from ..irl.base import learner_from_problem
     from ..irl.output import estimator_name, learner_options
 
-    cls = ALGORITHMS[settings["algorithm"]]
-    solves = "gamma" in settings
     auto = "auto_seed" in settings
     batch = load_batch(expert, others, None if auto else features, env, n_actions)
     search = _auto(batch, features, settings, progress) if auto else None
-    if auto:
-        options = {**options, "estimator": settings["estimator"], "select": settings["select"]}
+    if search is not None:
+        settings, options = winner_settings(search["best"], settings, *asked)
+    cls = ALGORITHMS[settings["algorithm"]]
+    solves = "gamma" in settings
     lines, warnings = plan(
         batch, settings.get("gamma", 0.9), settings["algorithm"], settings.get("solver", "lspi")
     )
@@ -681,16 +689,62 @@ def _report(learner: Any, settings: dict[str, Any], out: Path) -> None:
 
 
 # ------------------------------------------------------------------ --auto
-def _check_auto(auto: bool, algorithm: str, cls: type, given: dict[str, Any]) -> None:
+def _check_auto(
+    auto: bool, algorithm: str | None, given: dict[str, Any], user_options: dict[str, Any]
+) -> list[str] | None:
+    """The algorithms --auto searches (names of :data:`lstdmu.irl.tuning.ALGORITHMS`):
+    all without --algorithm, else the variants of the one given; None without --auto."""
     if not auto:
-        return
-    from ..irl import ALGORITHMS
+        return None
+    from ..irl.tuning import ALGORITHMS as SEARCHED
 
-    if not {"estimator", "select"} <= _shorthands(cls):
-        takers = [n for n, c in ALGORITHMS.items() if {"estimator", "select"} <= _shorthands(c)]
-        fail(f"--auto: expected --algorithm {' or '.join(takers)}, got {algorithm!r}")
     if given.get("estimator") or given.get("select"):
         fail("--auto: chooses the estimator and the rule; expected no --estimator or --select")
+    if algorithm is None:
+        if user_options:
+            fail(
+                f"--option {next(iter(user_options))}: expected --algorithm NAME with --option "
+                "under --auto (the options are one algorithm's; --auto chooses the algorithm), "
+                "got --option without --algorithm"
+            )
+        return list(SEARCHED)
+    found = [name for name, (registered, _) in SEARCHED.items() if registered == algorithm]
+    if not found:
+        takers = list(dict.fromkeys(registered for registered, _ in SEARCHED.values()))
+        fail(
+            f"--auto: expected --algorithm {', '.join(takers[:-1])} or {takers[-1]} (or none: "
+            f"--auto chooses among them), got {algorithm!r}"
+        )
+    return found
+
+
+def winner_settings(
+    best: dict[str, Any],
+    settings: dict[str, Any],
+    given: dict[str, Any],
+    user_options: dict[str, Any],
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(settings, learner options)`` of --auto's winner: its algorithm, discount,
+    ridge, estimator, rule and options, with what was given where the winner takes it
+    (a shorthand of another algorithm, e.g. --max-iter when bc wins, is dropped)."""
+    from ..irl import ALGORITHMS
+    from ..irl.base import solves_mdp
+
+    name = best["registered"]
+    cls = ALGORITHMS[name]
+    takes = _shorthands(cls)
+    kept = {k: v for k, v in given.items() if k not in SHORTHANDS or k in takes}
+    if solves_mdp(cls):
+        kept["gamma"] = best["gamma"] if best["gamma"] is not None else kept.get("gamma")
+        kept["ridge"] = best["ridge"] if best["ridge"] is not None else kept.get("ridge")
+    else:
+        kept = {k: None if k in PROBLEM_OPTIONS else v for k, v in kept.items()}
+    if {"estimator", "select"} <= takes:
+        kept["estimator"], kept["select"] = best["estimator"], best["select"]
+    options = {**best["options"], **user_options}
+    out, learner_opts = resolve_options(name, cls, kept, options, dict(ALGORITHMS))
+    out.update({k: settings[k] for k in ("auto_seed", "auto_algorithms") if k in settings})
+    return out, learner_opts
 
 
 def auto_features(spec: str, batch: Batch) -> dict[str, Any]:
@@ -715,9 +769,31 @@ def auto_features(spec: str, batch: Batch) -> dict[str, Any]:
     return {spec: parse_features(spec, obs, observation_space=batch.obs_space)}
 
 
+def _num(value: Any) -> str:
+    return "-" if value is None else f"{value:g}"
+
+
+def _reward_note(result: Any) -> str:
+    """What reward.json holds after the search (summary.json, auto_search.reward)."""
+    best = result.best
+    if best["registered"] != "bc":
+        return f"reward.json: the winner's ({best['algorithm']}, learnt on all the data)"
+    learners = {k: r for k, r in result.best_by_algorithm().items() if k != "bc"}
+    if not learners:
+        return "none: the winner (bc) learns no reward and no reward-learning candidate scored"
+    name, row = max(learners.items(), key=lambda kv: kv[1]["score"])
+    return (
+        f"none: the winner (bc) learns no reward (no reward.json); the best reward-learning "
+        f"candidate was {name} ({row['features']}, gamma {_num(row['gamma'])}; held-out "
+        f"agreement {row['agreement']:.3f}): lstdmu learn --algorithm {row['registered']} "
+        "--auto gives its reward"
+    )
+
+
 def _auto(batch: Batch, spec: str, settings: dict[str, Any], progress: bool) -> dict[str, Any]:
-    """Run the search, print its table, set the winner's features into ``batch`` and its
-    settings into ``settings``; returns what summary.json keeps of the search."""
+    """Run the search, print its table and set the winner's features into ``batch``;
+    returns what summary.json keeps of the search (the winner's settings:
+    :func:`winner_settings`)."""
     from rich.progress import Progress
     from rich.table import Table
 
@@ -734,36 +810,54 @@ def _auto(batch: Batch, spec: str, settings: dict[str, Any], progress: bool) -> 
             candidates,
             batch.n_actions,
             rng=np.random.default_rng(settings["auto_seed"]),
+            algorithms=settings.get("auto_algorithms") or ("abbeel-ng",),
             on_loop=lambda what, n: bar.update(task, completed=n, description=f"--auto: {what}"),
         )
     best = result.best
     table = Table(title=f"--auto: {len(result.table)} candidates, {len(result.folds)} folds")
-    for col in ("", "stage", "features", "gamma", "ridge", "estimator", "rule", "agreement",
-                "value rank", "score", "s"):  # fmt: skip
+    for col in ("", "algorithm", "stage", "features", "gamma", "ridge", "estimator", "rule",
+                "agreement", "value rank", "score", "s"):  # fmt: skip
         table.add_column(col, justify="right" if col in ("gamma", "ridge", "s") else "left")
-    shown = sorted(result.table, key=lambda r: -r["score"])[:12]
+    ranked = sorted(result.table, key=lambda r: -np.nan_to_num(r["score"], nan=-np.inf))
+    shown = ranked[:12]
+    shown += [r for r in result.best_by_algorithm().values() if r not in shown]  # every one's best
     for r in shown:
         table.add_row(
-            "*" if r is best else "", str(r["stage"]), r["features"], f"{r['gamma']:g}",
-            f"{r['ridge']:g}", r["estimator"], r["select"], f"{r['agreement']:.3f}",
-            f"{r['value_rank']:.2f}", f"{r['score']:.3f}", f"{r['seconds']:.1f}",
+            "*" if r is best else "", r["algorithm"], str(r["stage"]), r["features"],
+            _num(r["gamma"]), _num(r["ridge"]), r["estimator"], r["select"],
+            f"{r['agreement']:.3f}", f"{r['value_rank']:.2f}", f"{r['score']:.3f}",
+            f"{r['seconds']:.1f}",
         )  # fmt: skip
     console.print(table)
+    settings_text = ", ".join(
+        f"{k} {_num(best[k])}" for k in ("gamma", "ridge") if best[k] is not None
+    )
+    if best["algorithm"] == "abbeel-ng":
+        settings_text += f", {best['estimator']} + {best['select']}"
     console.print(
-        f"--auto chose {best['features']}, gamma {best['gamma']:g}, ridge {best['ridge']:g}, "
-        f"{best['estimator']} + {best['select']}: {result.why()} ({result.seconds:.0f} s; "
-        "every candidate in summary.json, auto_search)",
+        f"--auto chose {best['algorithm']} on {best['features']}"
+        + (f", {settings_text}" if settings_text else "")
+        + f": {result.why()} ({result.seconds:.0f} s; every candidate in summary.json, "
+        "auto_search)",
         highlight=False,
     )
     batch.phi = candidates[best["features"]]
     batch.psi_sa = StateAction(batch.phi, batch.n_actions)
-    settings.update(
-        gamma=best["gamma"], ridge=best["ridge"], estimator=best["estimator"],
-        select=best["select"],
-    )  # fmt: skip
     return {
         "best": best,
+        "winner": best["algorithm"],
         "why": result.why(),
+        "best_by_algorithm": {
+            k: {
+                "agreement": r["agreement"],
+                "value_rank": r["value_rank"],
+                "score": r["score"],
+                "features": r["features"],
+                "gamma": r["gamma"],
+            }
+            for k, r in result.best_by_algorithm().items()
+        },  # fmt: skip
+        "reward": _reward_note(result),
         "folds": result.folds,
         "value_weight": result.value_weight,
         "seconds": result.seconds,

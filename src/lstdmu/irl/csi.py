@@ -17,12 +17,18 @@ Reinforcement Learning", ECML/PKDD 2013. Two supervised steps, no MDP solved:
    ``(s_i, a)`` with target ``min_j r_hat_j - 1`` (the expert's action is better
    than the others). A regressor fitted on these gives ``R_hat(s, a)``.
 
-The policy is the solver's for ``R_hat``: LSPI on a batch whose rewards are
-``r_t = R_hat(s_t, a_t)`` (:func:`lstdmu.lspi` with recorded rewards, the
-convention ``Q(s, a) = r + gamma c Q(s', pi(s'))``), or value iteration on a finite
-model with ``Q(s, a) = R(s, a) + gamma sum_s' P(s' | s, a) (1 - term(s')) V(s')``.
-These are the conventions under which ``q`` is exactly ``Q*`` of the regressed
-reward when the regression is exact.
+The policy (``policy="solve"``, the default) is the solver's for ``R_hat``: LSPI on
+a batch whose rewards are ``r_t = R_hat(s_t, a_t)`` (:func:`lstdmu.lspi` with
+recorded rewards, the convention ``Q(s, a) = r + gamma c Q(s', pi(s'))``), or value
+iteration on a finite model with
+``Q(s, a) = R(s, a) + gamma sum_s' P(s' | s, a) (1 - term(s')) V(s')``. These are the
+conventions under which ``q`` is exactly ``Q*`` of the regressed reward when the
+regression is exact. ``policy="classifier"`` hands over ``pi_C`` itself instead (no
+MDP solved): by the construction below it is optimal for CSI's reward before the
+regression, so it is what the re-solve approximates; for a linear classifier (the
+default logistic regression) it is kept as a
+:class:`~lstdmu.policies.cloned.ClonedPolicy` (plain arrays, saved and loaded by
+``lstdmu learn`` / ``evaluate``), with the same actions as ``classifier_policy_``.
 
 When the scores lie in ``[0, 1]`` (``predict_proba``), the classifier is right on
 every state and the regression exact, the heuristic makes ``pi_C`` optimal for
@@ -63,6 +69,26 @@ __all__ = [
 ]
 
 SCORES = ("auto", "decision_function", "predict_proba")
+POLICIES = ("solve", "classifier")  # CSI's policy: the reward re-solved, or pi_C itself
+
+
+def _as_cloned(policy_c: ClassifierPolicy) -> Any:
+    """``pi_C`` as a :class:`ClonedPolicy` (saved as arrays) when its classifier is
+    linear with scores ``x @ coef.T + intercept`` read by their argmax (logistic
+    regression): the same greedy actions, ties to the lowest action alike; else
+    ``policy_c`` itself."""
+    from ..policies.cloned import ClonedPolicy, LogisticModel
+
+    clf = policy_c.classifier
+    coef, intercept = getattr(clf, "coef_", None), getattr(clf, "intercept_", None)
+    classes = getattr(clf, "classes_", None)
+    linear = type(clf).__name__.startswith("LogisticRegression")
+    if not linear or coef is None or intercept is None or classes is None:
+        return policy_c
+    coef = np.asarray(coef, dtype=np.float64)
+    k = coef.shape[1]
+    model = LogisticModel(np.zeros(k), np.ones(k), coef, np.asarray(intercept, dtype=np.float64))
+    return ClonedPolicy(model, policy_c.features, classes, policy_c.n_actions)
 
 
 def _score_method(classifier: Any, scores: str) -> str:
@@ -301,6 +327,9 @@ class CSI(LearnerMixin):
     scores : "auto", "decision_function" or "predict_proba"
     heuristic : bool
         Add the non-expert actions with target ``min r_hat - 1``.
+    policy : "solve" or "classifier"
+        ``policy_``: the solver's for ``R_hat`` (the paper's), or ``pi_C`` (module doc;
+        no MDP solved).
     truncation_as_terminal : bool
         Treat a truncated transition as absorbing in the targets.
 
@@ -311,7 +340,8 @@ class CSI(LearnerMixin):
     scores_method_ : str
     targets_ : ndarray of shape (n,), ``r_hat`` of the expert transitions
     reward_ : StateActionReward, ``R_hat(s, a)`` (``reward_.theta`` for a linear regressor)
-    policy_ : the solver's policy for ``reward_``
+    policy_ : the solver's policy for ``reward_`` (``policy="solve"``), or ``pi_C``
+        (``"classifier"``: a ClonedPolicy for a logistic classifier)
     """
 
     def __init__(
@@ -326,6 +356,7 @@ class CSI(LearnerMixin):
         reward_features: StateAction | None = None,
         scores: str = "auto",
         heuristic: bool = True,
+        policy: str = "solve",
         truncation_as_terminal: bool = False,
         verbose: bool = False,
     ) -> None:
@@ -339,6 +370,7 @@ class CSI(LearnerMixin):
         self.reward_features = reward_features
         self.scores = scores
         self.heuristic = heuristic
+        self.policy = policy
         self.truncation_as_terminal = truncation_as_terminal
 
     def _models(self) -> tuple[Any, Any, str]:
@@ -397,6 +429,8 @@ class CSI(LearnerMixin):
                 f"expert_data: expected lstdmu.Transitions, got {type(expert_data).__name__}"
             )
         check_params(self.gamma, 0.0)
+        if self.policy not in POLICIES:
+            raise DataError(f"policy: expected one of {list(POLICIES)}, got {self.policy!r}")
         n_a = int(self.n_actions)
         expert_data.check_actions(n_a)
         features = as_feature_map(self.features)
@@ -440,5 +474,8 @@ class CSI(LearnerMixin):
         self.scores_method_ = method
         self.targets_ = r_hat
         self.reward_ = StateActionReward(reg, psi_sa, gamma=float(self.gamma))
-        self.policy_ = _solve(self.solver, self.reward_)
+        if self.policy == "classifier":
+            self.policy_ = _as_cloned(policy_c)
+        else:
+            self.policy_ = _solve(self.solver, self.reward_)
         return self

@@ -27,6 +27,19 @@ map and discount at the data type's default estimator and ridge; stage 2 tries t
 other estimators and ridges for the ``keep`` best of stage 1 only. One projection
 loop per (features, discount, ridge, estimator, solver) and fold gives every rule's
 pick at once, so rules cost nothing extra.
+
+**The algorithm is a dimension too** (:data:`ALGORITHMS`, by search name):
+``abbeel-ng`` is the grid above; ``scirl``, ``csi`` (its reward re-solved by LSPI),
+``csi-classifier`` (CSI with ``policy="classifier"``: its classifier ``pi_C``, optimal
+for CSI's reward by construction, no solve) and ``bc`` (behaviour cloning) have no
+loop of policies and are tried at stage 1 only (every feature map and discount at
+``ridges[0]``; ``bc`` once per feature map, it has no discount). They are scored by
+held-out agreement alone; their **value rank is 0** (not NaN): there is no run of
+learnt policies to rank the held-out expert against, so they claim nothing there, and
+a NaN would make their score NaN and exclude them from every search. With the weight
+of vector states (0) agreement alone decides between all algorithms; with the tabular
+weight (value rank first) an ``abbeel-ng`` candidate whose reward ranks the unseen
+expert above its own policies wins over them, as measured (``benchmarks/AUTO.md``).
 """
 
 from __future__ import annotations
@@ -44,6 +57,8 @@ from ..errors import DataError
 from ..features.maps import RBF, FeatureMap, StateAction, Tabular
 
 __all__ = [
+    "ALGORITHMS",
+    "LOOP",
     "RULES",
     "SOLVERS",
     "TABULAR_VALUE_WEIGHT",
@@ -66,19 +81,43 @@ VALUE_WEIGHT = 0.0  # vector states: agreement alone
 TABULAR_VALUE_WEIGHT = 100.0  # tabular features: the value rank first, agreement breaks ties
 RULES = ("first", "estimate", "agreement")  # the rules computed from the loop alone
 SOLVERS = ("lspi",)  # by name; another solver of irl.solvers joins here
+LOOP = "abbeel-ng"  # the algorithm of the grid of estimators, rules and ridges
+#: Algorithms of the search: its name -> (registered algorithm, the options it is built
+#: with); all but LOOP are scored by held-out agreement only (module doc).
+ALGORITHMS: dict[str, tuple[str, dict[str, Any]]] = {
+    LOOP: ("abbeel-ng", {}),
+    "scirl": ("scirl", {}),
+    "csi": ("csi", {}),
+    "csi-classifier": ("csi", {"policy": "classifier"}),
+    "bc": ("bc", {}),
+}
+NOT_APPLICABLE = "-"  # the estimator or rule of an algorithm without them
 
 
 @dataclass(frozen=True)
 class Candidate:
     """One setting: feature map name (a key of the feature candidates), discount, ridge,
-    estimator, selection rule and solver (all by name)."""
+    estimator, selection rule, solver and algorithm (a key of :data:`ALGORITHMS`), all by
+    name. ``gamma`` and ``ridge`` are None where the algorithm has none (``bc``);
+    ``estimator`` and ``select`` :data:`NOT_APPLICABLE` where it has none."""
 
     features: str
-    gamma: float
-    ridge: float
+    gamma: float | None
+    ridge: float | None
     estimator: str
     select: str
     solver: str = "lspi"
+    algorithm: str = LOOP
+
+    @property
+    def registered(self) -> str:
+        """The algorithm's registered name (``lstdmu.irl.ALGORITHMS``)."""
+        return ALGORITHMS[self.algorithm][0]
+
+    @property
+    def options(self) -> dict[str, Any]:
+        """The options the algorithm is built with (``from_problem(problem, **options)``)."""
+        return dict(ALGORITHMS[self.algorithm][1])
 
     def loop_key(self) -> tuple[str, float, float, str, str]:
         """What one projection loop depends on (the rule only picks afterwards)."""
@@ -92,6 +131,9 @@ class Candidate:
             "estimator": self.estimator,
             "select": self.select,
             "solver": self.solver,
+            "algorithm": self.algorithm,
+            "registered": self.registered,
+            "options": self.options,
         }
 
 
@@ -114,18 +156,35 @@ class TuningResult:
         return _best(self.table, value_weight)
 
     def why(self) -> str:
-        """One sentence: why the winner won."""
+        """One sentence: why the winner won (against the best of every other algorithm)."""
         b = self.best
         others = [r for r in self.table if r is not b]
-        runner = max(others, key=lambda r: r["score"], default=None)
+        runner = max(others, key=lambda r: np.nan_to_num(r["score"], nan=-np.inf), default=None)
         text = (
-            f"held-out agreement {b['agreement']:.3f} and value rank {b['value_rank']:.2f} "
-            f"(score {b['score']:.3f} = agreement + {self.value_weight:g} x value rank) over "
-            f"{len(self.folds)} folds"
+            f"{b.get('algorithm', LOOP)}: held-out agreement {b['agreement']:.3f} and value "
+            f"rank {b['value_rank']:.2f} (score {b['score']:.3f} = agreement + "
+            f"{self.value_weight:g} x value rank) over {len(self.folds)} folds"
         )
         if runner is not None:
             text += f"; the runner-up scored {runner['score']:.3f}"
+        rivals = []
+        for name, best in self.best_by_algorithm().items():
+            if name != b.get("algorithm", LOOP):
+                rivals.append(f"{name} {best['agreement']:.3f}")
+        if rivals:
+            text += "; the best held-out agreement of the others: " + ", ".join(rivals)
         return text
+
+    def best_by_algorithm(self) -> dict[str, dict[str, Any]]:
+        """Each algorithm's best row by the search's score (algorithms whose every row
+        failed are left out)."""
+        out: dict[str, dict[str, Any]] = {}
+        for name in dict.fromkeys(r.get("algorithm", LOOP) for r in self.table):
+            rows = [r for r in self.table if r.get("algorithm", LOOP) == name
+                    and np.isfinite(r["score"])]  # fmt: skip
+            if rows:
+                out[name] = _best(rows, self.value_weight)
+        return out
 
 
 def episode_folds(expert: Transitions, n_folds: int, rng: np.random.Generator) -> list[np.ndarray]:
@@ -256,6 +315,28 @@ def _learner(
     )
 
 
+def _problem(expert, data, phi, n_actions, gamma, ridge, lspi_eps, lspi_max_iter) -> Any:
+    from .base import BatchProblem
+
+    return BatchProblem(
+        expert=expert, data=data, phi=phi, psi_sa=StateAction(phi, n_actions),
+        gamma=0.9 if gamma is None else gamma, ridge=0.1 if ridge is None else ridge,
+        lspi_eps=lspi_eps, lspi_max_iter=lspi_max_iter,
+    )  # fmt: skip
+
+
+def _other_learner(
+    expert: Transitions, data: Transitions, phi: FeatureMap, n_actions: int, c: Candidate,
+    *, lspi_eps: float, lspi_max_iter: int,
+) -> Any:  # fmt: skip
+    """The learner of a candidate without a loop (scirl, csi, bc), unfitted."""
+    from . import ALGORITHMS as REGISTERED
+    from .base import learner_from_problem
+
+    problem = _problem(expert, data, phi, n_actions, c.gamma, c.ridge, lspi_eps, lspi_max_iter)
+    return learner_from_problem(REGISTERED[c.registered], problem, **c.options)
+
+
 def fit_candidate(
     candidate: Candidate,
     expert: Transitions,
@@ -268,9 +349,17 @@ def fit_candidate(
     lspi_eps: float = 0.01,
     lspi_max_iter: int = 30,
 ) -> Any:
-    """The fitted :class:`lstdmu.irl.ApprenticeshipLearner` of one candidate on all the
-    data (``expert`` + ``other``)."""
+    """The fitted learner of one candidate on all the data (``expert`` + ``other``): an
+    :class:`lstdmu.irl.ApprenticeshipLearner` for ``abbeel-ng``, else the candidate's
+    algorithm built by its ``from_problem`` with the candidate's options."""
     data = expert if other is None or len(other) == 0 else concatenate([expert, other])
+    if candidate.algorithm not in ALGORITHMS:
+        raise DataError(f"algorithm: expected one of {list(ALGORITHMS)}, got "
+                        f"{candidate.algorithm!r}")  # fmt: skip
+    if candidate.algorithm != LOOP:
+        other_learner = _other_learner(expert, data, phi, n_actions, candidate,
+                                       lspi_eps=lspi_eps, lspi_max_iter=lspi_max_iter)  # fmt: skip
+        return _quiet(lambda: other_learner.fit(expert))
     learner = _learner(
         expert, data, phi, n_actions, candidate, irl_eps=irl_eps, irl_max_iter=irl_max_iter,
         lspi_eps=lspi_eps, lspi_max_iter=lspi_max_iter, select=candidate.select,
@@ -313,6 +402,7 @@ def tune(
     estimators: Sequence[str] | None = None,
     rules: Sequence[str] = RULES,
     solvers: Sequence[str] = SOLVERS,
+    algorithms: Sequence[str] = tuple(ALGORITHMS),
     n_folds: int = 3,
     keep: int = 1,
     value_weight: float | None = None,
@@ -330,9 +420,13 @@ def tune(
     stage 1's, as ``ridges[0]``. A loop that fails (e.g. the averager where the data
     lack an action) gives rows of NaN scores with ``failed``, its message. Stage 2
     tries the rest for the ``keep`` best (features, discount, solver) of stage 1.
-    ``on_loop(description, n_done)`` is called after every projection loop (a progress
-    bar). Deterministic for a given
-    ``rng`` (it only shuffles the episodes into folds).
+    ``algorithms``: names of :data:`ALGORITHMS` (default all); those without a loop are
+    fitted at stage 1 only, scored by agreement with value rank 0 (module doc), and
+    stage 2 refines the ``keep`` best ``abbeel-ng`` loops whatever won stage 1.
+    ``on_loop(description, n_done)`` is called after every projection loop or other
+    fit (a progress bar). Deterministic for a given
+    ``rng`` (it only shuffles the episodes into folds; behaviour cloning's own folds
+    have a fixed seed).
     """
     from .selection import SelectionContext, get_rule
 
@@ -343,6 +437,11 @@ def tune(
     for r in rules:
         if r not in RULES:
             raise DataError(f"rules: expected names among {list(RULES)}, got {r!r}")
+    if not algorithms:
+        raise DataError(f"algorithms: expected at least one of {list(ALGORITHMS)}, got none")
+    for a in algorithms:
+        if a not in ALGORITHMS:
+            raise DataError(f"algorithms: expected names among {list(ALGORITHMS)}, got {a!r}")
 
     def estimators_of(name: str) -> list[str]:
         if estimators is not None:
@@ -421,13 +520,71 @@ def tune(
             })  # fmt: skip
         return rows
 
+    def other_row(c: Candidate) -> dict[str, Any]:
+        """A candidate without a loop: fitted on each fold's training part, scored by
+        agreement on its held-out part (value rank 0, module doc)."""
+        nonlocal n_done
+        from .selection import action_agreement
+
+        t0 = time.perf_counter()
+        agree: list[float] = []
+        failed = None
+        try:
+            for train, held, _ in splits:
+                data = train if other is None else concatenate([train, other])
+                learner = _other_learner(
+                    train, data, features[c.features], n_actions, c, lspi_eps=lspi_eps,
+                    lspi_max_iter=lspi_max_iter,
+                )  # fmt: skip
+                fitted = _quiet(lambda lr=learner, t=train: lr.fit(t))
+                agree.append(float(action_agreement(fitted.policy_, held)[0]))
+        except (DataError, ValueError, np.linalg.LinAlgError) as exc:  # a row saying why
+            failed = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+        n_done += 1
+        if on_loop is not None:
+            on_loop(f"{c.algorithm} {c.features}" + ("" if c.gamma is None else
+                    f" gamma {c.gamma:g}"), n_done)  # fmt: skip
+        row = {**c.as_dict(), "stage": 1, "seconds": time.perf_counter() - t0}
+        if failed is not None:
+            return {**row, "agreement": float("nan"), "value_rank": float("nan"),
+                    "score": float("nan"), "fold_agreement": [], "fold_value_rank": [],
+                    "failed": failed}  # fmt: skip
+        mean = float(np.mean(agree))
+        return {**row, "agreement": mean, "value_rank": 0.0, "score": mean,
+                "fold_agreement": agree, "fold_value_rank": [0.0] * len(agree)}  # fmt: skip
+
+    def other_candidates() -> list[Candidate]:
+        out = []
+        for alg in algorithms:
+            if alg == LOOP:
+                continue
+            for n in features:
+                if alg == "bc":  # no discount, no MDP
+                    out.append(Candidate(n, None, None, NOT_APPLICABLE, NOT_APPLICABLE,
+                                         NOT_APPLICABLE, alg))  # fmt: skip
+                    continue
+                for g in gammas:
+                    if alg == "scirl":  # LSTD-mu for mu_E, LSPI for the reward
+                        out.append(Candidate(n, g, ridges[0], "lstd", NOT_APPLICABLE,
+                                             "lspi", alg))  # fmt: skip
+                    elif alg == "csi":
+                        out.append(Candidate(n, g, ridges[0], NOT_APPLICABLE, NOT_APPLICABLE,
+                                             "lspi", alg))  # fmt: skip
+                    else:  # csi-classifier: no solve, no LSTD system
+                        out.append(Candidate(n, g, None, NOT_APPLICABLE, NOT_APPLICABLE,
+                                             NOT_APPLICABLE, alg))  # fmt: skip
+        return out
+
+    loop_on = LOOP in algorithms
     stage1 = [(n, g, ridges[0], estimators_of(n)[0], s) for n in features for g in gammas
-              for s in solvers]  # fmt: skip
+              for s in solvers] if loop_on else []  # fmt: skip
     for key in stage1:
         run(key, 1)
     table = [row for key in stage1 for row in rows_of(key)]
+    table += [other_row(c) for c in other_candidates()]
     best_loops: list[tuple] = []
-    for row in sorted(table, key=lambda r: -np.nan_to_num(r["score"], nan=-np.inf)):
+    loop_rows = [r for r in table if r["algorithm"] == LOOP]
+    for row in sorted(loop_rows, key=lambda r: -np.nan_to_num(r["score"], nan=-np.inf)):
         k = (row["features"], row["gamma"], row["solver"])
         if k not in best_loops:
             best_loops.append(k)
