@@ -1,5 +1,6 @@
-"""``python -m benchmarks.auto [--tasks gridworld,cartpole] [--seeds 3] [--out F]``: ``--auto``
-against today's default and behaviour cloning on the quality benchmark's tasks.
+"""``python -m benchmarks.auto [--tasks gridworld,cartpole,acrobot,mountaincar] [--seeds 3]
+[--first-seed 0] [--out F]``: ``--auto`` against today's default and behaviour cloning on
+the quality benchmark's tasks.
 
 Per task, seed and number of expert episodes, the same batch as
 ``benchmarks.quality`` (its data seeds; evaluation on its evaluation seeds: exact
@@ -14,10 +15,17 @@ values on the GridWorld, seeded episodes on Gymnasium tasks):
 - ``auto``: :func:`lstdmu.irl.tuning.tune` (no simulator) then the winner refitted
   on all the data (its default weight of the value rank per data type);
   ``auto-agreement`` and ``auto-value``: the winners with the weight 0 and 100, and
-  ``auto-0.25``: with 0.25 (is each score of use?).
+  ``auto-0.25``: with 0.25 (is each score of use?); these four search abbeel-ng only
+  (the search of ``benchmarks/AUTO.md``);
+- ``auto21``: the search over every algorithm of :data:`lstdmu.irl.tuning.ALGORITHMS`
+  (issue 21: abbeel-ng's grid, scirl, csi, csi-classifier, bc), the winner refitted
+  on all the data (what ``lstdmu learn --auto`` hands over); ``auto21-loop``: the
+  best abbeel-ng row of the same table, refitted (the algorithm dimension's worth);
+- ``csi`` / ``csi-classifier``: CSI at the task's features and discount, its reward
+  re-solved by LSPI or its classifier ``pi_C`` (``policy="classifier"``).
 
-Writes ``F.csv`` (one row per method and case) and prints means with 95% CIs
-(t interval over seeds).
+Writes ``F.csv`` (one row per method and case, appended as each case ends) and prints
+means with 95% CIs (t interval over seeds) of every row in it.
 """
 
 from __future__ import annotations
@@ -92,7 +100,8 @@ def control_cases(task: str, seed: int, episodes: tuple[int, ...]):
     from lstdmu.features.spec import feature_bounds
     from lstdmu.irl.tuning import rbf_candidates
 
-    s = {"cartpole": control.CartPoleSettings(), "acrobot": control.AcrobotSettings()}[task]
+    s = {"cartpole": control.CartPoleSettings(), "acrobot": control.AcrobotSettings(),
+         "mountaincar": control.MountainCarSettings()}[task]  # fmt: skip
     env = control.make_env(s)
     experts = lstdmu.collect(env, control.expert_policy(s), n_episodes=max(s.expert_episodes),
                              seed=derive_seed(seed, task, "expert"))  # fmt: skip
@@ -107,6 +116,9 @@ def control_cases(task: str, seed: int, episodes: tuple[int, ...]):
         phi = control.features(s, obs, env)
         if task == "acrobot":
             feats = {"acrobot:2": control.AcrobotAngles(2), "acrobot:3": control.AcrobotAngles(3)}
+        elif task == "mountaincar":  # the observation space's bounds, as the task's rbf:7
+            lo, hi = feature_bounds(obs, env.observation_space)
+            feats = rbf_candidates(obs, lo, hi, n_actions, max_sizes=1, max_features=200)
         else:
             lo, hi = feature_bounds(obs)
             feats = rbf_candidates(obs, lo, hi, n_actions, max_sizes=1, max_features=200)
@@ -119,7 +131,9 @@ def control_cases(task: str, seed: int, episodes: tuple[int, ...]):
 
 
 METHODS = ("default", "default+fqi", "default+final", "main-default", "true-reward",
-           "true-fqi", "bc", "auto", "auto+final")  # fmt: skip
+           "true-fqi", "bc", "auto", "auto+final", "auto21", "auto21-loop", "csi",
+           "csi-classifier")  # fmt: skip
+ISSUE21 = ("default", "bc", "auto21", "auto21-loop", "csi", "csi-classifier")
 
 
 def _fqi(problem: Any, seed: int) -> Any:
@@ -145,6 +159,32 @@ def _scores(kept: dict[str, Any]) -> str:
     return "/".join(f"{v:.3f}" for k, v in kept.items() if k.endswith(("_loop", "_final")))
 
 
+def _auto21(c: dict[str, Any], methods: tuple[str, ...]) -> list[dict[str, Any]]:
+    """The search over every algorithm (seeded by the case's seed through the folds) and
+    its winner refitted; the best abbeel-ng row of the same table, refitted."""
+    from lstdmu.irl.tuning import LOOP, Candidate, fit_candidate, tune
+
+    res = tune(c["d_e"], c["other"], c["feats"], c["n_actions"],
+               rng=np.random.default_rng(c["seed"]))  # fmt: skip
+    by_alg = res.best_by_algorithm()
+    rivals = " ".join(f"{k}={r['agreement']:.3f}" for k, r in by_alg.items())
+    out = []
+    for name, row in (("auto21", res.best), ("auto21-loop", by_alg.get(LOOP))):
+        if name not in methods or row is None:
+            continue
+        t0 = time.perf_counter()
+        cand = Candidate(**{k: row[k] for k in Candidate.__dataclass_fields__})
+        fitted = fit_candidate(cand, c["d_e"], c["other"], c["feats"][cand.features],
+                               c["n_actions"])  # fmt: skip
+        refit = time.perf_counter() - t0
+        note = (f"{row['algorithm']} {row['features']} g{row['gamma']} r{row['ridge']} "
+                f"{row['estimator']}+{row['select']} | search {res.seconds:.1f}s refit "
+                f"{refit:.1f}s | {rivals}")  # fmt: skip
+        out.append(dict(method=name, value=c["evaluate"](fitted.policy_), seconds=res.seconds,
+                        note=note))  # fmt: skip
+    return out
+
+
 def run_case(c: dict[str, Any], seed: int, methods: tuple[str, ...] = METHODS):
     import warnings
 
@@ -154,6 +194,7 @@ def run_case(c: dict[str, Any], seed: int, methods: tuple[str, ...] = METHODS):
     from lstdmu.policies.rewards import LinearReward
 
     rows = []
+    c = {**c, "seed": seed}
     problem = BatchProblem(expert=c["d_e"], data=c["data"], phi=c["phi"],
                            psi_sa=StateAction(c["phi"], c["n_actions"]), gamma=c["gamma"],
                            ridge=c["ridge"], lspi_eps=c["lspi_eps"],
@@ -201,6 +242,16 @@ def run_case(c: dict[str, Any], seed: int, methods: tuple[str, ...] = METHODS):
             t0 = time.perf_counter()
             add("bc", BehaviourCloning(c["phi"], n_actions=c["n_actions"]).fit(c["d_e"]).policy_,
                 t0)  # fmt: skip
+        for name in ("csi", "csi-classifier"):
+            if name in methods:
+                from lstdmu.irl import CSI
+
+                t0 = time.perf_counter()
+                policy = "classifier" if name == "csi-classifier" else "solve"
+                fitted = CSI.from_problem(problem, policy=policy).fit(c["d_e"])
+                add(name, fitted.policy_, t0, type(fitted.policy_).__name__)
+        if "auto21" in methods or "auto21-loop" in methods:
+            rows += _auto21(c, methods)
         if "auto" in methods or "auto+final" in methods:
             autos, res = _auto_policies(c["d_e"], c["other"], c["feats"], c["n_actions"], seed)
             for name, (fitted, row) in autos.items():
@@ -227,32 +278,41 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.auto", description=__doc__)
     p.add_argument("--tasks", default="gridworld")
     p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--first-seed", type=int, default=0, help="seeds first .. first+seeds-1")
     p.add_argument("--episodes", default="", help="e.g. 5,10 (default: the task's)")
     p.add_argument("--out", type=Path, default=Path("benchmarks/auto_results"))
-    p.add_argument("--methods", default=",".join(METHODS), help=f"among {', '.join(METHODS)}")
+    p.add_argument("--methods", default=",".join(METHODS),
+                   help=f"among {', '.join(METHODS)}; 'issue21': {', '.join(ISSUE21)}")  # fmt: skip
     args = p.parse_args(argv)
-    rows: list[dict[str, Any]] = []
-    for task in args.tasks.split(","):
-        default_eps = {"gridworld": (5, 10), "cartpole": (1, 5, 10), "acrobot": (5,)}[task]
-        eps = tuple(int(e) for e in args.episodes.split(",")) if args.episodes else default_eps
-        for seed in range(args.seeds):
+    methods = ISSUE21 if args.methods == "issue21" else tuple(args.methods.split(","))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    path = args.out.with_suffix(".csv")
+    fields = ["case", "seed", "method", "value", "seconds", "note"]
+    if not path.exists():
+        with path.open("w", newline="") as fh:
+            csv.DictWriter(fh, fieldnames=fields).writeheader()
+    defaults = {"gridworld": (5, 10), "cartpole": (1, 5, 10), "acrobot": (1, 5, 10),
+                "mountaincar": (1, 5, 10)}  # fmt: skip
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
+        for task in args.tasks.split(","):
+            eps = tuple(int(e) for e in args.episodes.split(",")) if args.episodes \
+                else defaults[task]  # fmt: skip
             cases = (gridworld_cases(seed, eps) if task == "gridworld"
                      else control_cases(task, seed, eps))  # fmt: skip
             for c in cases:
-                new = run_case(c, seed, tuple(args.methods.split(",")))
-                rows += new
+                new = run_case(c, seed, methods)
+                with path.open("a", newline="") as fh:  # kept as each case ends
+                    csv.DictWriter(fh, fieldnames=fields).writerows(new)
                 print(" | ".join(f"{r['case']} s{seed} {r['method']} {r['value']:.3f} "
                                  f"({r['seconds']:.0f} s)" for r in new), flush=True)  # fmt: skip
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    path = args.out.with_suffix(".csv")
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=["case", "seed", "method", "value", "seconds", "note"])
-        w.writeheader()
-        w.writerows(rows)
+    with path.open(newline="") as fh:
+        rows = [dict(r, value=float(r["value"])) for r in csv.DictReader(fh)]
     print("\n| case | method | mean | 95% CI | seeds |\n|---|---|---:|---:|---:|")
     for case in dict.fromkeys(r["case"] for r in rows):
         for method in dict.fromkeys(r["method"] for r in rows):
             vals = [r["value"] for r in rows if r["case"] == case and r["method"] == method]
+            if not vals:
+                continue
             m, h = _ci(vals)
             print(f"| {case} | {method} | {m:.3f} | +- {h:.3f} | {len(vals)} |")
     print(f"wrote {path}")

@@ -195,3 +195,47 @@ def test_user_models_are_not_fitted():
         regressor=reg,
     ).fit(exact.model_transitions(p, term, action_probs=pi))
     assert not hasattr(clf, "classes_") and not hasattr(reg, "coef_")
+
+
+# ------------------------------------------------------------ policy="classifier"
+@pytest.mark.parametrize("n_actions", [2, 3])
+def test_the_classifier_policy_is_pi_c_kept_as_arrays(n_actions, tmp_path):
+    """policy='classifier' hands over pi_C (no MDP solved: no solver needed), as a
+    ClonedPolicy with pi_C's actions, the same after a save and a load."""
+    from lstdmu.data import Transitions
+    from lstdmu.features import RBF
+    from lstdmu.irl.base import algorithm_options, check_algorithm_options
+    from lstdmu.policies.cloned import ClonedPolicy
+    from lstdmu.policies.serialize import load_policy, save_policy
+
+    rng = np.random.default_rng(n_actions)
+    obs = rng.uniform(-1, 1, (120, 2))
+    actions = np.minimum((obs[:, 0] + 1) * n_actions / 2, n_actions - 1).astype(np.int64)
+    nxt = np.clip(obs + rng.normal(0, 0.1, obs.shape), -1, 1)
+    n = len(obs)
+    data = Transitions(observations=obs, actions=actions, next_observations=nxt,
+                       terminations=np.zeros(n, bool), truncations=np.zeros(n, bool),
+                       episode_starts=np.r_[True, np.zeros(n - 1, bool)])  # fmt: skip
+    phi = RBF.from_bounds(np.array([-1.0, -1.0]), np.array([1.0, 1.0]), 3)
+    model = CSI(phi, n_actions=n_actions, gamma=0.9, solver=None, policy="classifier").fit(data)
+    assert isinstance(model.policy_, ClonedPolicy)
+    probe = rng.uniform(-1.2, 1.2, (500, 2))
+    want = model.classifier_policy_(probe)
+    np.testing.assert_array_equal(model.policy_(probe), want)
+    assert np.mean(model.policy_(obs) == actions) > 0.8  # pi_C does fit the expert
+    save_policy(model.policy_, tmp_path / "pi_c")
+    np.testing.assert_array_equal(load_policy(tmp_path / "pi_c.json")(probe), want)
+    # an option of the command line (--option policy=classifier), checked by type
+    assert algorithm_options(CSI)["policy"] == "solve"
+    check_algorithm_options("csi", CSI, {"policy": "classifier"})
+    with pytest.raises(DataError, match=r"policy: expected one of \['solve', 'classifier'\]"):
+        CSI(phi, n_actions=n_actions, gamma=0.9, solver=None, policy="pi_c").fit(data)
+
+
+def test_the_classifier_policy_of_a_nonlinear_classifier_is_pi_c_itself(grid):
+    data = exact.model_transitions(grid.p, grid.terminal, action_probs=grid.pi_star)
+    model = CSI(Tabular(25), n_actions=4, gamma=0.9, solver=None, classifier=TableClassifier(),
+                policy="classifier").fit(data)  # fmt: skip
+    assert model.policy_ is model.classifier_policy_
+    s = np.arange(25)
+    np.testing.assert_array_equal(model.policy_(s), model.classifier_policy_(s))

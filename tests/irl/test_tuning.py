@@ -18,7 +18,15 @@ from lstdmu import io as lio
 from lstdmu.cli import app
 from lstdmu.data import Transitions
 from lstdmu.features import FeatureMap, Tabular
-from lstdmu.irl.tuning import episode_folds, rbf_candidates, split_fold, tune
+from lstdmu.irl.tuning import (
+    ALGORITHMS,
+    Candidate,
+    episode_folds,
+    fit_candidate,
+    rbf_candidates,
+    split_fold,
+    tune,
+)
 from lstdmu.policies import TabularPolicy
 
 runner = CliRunner()
@@ -120,13 +128,68 @@ def test_the_search_is_deterministic_for_a_seed(grid):
         return [{k: v for k, v in r.items() if k != "seconds"} for r in res.table], res.folds
 
     first = table(3)
-    assert first == table(3)
+    assert first == table(3)  # every algorithm's rows
     rows, folds = first
+    assert {r["algorithm"] for r in rows} == set(ALGORITHMS)
+    rows = [r for r in rows if r["algorithm"] == "abbeel-ng"]
     # stage 1: both discounts at ridge 0.1; stage 2: the other ridge for the better one
     assert [(r["stage"], r["gamma"], r["ridge"]) for r in rows[::3]] == [
         (1, 0.5, 0.1), (1, 0.9, 0.1), (2, rows[-1]["gamma"], 1.0)
     ]  # fmt: skip
     assert sorted(int(i) for f in folds for i in f.split(",")) == list(range(6))
+
+
+def test_algorithms_without_a_loop_are_scored_by_held_out_agreement(grid):
+    from lstdmu.irl import BehaviourCloning
+    from lstdmu.irl.selection import action_agreement
+
+    expert, other, _ = grid
+    res = tune(expert, other, {"tabular": Tabular(25)}, 4, rng=np.random.default_rng(0),
+               gammas=(0.9,), ridges=(0.1,))  # fmt: skip
+    assert {r["algorithm"] for r in res.table} == set(ALGORITHMS)
+    (bc,) = [r for r in res.table if r["algorithm"] == "bc"]  # once: no discount
+    assert bc["gamma"] is None and bc["ridge"] is None and bc["stage"] == 1
+    # exactly: the mean over the folds of a clone fitted on the fold's training part
+    want = []
+    for fold in episode_folds(expert, 3, np.random.default_rng(0)):
+        for train, held, _ in split_fold(expert, fold, 3):
+            policy = BehaviourCloning(Tabular(25), n_actions=4).fit(train).policy_
+            want.append(float(action_agreement(policy, held)[0]))
+    assert bc["fold_agreement"] == want
+    assert bc["agreement"] == pytest.approx(np.mean(want), abs=1e-15)
+    for r in res.table:
+        if r["algorithm"] != "abbeel-ng" and "failed" not in r:
+            assert r["value_rank"] == 0.0 and r["score"] == r["agreement"]
+    # tabular: the value rank first, so the loop whose reward ranks the unseen expert
+    # first beats every algorithm that claims nothing there
+    assert res.best["algorithm"] == "abbeel-ng" and res.best["value_rank"] > 0
+    assert res.value_weight == 100.0
+    # by agreement alone the highest held-out agreement wins, whatever its algorithm
+    top = res.winner_by(0.0)
+    assert top["agreement"] == max(r["agreement"] for r in res.table if np.isfinite(r["score"]))
+    best = res.best_by_algorithm()
+    assert set(best) <= set(ALGORITHMS) and best["abbeel-ng"] is res.best
+    assert "the best held-out agreement of the others: " in res.why()
+
+
+def test_only_the_algorithms_asked_are_tried_and_the_winner_is_refitted(grid):
+    from lstdmu.irl import CSI, BehaviourCloning
+    from lstdmu.policies.cloned import ClonedPolicy
+
+    expert, other, _ = grid
+    res = tune(expert, other, {"tabular": Tabular(25)}, 4, rng=np.random.default_rng(1),
+               gammas=(0.5, 0.9), algorithms=("csi-classifier", "bc"))  # fmt: skip
+    assert [r["algorithm"] for r in res.table] == ["csi-classifier"] * 2 + ["bc"]
+    assert all(r["stage"] == 1 for r in res.table)  # no loop: no stage 2
+    for name, cls in (("csi-classifier", CSI), ("bc", BehaviourCloning)):
+        (row,) = [r for r in res.table if r["algorithm"] == name][:1]
+        c = Candidate(**{k: row[k] for k in Candidate.__dataclass_fields__})
+        fitted = fit_candidate(c, expert, other, Tabular(25), 4)
+        assert type(fitted) is cls and isinstance(fitted.policy_, ClonedPolicy)
+    assert res.candidate.options == ALGORITHMS[res.candidate.algorithm][1]
+    with pytest.raises(DataError, match=r"algorithms: expected names among \['abbeel-ng'"):
+        tune(expert, other, {"tabular": Tabular(25)}, 4, rng=np.random.default_rng(0),
+             algorithms=("mwal",))  # fmt: skip
 
 
 def test_rbf_candidates_have_the_grid_spacing_and_a_tenth_of_the_range():
@@ -153,7 +216,7 @@ def test_learn_auto_saves_its_table_and_uses_the_winner(grid_files, tmp_path):
                               "lstdmu/GridWorld-v0", "--auto", "--max-iter", "4",
                               "--no-progress", "--out", str(out)])  # fmt: skip
     assert res.exit_code == 0, res.output
-    assert "--auto chose tabular" in res.output
+    assert "--auto chose abbeel-ng on tabular" in res.output
     summary = json.loads((out / "summary.json").read_text())
     search = summary["auto_search"]
     assert len(search["table"]) >= 3 and len(search["folds"]) == 3
@@ -169,7 +232,8 @@ def test_learn_auto_saves_its_table_and_uses_the_winner(grid_files, tmp_path):
 @pytest.mark.parametrize(
     ("extra", "words"),
     [
-        (["--algorithm", "scirl"], "--auto: expected --algorithm abbeel-ng"),
+        (["--algorithm", "mwal"], "--auto: expected --algorithm abbeel-ng, scirl, csi or bc"),
+        (["--option", "n_iter=3"], "--option n_iter: expected --algorithm NAME with --option"),
         (["--select", "first"], "--auto: chooses the estimator and the rule"),
         (["--estimator", "lstd"], "--auto: chooses the estimator and the rule"),
     ],
