@@ -168,6 +168,14 @@ def _auto21(c: dict[str, Any], methods: tuple[str, ...]) -> list[dict[str, Any]]
                rng=np.random.default_rng(c["seed"]))  # fmt: skip
     by_alg = res.best_by_algorithm()
     rivals = " ".join(f"{k}={r['agreement']:.3f}" for k, r in by_alg.items())
+    cost: dict[str, float] = {}  # seconds per algorithm (a loop's once, not per rule)
+    for r in res.table:
+        key = (r["algorithm"], r["features"], r["gamma"], r["ridge"], r["estimator"])
+        cost.setdefault(key, r["seconds"])
+    per_alg: dict[str, float] = {}
+    for key, sec in cost.items():
+        per_alg[key[0]] = per_alg.get(key[0], 0.0) + sec
+    rivals += " | seconds " + " ".join(f"{k}={v:.1f}" for k, v in per_alg.items())
     out = []
     for name, row in (("auto21", res.best), ("auto21-loop", by_alg.get(LOOP))):
         if name not in methods or row is None:
