@@ -96,7 +96,8 @@ def true_reward(obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
     return -np.ones(len(obs))
 
 
-def one_run(cfg: MountainCarExperiment, run: int, n: int, exact: GridSolver) -> dict[str, float]:
+def _problem(cfg: MountainCarExperiment, run: int, n: int):
+    """One fig6 run's batch problem on its first ``n`` expert transitions."""
     phi, sa = _features(cfg)
     episodes, batch, starts = run_data(cfg, 0, run)
     d_e = first_transitions(episodes, n)
@@ -104,6 +105,11 @@ def one_run(cfg: MountainCarExperiment, run: int, n: int, exact: GridSolver) -> 
         expert=d_e, data=batch, phi=phi, psi_sa=sa, gamma=cfg.gamma, ridge=cfg.ridge,
         lspi_eps=cfg.lspi_eps, lspi_max_iter=cfg.lspi_max_iter, lspi_stop=LSPI_STOP,
     )  # fmt: skip
+    return problem, phi, sa, d_e, batch, starts
+
+
+def one_run(cfg: MountainCarExperiment, run: int, n: int, exact: GridSolver) -> dict[str, float]:
+    problem, phi, sa, d_e, batch, starts = _problem(cfg, run, n)
     ridge = CSI.from_problem(problem).fit(d_e)
     svr = CSI.from_problem(problem, regressor="svr").fit(d_e)
     bare = CSI.from_problem(problem, heuristic=False).fit(d_e)
@@ -172,13 +178,7 @@ def variants() -> dict:
 
 
 def variant_run(cfg, run: int, n: int, table: dict) -> dict[str, float]:
-    phi, sa = _features(cfg)
-    episodes, batch, starts = run_data(cfg, 0, run)
-    d_e = first_transitions(episodes, n)
-    problem = BatchProblem(
-        expert=d_e, data=batch, phi=phi, psi_sa=sa, gamma=cfg.gamma, ridge=cfg.ridge,
-        lspi_eps=cfg.lspi_eps, lspi_max_iter=cfg.lspi_max_iter, lspi_stop=LSPI_STOP,
-    )  # fmt: skip
+    problem, phi, sa, d_e, batch, starts = _problem(cfg, run, n)
     policies = {}
     for name, how in table.items():
         est = how(problem) if callable(how) else CSI.from_problem(problem, **how)
@@ -221,6 +221,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--variants", action="store_true")
     ap.add_argument("--fig6", type=int, nargs="+", default=None, metavar="N")
     args = ap.parse_args(argv)
+    if args.runs < 2:
+        ap.error(f"--runs: expected at least 2 (a bootstrap CI over runs), got {args.runs}")
     warnings.simplefilter("ignore")
     cfg = MountainCarExperiment()
     if args.fig6:
