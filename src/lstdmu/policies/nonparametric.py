@@ -142,18 +142,42 @@ class TreeQPolicy(QPolicy):
         return cls(f, t, left, right, v, np.array(roots), np.array(owner),
                    n_actions=n_actions, n_inputs=n_inputs, mode=mode)  # fmt: skip
 
+    def _walk(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """``(feature, threshold, children, depth)`` for :meth:`_predict`, made once: a leaf
+        tests feature 0 against ``+inf`` and both its children are itself (so a walk of
+        ``depth`` steps needs no test of which nodes are leaves), ``children[2 i]`` and
+        ``children[2 i + 1]`` the left and right child of node ``i``."""
+        walk = self.__dict__.get("_walk_arrays")
+        if walk is None:
+            inner = self.left >= 0
+            idx = np.arange(len(self.left))
+            children = np.empty(2 * len(idx), dtype=np.int64)
+            children[0::2] = np.where(inner, self.left, idx)
+            children[1::2] = np.where(inner, self.right, idx)
+            depth, level = 0, np.unique(self.roots)
+            while True:  # the deepest path from a root (children come after parents)
+                level = level[inner[level]]
+                if not level.size:
+                    break
+                level = np.unique(np.concatenate([self.left[level], self.right[level]]))
+                depth += 1
+            walk = (np.where(inner, self.feature, 0), np.where(inner, self.threshold, np.inf),
+                    children, depth)  # fmt: skip
+            self.__dict__["_walk_arrays"] = walk
+        return walk
+
     def _predict(self, x: np.ndarray, trees: np.ndarray) -> np.ndarray:
-        """Mean over ``trees`` of each tree's prediction at the rows of ``x``."""
+        """Mean over ``trees`` of each tree's prediction at the rows of ``x``: all rows and
+        trees walked down together, one level per step."""
         x = x.astype(np.float32).astype(np.float64)  # scikit-learn compares float32 inputs
+        feature, threshold, children, depth = self._walk()
+        flat = x.ravel()
+        base = (np.arange(len(x)) * x.shape[1])[:, None]
         node = np.broadcast_to(self.roots[trees], (len(x), len(trees))).copy()
-        rows = np.arange(len(x))[:, None]
-        while True:
-            inner = self.left[node] >= 0
-            if not inner.any():
-                break
-            f = np.maximum(self.feature[node], 0)
-            go_left = x[rows, f] <= self.threshold[node]
-            node = np.where(inner, np.where(go_left, self.left[node], self.right[node]), node)
+        for _ in range(depth):
+            # not (x <= t) goes right, as scikit-learn's rule (NaN too)
+            right = ~(flat[base + feature[node]] <= threshold[node])
+            node = children[2 * node + right]
         return self.value[node].mean(axis=1)
 
     def _q(self, batch: np.ndarray) -> np.ndarray:
@@ -162,15 +186,16 @@ class TreeQPolicy(QPolicy):
             raise DataError(
                 f"TreeQPolicy: expected states of {self.n_inputs} values, got {x.shape[1]}"
             )
-        q = np.empty((len(x), self.n_actions))
-        all_trees = np.arange(len(self.roots))
-        for a in range(self.n_actions):
-            if self.mode == "joint":
-                onehot = np.zeros((len(x), self.n_actions))
-                onehot[:, a] = 1.0
-                q[:, a] = self._predict(np.hstack([x, onehot]), all_trees)
-            else:
-                q[:, a] = self._predict(x, np.flatnonzero(self.tree_action == a))
+        n, k = len(x), self.n_actions
+        if self.mode == "joint":  # every action's inputs in one walk: (s, onehot(a)) rows
+            inputs = np.zeros((k, n, x.shape[1] + k))
+            inputs[:, :, : x.shape[1]] = x
+            inputs[np.arange(k), :, x.shape[1] + np.arange(k)] = 1.0
+            values = self._predict(inputs.reshape(k * n, -1), np.arange(len(self.roots)))
+            return np.ascontiguousarray(values.reshape(k, n).T)
+        q = np.empty((n, k))
+        for a in range(k):
+            q[:, a] = self._predict(x, np.flatnonzero(self.tree_action == a))
         return q
 
     def __repr__(self) -> str:
