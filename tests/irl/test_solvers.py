@@ -331,6 +331,29 @@ def test_fqi_leaf_refresh_is_the_forests_own_fit():
         assert got == pytest.approx(np.sum(w[leaf] * y2[leaf]) / np.sum(w[leaf]), rel=1e-10)
 
 
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**16), n=st.integers(5, 300), trees=st.integers(1, 8),
+       leaf=st.integers(1, 6))  # fmt: skip
+def test_fqi_unweighted_refresh_equals_the_bincount_sums_bit_for_bit(seed, n, trees, leaf):
+    # the sparse product adds each leaf's targets in the bincount's order: the same bits
+    from sklearn.ensemble import ExtraTreesRegressor
+
+    from lstdmu.irl.solvers import _Leaves
+
+    rng = np.random.default_rng(seed)
+    x, y = rng.normal(size=(n, 3)), rng.normal(size=n)
+    model = ExtraTreesRegressor(trees, min_samples_leaf=leaf, random_state=seed).fit(x, y)
+    leaves = _Leaves(model, x, None, [x[:3]])
+    assert leaves.sums is not None
+    for targets in (y, rng.normal(scale=1e3, size=n), np.exp(rng.normal(size=n) * 5)):
+        leaves.refresh(targets)
+        num = np.bincount(leaves.index, weights=np.ones(n * trees) * np.repeat(targets, trees),
+                          minlength=leaves.n_nodes)  # fmt: skip
+        want = leaves.values.copy()
+        want[leaves.leaf] = num[leaves.leaf] / leaves.den[leaves.leaf]
+        np.testing.assert_array_equal(leaves.values, want)
+
+
 def test_fqi_grows_at_most_grows_times_and_settles():
     batch = _continuous_batch(300, 9)
     solver = FQISolver(batch, 2, gamma=0.8, n_estimators=4, grows=3, rng=0)

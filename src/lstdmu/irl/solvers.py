@@ -281,8 +281,21 @@ class _Leaves:
         self.leaf = self.den > 0
         self.values = np.concatenate([e.tree_.value[:, 0, 0] for e in self.trees])
         self.queries = [model.apply(q) + self.offsets for q in queries]
+        self.sums = None
+        if weights is None:
+            # each leaf's sum of targets as one sparse product, its samples in the order the
+            # bincount below adds them (a leaf's row holds its samples in ascending order):
+            # the same sums bit for bit, about twice as fast (no scattered writes)
+            rank = np.cumsum(self.leaf) - 1
+            self.sums = sp.csr_matrix(
+                (self.w, (rank[self.index], np.repeat(np.arange(len(x)), self.n_trees))),
+                shape=(int(self.leaf.sum()), len(x)),
+            )
 
     def refresh(self, y: np.ndarray) -> None:
+        if self.sums is not None:
+            self.values[self.leaf] = (self.sums @ y) / self.den[self.leaf]
+            return
         num = np.bincount(self.index, weights=self.w * np.repeat(y, self.n_trees),
                           minlength=self.n_nodes)  # fmt: skip
         self.values[self.leaf] = num[self.leaf] / self.den[self.leaf]
