@@ -1,7 +1,7 @@
 """LSPI's bootstrap products kept by greedy actions (issue 19): before and after in one run.
 
     python -m benchmarks.lspi_reuse [--rounds 3] [--xs 10 100 1000] [--tasks 0 25]
-                                    [--acrobot 10]
+                                    [--acrobot 10] [--wide 5]
 
 *Fig. 6*: one fit of every method (``fit_methods``) on run 0's data of the committed
 MountainCar reproduction (``docs/reproduction/mountaincar/config.json``) at each N in
@@ -14,6 +14,15 @@ in turn in this process, ``--rounds`` times; medians of the wall and CPU seconds
 load average printed at the start and the end, and the share of bootstrap products
 that repeated one already kept. The fits are also compared: the same policies' weights
 bit for bit on both sides (a repeated product is the same array).
+
+*Wide* (``--wide REPEATS``): where an LSPI iteration under a greedy policy not met
+before goes, on Acrobot-v1 ``rbf:3`` (50,000 random transitions, 730 state and 2190
+state-action features; :mod:`benchmarks.learn`'s case). Each repeat times one
+iteration (its kept products dropped first), split by wrapping its parts (the greedy
+actions, the row gathers into the reused buffers, the action pairs' GEMMs, the solve;
+the rest is the sort keys, ``A = Gram - gamma bootstrap`` and the calls around), and
+then the reference: the same GEMMs on rows grouped beforehand (bare numpy) plus one LU
+solve. Medians over the repeats, interleaved with the reference.
 """
 
 from __future__ import annotations
@@ -109,6 +118,86 @@ def acrobot_case(iters: int):
     return run
 
 
+def wide(repeats: int, n: int = 50_000, seed: int = 0) -> dict:
+    import gymnasium as gym
+    import scipy.linalg as sla
+
+    import lstdmu
+    import lstdmu.features.design as design
+    from lstdmu.features import StateAction
+    from lstdmu.features.spec import parse_features
+    from lstdmu.policies import GreedyPolicy
+
+    env = gym.make("Acrobot-v1")
+    data = lstdmu.collect(env, "random", n_transitions=n, seed=seed)
+    obs = np.concatenate([data.observations, data.next_observations])
+    phi = parse_features("rbf:3", obs, observation_space=env.observation_space)
+    sa = StateAction(phi, 3)
+    prepared = st.prepare(data, sa)
+    w = np.random.default_rng(seed).normal(size=sa.n_features)
+    b = np.ones((sa.n_features, 1))
+    parts: dict[str, float] = {}
+
+    def timed(owner, name: str, label: str):
+        fn = getattr(owner, name)
+
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                parts[label] = parts.get(label, 0.0) + time.perf_counter() - t0
+
+        setattr(owner, name, wrapper)
+        return fn
+
+    saved = [
+        (design, "_dense_pairs", timed(design, "_dense_pairs", "GEMMs")),
+        (design._GatherBuffer, "take", timed(design._GatherBuffer, "take", "gathers")),
+        (st, "_greedy_rows", timed(st, "_greedy_rows", "greedy actions")),
+        (st, "solve_system", timed(st, "solve_system", "solve")),
+    ]
+
+    def iteration(k: int) -> float:
+        for qc in prepared.chunks:  # a policy not met before: its product made
+            qc.bootstraps.clear()
+        t0 = time.perf_counter()
+        stats = st.lstd_statistics(prepared, None, sa, gamma=0.99,
+                                   policy=GreedyPolicy(w + k * 1e-3, sa), with_b=False)  # fmt: skip
+        st.solve_system(stats.system(0.1)[0], b)
+        return time.perf_counter() - t0
+
+    try:
+        iteration(0)  # the next states' base features, computed once per batch
+        f, fn = phi(data.observations), phi(data.next_observations)
+        nxt = GreedyPolicy(w, sa)(data.next_observations)
+        pairs = [(data.actions == a) & (nxt == c) for a in range(3) for c in range(3)]
+        pairs = [(np.ascontiguousarray(f[r]), np.ascontiguousarray(fn[r])) for r in pairs]
+        a_mat = st.lstd_statistics(prepared, None, sa, gamma=0.99, policy=GreedyPolicy(w, sa),
+                                   with_b=False).system(0.1)[0]  # fmt: skip
+        rows: dict[str, list[float]] = {}
+        for k in range(1, repeats + 1):
+            parts.clear()
+            rows.setdefault("iteration", []).append(iteration(k))
+            for label, v in parts.items():
+                rows.setdefault(label, []).append(v)
+            t0 = time.perf_counter()
+            for x, y in pairs:
+                x.T @ y
+            rows.setdefault("reference GEMMs", []).append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            sla.lu_solve(sla.lu_factor(a_mat), b)
+            rows.setdefault("reference solve", []).append(time.perf_counter() - t0)
+    finally:
+        for owner, name, fn in saved:
+            setattr(owner, name, fn)
+    med = {k: float(np.median(v)) for k, v in rows.items()}
+    named = sum(med[k] for k in ("GEMMs", "gathers", "greedy actions", "solve"))
+    med["rest"] = med["iteration"] - named
+    med["ratio"] = med["iteration"] / (med["reference GEMMs"] + med["reference solve"])
+    return med
+
+
 def measure(name: str, fit, rounds: int) -> dict:
     switch = Switch()
     times = {False: [], True: []}
@@ -153,9 +242,23 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--xs", type=int, nargs="*", default=[10, 100, 1000])
     ap.add_argument("--acrobot", type=int, default=0, help="Abbeel & Ng iterations (0: skip)")
     ap.add_argument("--tasks", type=int, nargs="*", default=[], help="fig6 sweep tasks (index)")
+    ap.add_argument("--wide", type=int, default=0,
+                    help="repeats of the wide rbf:3 iteration split (0: skip)")  # fmt: skip
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     print(f"load at start {os.getloadavg()[0]:.1f}", flush=True)
+    if args.wide:
+        med = wide(args.wide)
+        it = med["iteration"]
+        print("wide LSPI iteration (Acrobot rbf:3, 50,000 transitions, q = 2190), medians of "
+              f"{args.wide}: iteration {it:.3f} s = "
+              + ", ".join(f"{k} {med[k]:.3f} s ({100 * med[k] / it:.0f}%)"
+                          for k in ("GEMMs", "gathers", "greedy actions", "solve", "rest"))
+              + f"; reference GEMMs {med['reference GEMMs']:.3f} s + solve "
+              f"{med['reference solve']:.3f} s; iteration / reference {med['ratio']:.2f}; "
+              f"load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
+        if not (args.xs or args.tasks or args.acrobot):
+            return
     cases = [(f"fig6 x={x}", fig6_case(x)) for x in args.xs]
     for index in args.tasks:
         key, run = fig6_task(index)
