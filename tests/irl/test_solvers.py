@@ -354,6 +354,24 @@ def test_fqi_unweighted_refresh_equals_the_bincount_sums_bit_for_bit(seed, n, tr
         np.testing.assert_array_equal(leaves.values, want)
 
 
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**16), n=st.integers(5, 300), trees=st.integers(1, 40))
+def test_fqi_leaf_predictions_equal_the_forests_leaf_means_bit_for_bit(seed, n, trees):
+    # the mean over the leaves scikit-learn's apply gives ((queries, trees), F-ordered)
+    from sklearn.ensemble import ExtraTreesRegressor
+
+    from lstdmu.irl.solvers import _Leaves
+
+    rng = np.random.default_rng(seed)
+    x, y = rng.normal(size=(n, 3)), rng.normal(size=n)
+    model = ExtraTreesRegressor(trees, min_samples_leaf=2, random_state=seed).fit(x, y)
+    probe = rng.normal(size=(57, 3))
+    leaves = _Leaves(model, x, None, [probe])
+    leaves.refresh(np.exp(rng.normal(size=n) * 4))
+    want = leaves.values[model.apply(probe) + leaves.offsets].mean(axis=1)
+    np.testing.assert_array_equal(leaves.predict(0), want)
+
+
 def test_fqi_grows_at_most_grows_times_and_settles():
     batch = _continuous_batch(300, 9)
     solver = FQISolver(batch, 2, gamma=0.8, n_estimators=4, grows=3, rng=0)

@@ -280,7 +280,10 @@ class _Leaves:
         self.den = np.bincount(self.index, weights=self.w, minlength=self.n_nodes)
         self.leaf = self.den > 0
         self.values = np.concatenate([e.tree_.value[:, 0, 0] for e in self.trees])
-        self.queries = [model.apply(q) + self.offsets for q in queries]
+        # tree-major (n_trees, n_queries): each query's mean adds its trees in tree order,
+        # as the mean over the (F-ordered) (n_queries, n_trees) leaves of `apply` did
+        self.queries = [np.ascontiguousarray((model.apply(q) + self.offsets).T)
+                        for q in queries]  # fmt: skip
         self.sums = None
         if weights is None:
             # each leaf's sum of targets as one sparse product, its samples in the order the
@@ -301,7 +304,7 @@ class _Leaves:
         self.values[self.leaf] = num[self.leaf] / self.den[self.leaf]
 
     def predict(self, i: int) -> np.ndarray:
-        return self.values[self.queries[i]].mean(axis=1)
+        return np.take(self.values, self.queries[i]).mean(axis=0)
 
     def write_back(self) -> None:
         """The refreshed values into the trees themselves (their ``predict``, saving)."""
