@@ -61,10 +61,10 @@ def test_walk_equals_the_plain_loop_bit_for_bit(seed, mode, n_actions, n_trees, 
     pol = _policy(seed, mode, n_actions, n_trees)
     rng = np.random.default_rng(seed + 1)
     obs = rng.normal(scale=1.5, size=(n_rows, 2))
-    inner = np.flatnonzero(pol.left >= 0)
+    inner = np.flatnonzero((pol.left >= 0) & (pol.feature < 2))  # a test on a state value
     if inner.size:  # queries exactly on a threshold (the <= side)
         node = inner[rng.integers(inner.size)]
-        obs[0, pol.feature[node]] = pol.threshold[node] if pol.feature[node] < 2 else obs[0, 0]
+        obs[0, pol.feature[node]] = pol.threshold[node]
     np.testing.assert_array_equal(pol.q_values(obs), _loop_q(pol, obs))
     np.testing.assert_array_equal(pol(obs), np.argmax(_loop_q(pol, obs), axis=1))
 

@@ -286,14 +286,15 @@ class _Leaves:
                         for q in queries]  # fmt: skip
         self.sums = None
         if weights is None:
-            # each leaf's sum of targets as one sparse product, its samples in the order the
-            # bincount below adds them (a leaf's row holds its samples in ascending order):
-            # the same sums bit for bit, about twice as fast (no scattered writes)
+            # each leaf's sum of targets as one sparse product: the (sample, leaf) matrix's
+            # rows are `index` as it stands (no sort), and its transpose adds the samples
+            # into the leaves in the bincount's order below (the same sums bit for bit,
+            # without the bincount's (sample, tree) temporaries: about twice as fast)
             rank = np.cumsum(self.leaf) - 1
             self.sums = sp.csr_matrix(
-                (self.w, (rank[self.index], np.repeat(np.arange(len(x)), self.n_trees))),
-                shape=(int(self.leaf.sum()), len(x)),
-            )
+                (self.w, rank[self.index], np.arange(0, len(self.index) + 1, self.n_trees)),
+                shape=(len(x), int(self.leaf.sum())),
+            ).T
 
     def refresh(self, y: np.ndarray) -> None:
         if self.sums is not None:
