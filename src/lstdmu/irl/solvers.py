@@ -279,6 +279,9 @@ class _Leaves:
         self.w = np.repeat(w, self.n_trees)
         self.den = np.bincount(self.index, weights=self.w, minlength=self.n_nodes)
         self.leaf = self.den > 0
+        # the leaves as indices and their weights, once: masks cost a pass over every node
+        self.leaf_nodes = np.flatnonzero(self.leaf)
+        self.leaf_den = self.den[self.leaf_nodes]
         self.values = np.concatenate([e.tree_.value[:, 0, 0] for e in self.trees])
         # tree-major (n_trees, n_queries): each query's mean adds its trees in tree order,
         # as the mean over the (F-ordered) (n_queries, n_trees) leaves of `apply` did
@@ -298,11 +301,11 @@ class _Leaves:
 
     def refresh(self, y: np.ndarray) -> None:
         if self.sums is not None:
-            self.values[self.leaf] = (self.sums @ y) / self.den[self.leaf]
+            self.values[self.leaf_nodes] = (self.sums @ y) / self.leaf_den
             return
         num = np.bincount(self.index, weights=self.w * np.repeat(y, self.n_trees),
                           minlength=self.n_nodes)  # fmt: skip
-        self.values[self.leaf] = num[self.leaf] / self.den[self.leaf]
+        self.values[self.leaf_nodes] = num[self.leaf_nodes] / self.leaf_den
 
     def predict(self, i: int) -> np.ndarray:
         return np.take(self.values, self.queries[i]).mean(axis=0)
