@@ -279,16 +279,36 @@ class _Leaves:
         self.w = np.repeat(w, self.n_trees)
         self.den = np.bincount(self.index, weights=self.w, minlength=self.n_nodes)
         self.leaf = self.den > 0
+        # the leaves as indices and their weights, once: masks cost a pass over every node
+        self.leaf_nodes = np.flatnonzero(self.leaf)
+        self.leaf_den = self.den[self.leaf_nodes]
         self.values = np.concatenate([e.tree_.value[:, 0, 0] for e in self.trees])
-        self.queries = [model.apply(q) + self.offsets for q in queries]
+        # tree-major (n_trees, n_queries): each query's mean adds its trees in tree order,
+        # as the mean over the (F-ordered) (n_queries, n_trees) leaves of `apply` did
+        self.queries = [np.ascontiguousarray((model.apply(q) + self.offsets).T)
+                        for q in queries]  # fmt: skip
+        self.sums = None
+        if weights is None:
+            # each leaf's sum of targets as one sparse product: the (sample, leaf) matrix's
+            # rows are `index` as it stands (no sort), and its transpose adds the samples
+            # into the leaves in the bincount's order below (the same sums bit for bit,
+            # without the bincount's (sample, tree) temporaries: about twice as fast)
+            rank = np.cumsum(self.leaf) - 1
+            self.sums = sp.csr_matrix(
+                (self.w, rank[self.index], np.arange(0, len(self.index) + 1, self.n_trees)),
+                shape=(len(x), int(self.leaf.sum())),
+            ).T
 
     def refresh(self, y: np.ndarray) -> None:
+        if self.sums is not None:
+            self.values[self.leaf_nodes] = (self.sums @ y) / self.leaf_den
+            return
         num = np.bincount(self.index, weights=self.w * np.repeat(y, self.n_trees),
                           minlength=self.n_nodes)  # fmt: skip
-        self.values[self.leaf] = num[self.leaf] / self.den[self.leaf]
+        self.values[self.leaf_nodes] = num[self.leaf_nodes] / self.leaf_den
 
     def predict(self, i: int) -> np.ndarray:
-        return self.values[self.queries[i]].mean(axis=1)
+        return np.take(self.values, self.queries[i]).mean(axis=0)
 
     def write_back(self) -> None:
         """The refreshed values into the trees themselves (their ``predict``, saving)."""
