@@ -68,3 +68,14 @@ def test_a_child_gets_ctrl_c_although_the_parent_ignores_it():
     finally:
         proc.kill()
         proc.stdout.close()
+
+
+def test_the_cloning_advice_is_taken_beside_the_gamma_advice():
+    # learn prints the horizon warning before the fit and the cloning one after it
+    text = ("the goal may be invisible; try --gamma 0.986 (measured, docs/tutorial.md) "
+            "behaviour cloning explains the expert's actions clearly better; try --auto "
+            "(cross-validation on held-out expert episodes over abbeel-ng, scirl, csi and bc; "
+            "measured, benchmarks/AUTO21.md: MountainCar-v0 -130 against -126)")  # fmt: skip
+    assert advice(text) == ["--gamma", "0.986", "--auto"]
+    got = with_advice(["e.npz", "--features", "rbf:3"], advice(text))
+    assert got == ["e.npz", "--features", "rbf:3", "--gamma", "0.986", "--auto"]

@@ -70,6 +70,18 @@ RIDGE_ADVICE = (
     "cross-validation on held-out expert episodes with --auto (abbeel-ng; ridges 0.1 and "
     "1; one loop per candidate and fold, so as costly as that many runs)"
 )
+# The cloning check (after a fit on vector states, not under --auto): behaviour
+# cloning's held-out agreement minus the handed-over policy's in-sample agreement, above
+# which `try --auto` is advised; chosen on benchmarks/AUTO21.md's 90 batches
+# (benchmarks/CLONING_ADVICE.md).
+CLONING_MARGIN = 0.05
+AUTO_MEASURED = (
+    "measured, benchmarks/AUTO21.md, 10 seeds at 1 / 5 / 10 expert episodes, --auto against "
+    "the default: CartPole-v1 464 / 499 / 500 against 216 / 311 / 363, Acrobot-v1 -161 / -91 "
+    "/ -86 against -201 / -182 / -165, but MountainCar-v0 -130 / -122 / -119 against -126 / "
+    "-119 / -115, where the learnt rewards beat the expert by acting unlike it; the margin "
+    "{margin:g}: benchmarks/CLONING_ADVICE.md"
+)
 _RULE_WHY = {
     "agreement": "the policy that acts as the expert on most of the expert's transitions",
     "estimate": "the lowest estimated error ||mu_hat_j - mu_hat_E||",
@@ -417,6 +429,7 @@ def learn(
                 fresh,
                 progress,
                 (given, user_options),
+                None if auto else (auto_seed, algorithm_given),
             )
     except LstdmuError as exc:
         fail(exc)
@@ -553,16 +566,18 @@ def _learn(
     fresh: bool,
     progress: bool,
     asked: tuple[dict[str, Any], dict[str, Any]] = ({}, {}),
+    check: tuple[int, bool] | None = None,
 ) -> None:
     """The run itself, with ``out`` held (``asked``: the options given and --option's,
-    which --auto's winner takes where they apply)."""
+    which --auto's winner takes where they apply; ``check``: the folds' seed of the
+    cloning check and whether --algorithm was given, None for no check)."""
     from ..irl import ALGORITHMS, BatchProblem
     from ..irl.base import learner_from_problem
     from ..irl.output import estimator_name, learner_options
 
     auto = "auto_seed" in settings
     batch = load_batch(expert, others, None if auto else features, env, n_actions)
-    search = _auto(batch, features, settings, progress) if auto else None
+    search = _auto(batch, features, settings, progress, asked[0]) if auto else None
     if search is not None:
         settings, options = winner_settings(search["best"], settings, *asked)
     cls = ALGORITHMS[settings["algorithm"]]
@@ -605,6 +620,12 @@ def _learn(
         if selected is not None and "select" in settings:
             settings["select"] = described["select"] = selected  # the default resolved
         settings["algorithm_options"] = {**described, **fitted_scalars(fitted)}
+        if check is not None and settings["algorithm"] != "bc" and not integer_states(batch):
+            found = cloning_check(batch, fitted, check[0])
+            settings["cloning_check"] = found
+            text = cloning_advice(found, check[1])
+            if text is not None:
+                late.append(text)
         return {
             "expert_file": expert,
             "other_files": list(others),
@@ -613,11 +634,14 @@ def _learn(
             "n_actions": batch.n_actions,
             "features": batch.phi.describe(),
             **settings,
-            "warnings": warnings,
+            "warnings": warnings + late,
         }
 
+    late: list[str] = []  # the cloning advice, measured after the fit
     _fit(learner, problem, settings, summary, out, fresh, progress)
     _report(learner, settings, out)
+    for w in late:
+        warn(w)
 
 
 def _fit(learner, problem, settings, summary, out: Path, fresh: bool, progress: bool) -> None:
@@ -685,6 +709,43 @@ def _report(learner: Any, settings: dict[str, Any], out: Path) -> None:
         f"wrote {out}/policy.json, reward.json, mixture.json, summary.json and "
         f"policies/ ({len(result.records)} policies)",
         highlight=False,
+    )
+
+
+# ------------------------------------------------------------------ the cloning check
+def cloning_check(batch: Batch, fitted: Any, seed: int) -> dict[str, Any]:
+    """:func:`lstdmu.irl.tuning.cloning_check` of the fitted policy on ``batch``, with
+    the margin it is judged by (summary.json, ``cloning_check``)."""
+    from ..irl.tuning import cloning_check as check
+
+    other = batch.pool[len(batch.expert) :] if batch.n_other else None
+    found = check(batch.expert, other, batch.phi, batch.n_actions, fitted.policy_,
+                  rng=np.random.default_rng(seed))  # fmt: skip
+    return {**found, "advise_above": CLONING_MARGIN, "advised": bool(
+        found["failed"] is None and found["margin"] > CLONING_MARGIN)}  # fmt: skip
+
+
+def cloning_advice(found: dict[str, Any], algorithm_given: bool) -> str | None:
+    """The warning when cloning explains the expert clearly better (None otherwise);
+    ``try --auto`` only where --auto would search bc (no --algorithm given)."""
+    if not found["advised"]:
+        return None
+    how = (
+        "try --auto (cross-validation on held-out expert episodes over abbeel-ng, scirl, "
+        "csi and bc; it hands over the best, bc's policy where it wins, with no reward.json)"
+        if not algorithm_given
+        else "--auto without --algorithm would search bc too"
+    )
+    n = len(found["folds"])
+    return (
+        f"behaviour cloning explains the expert's actions clearly better than the policy "
+        f"written: on this batch cloning agrees with the expert on {found['bc_agreement']:.3f} "
+        f"of held-out expert transitions ({n} folds by whole episodes) against "
+        f"{found['policy_agreement']:.3f} for the policy written (in-sample, on the very "
+        f"transitions it was learnt and picked on, so favoured), a margin of "
+        f"{found['margin']:.3f} > {CLONING_MARGIN:g}; {how} ("
+        + AUTO_MEASURED.format(margin=CLONING_MARGIN)
+        + ")"
     )
 
 
@@ -790,10 +851,13 @@ def _reward_note(result: Any) -> str:
     )
 
 
-def _auto(batch: Batch, spec: str, settings: dict[str, Any], progress: bool) -> dict[str, Any]:
+def _auto(
+    batch: Batch, spec: str, settings: dict[str, Any], progress: bool,
+    given: dict[str, Any] | None = None,
+) -> dict[str, Any]:  # fmt: skip
     """Run the search, print its table and set the winner's features into ``batch``;
     returns what summary.json keeps of the search (the winner's settings:
-    :func:`winner_settings`)."""
+    :func:`winner_settings`). A --gamma or --ridge ``given`` is the only one searched."""
     from rich.progress import Progress
     from rich.table import Table
 
@@ -801,6 +865,8 @@ def _auto(batch: Batch, spec: str, settings: dict[str, Any], progress: bool) -> 
     from ..irl.tuning import tune
 
     candidates = auto_features(spec, batch)
+    given = given or {}
+    fixed = {f"{k}s": (given[k],) for k in ("gamma", "ridge") if given.get(k) is not None}
     other = batch.pool[len(batch.expert) :] if batch.n_other else None
     with Progress(console=console, disable=not progress, transient=True) as bar:
         task = bar.add_task("--auto: cross-validation", total=None)
@@ -811,6 +877,7 @@ def _auto(batch: Batch, spec: str, settings: dict[str, Any], progress: bool) -> 
             batch.n_actions,
             rng=np.random.default_rng(settings["auto_seed"]),
             algorithms=settings.get("auto_algorithms") or ("abbeel-ng",),
+            **fixed,
             on_loop=lambda what, n: bar.update(task, completed=n, description=f"--auto: {what}"),
         )
     best = result.best

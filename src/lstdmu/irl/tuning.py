@@ -65,6 +65,7 @@ __all__ = [
     "VALUE_WEIGHT",
     "Candidate",
     "TuningResult",
+    "cloning_check",
     "episode_folds",
     "fit_candidate",
     "rbf_candidates",
@@ -599,3 +600,43 @@ def tune(
         table=table, best=best, folds=labels, value_weight=value_weight,
         seconds=time.perf_counter() - t_start, candidate=winner,
     )  # fmt: skip
+
+
+def cloning_check(
+    expert: Transitions,
+    other: Transitions | None,
+    phi: FeatureMap,
+    n_actions: int,
+    policy: Any,
+    *,
+    rng: np.random.Generator,
+    n_folds: int = 3,
+) -> dict[str, Any]:
+    """Does behaviour cloning explain the expert's actions better than ``policy``?
+
+    ``bc_agreement``: behaviour cloning's agreement on held-out expert episodes (the
+    ``bc`` candidate of :func:`tune` on ``phi`` alone: folds by whole episodes, as
+    :func:`episode_folds`); ``policy_agreement``: ``policy``'s agreement on all the
+    expert's transitions, **in-sample** (it was learnt, and often picked by agreement,
+    on them: biased in its favour, so ``margin = bc_agreement - policy_agreement`` errs
+    against cloning). ``failed``: why cloning could not be scored (NaN agreement), e.g.
+    a fold whose training part holds a single action.
+    """
+    from .selection import action_agreement
+
+    t0 = time.perf_counter()
+    own = float(action_agreement(policy, expert)[0])
+    result = tune(expert, other, {"features": phi}, n_actions, rng=rng, algorithms=("bc",),
+                  n_folds=n_folds)  # fmt: skip
+    row = result.best
+    bc = float(row["agreement"])
+    return {
+        "bc_agreement": bc,
+        "bc_fold_agreement": list(row["fold_agreement"]),
+        "policy_agreement": own,
+        "policy_agreement_in_sample": True,
+        "margin": bc - own,
+        "folds": result.folds,
+        "failed": row.get("failed"),
+        "seconds": time.perf_counter() - t0,
+    }
