@@ -29,6 +29,36 @@ def returns() -> dict[tuple[str, int, str], float]:
                 for r in csv.DictReader(f)}  # fmt: skip
 
 
+MARGINS = (0.0, 0.02, 0.05, 0.1, 0.15)
+
+
+def report(path: Path, margins: tuple[float, ...] = MARGINS) -> str:
+    """Per task and size and per candidate margin: the cases advised (of the seeds), the
+    mean gain of taking ``--auto`` there and the mean gain where not advised; then the
+    margin's range and mean per case."""
+    with path.open() as f:
+        rows = [r for r in csv.DictReader(f) if not r["failed"]]
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+    head = "| case | seeds | margin min / mean / max | " + " | ".join(
+        f"> {m:g}: advised, gain there / elsewhere" for m in margins) + " |"  # fmt: skip
+    lines = [head, "|" + "---|" * (3 + len(margins))]
+
+    def mean(xs: list[float]) -> str:
+        return f"{np.mean(xs):+.1f}" if xs else "-"
+
+    for case in cases:
+        mine = [r for r in rows if r["case"] == case]
+        marg = np.array([float(r["margin"]) for r in mine])
+        cells = []
+        for m in margins:
+            on = [float(r["gain"]) for r in mine if float(r["margin"]) > m]
+            off = [float(r["gain"]) for r in mine if float(r["margin"]) <= m]
+            cells.append(f"{len(on)}, {mean(on)} / {mean(off)}")
+        lines.append(f"| {case} | {len(mine)} | {marg.min():.3f} / {marg.mean():.3f} / "
+                     f"{marg.max():.3f} | " + " | ".join(cells) + " |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     from benchmarks.auto import control_cases
     from lstdmu.features import StateAction
@@ -40,7 +70,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("benchmarks/cloning_advice_results.csv"))
+    p.add_argument("--report", action="store_true", help="only print the table of --out")
     args = p.parse_args(argv)
+    if args.report:
+        print(report(args.out))
+        return 0
     known = returns()
     fields = ["case", "seed", "policy_agreement", "bc_agreement", "margin", "failed",
               "check_s", "default", "auto21", "gain"]  # fmt: skip
