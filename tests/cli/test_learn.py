@@ -194,7 +194,9 @@ def test_learn_warns_of_many_features_and_not_of_the_horizon_of_cut_episodes(tmp
     assert "much shorter than the expert's episodes" not in res.output
     assert "1252 state-action features" in res.output  # (5^4 + 1) x 2
     # vector states: a coarser grid, with the measurement it rests on; no tabular advice
-    text = " ".join(res.output.split())
+    # (the cost warning alone: the cloning check's warning after the fit names scirl)
+    (text,) = [w for w in " ".join(res.output.split()).split("warning:")
+               if "state-action features:" in w]  # fmt: skip
     assert "a coarser rbf:K or fourier:ORDER" in text
     assert "(measured, docs/cli.md: MountainCar-v0" in text
     assert "scirl" not in text and "integer states" not in text

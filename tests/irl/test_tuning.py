@@ -259,3 +259,46 @@ def test_tabular_features_default_to_lstd_and_the_estimate_rule(grid):
     learner = ApprenticeshipLearner.from_problem(problem, max_iter=3).fit(expert)
     assert learner.result_.selected == "estimate"
     assert type(learner.estimator).__name__ == "LSTDEstimator"
+
+
+def _threshold_walks(n_episodes: int, length: int, seed: int, constant: bool = False):
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(-1, 1, (n_episodes * length, 2))
+    act = np.zeros(len(obs), np.int64) if constant else (obs[:, 0] > 0).astype(np.int64)
+    n = len(obs)
+    starts, cut = np.zeros(n, bool), np.zeros(n, bool)
+    starts[::length], cut[length - 1 :: length] = True, True
+    return Transitions(observations=obs, actions=act, next_observations=obs[::-1].copy(),
+                       terminations=np.zeros(n, bool), truncations=cut,
+                       episode_starts=starts)  # fmt: skip
+
+
+def test_cloning_check_measures_bc_held_out_against_the_policy_in_sample():
+    from lstdmu.features.spec import parse_features
+    from lstdmu.irl.selection import action_agreement
+    from lstdmu.irl.tuning import cloning_check
+
+    expert = _threshold_walks(6, 20, 0)
+    phi = parse_features("rbf:3", expert.observations)
+    always_one = lambda obs: np.ones(len(obs), np.int64)  # noqa: E731
+    found = cloning_check(expert, None, phi, 2, always_one, rng=np.random.default_rng(0))
+    assert found["policy_agreement"] == pytest.approx(action_agreement(always_one, expert)[0])
+    assert found["policy_agreement"] == pytest.approx(np.mean(expert.actions == 1))
+    assert found["margin"] == pytest.approx(found["bc_agreement"] - found["policy_agreement"])
+    assert found["bc_agreement"] == pytest.approx(np.mean(found["bc_fold_agreement"]))
+    assert len(found["folds"]) == 3 and found["failed"] is None
+    assert found["bc_agreement"] > 0.8  # a threshold on x: cloning learns it
+    again = cloning_check(expert, None, phi, 2, always_one, rng=np.random.default_rng(0))
+    assert again["bc_fold_agreement"] == found["bc_fold_agreement"]  # seeded folds
+
+
+def test_cloning_check_says_why_it_cannot_score_a_single_action_expert():
+    from lstdmu.features.spec import parse_features
+    from lstdmu.irl.tuning import cloning_check
+
+    expert = _threshold_walks(4, 10, 1, constant=True)
+    phi = parse_features("rbf:2", expert.observations)
+    found = cloning_check(expert, None, phi, 2, lambda o: np.zeros(len(o), np.int64),
+                          rng=np.random.default_rng(0))  # fmt: skip
+    assert np.isnan(found["bc_agreement"]) and "distinct actions" in found["failed"]
+    assert found["policy_agreement"] == 1.0
