@@ -191,16 +191,10 @@ def fig6_csi(cfg, runs: int, samples: list[int]) -> None:
     """fig6's CSI (one action in D_E: that action everywhere, as fit_methods), ridge vs svr."""
     from lstdmu.policies.base import ConstantPolicy
 
-    phi, sa = _features(cfg)
     for n in samples:
         out: dict[str, list[float]] = {"ridge (default)": [], 'regressor="svr"': []}
         for run in range(runs):
-            episodes, batch, starts = run_data(cfg, 0, run)
-            d_e = first_transitions(episodes, n)
-            problem = BatchProblem(
-                expert=d_e, data=batch, phi=phi, psi_sa=sa, gamma=cfg.gamma, ridge=cfg.ridge,
-                lspi_eps=cfg.lspi_eps, lspi_max_iter=cfg.lspi_max_iter, lspi_stop=LSPI_STOP,
-            )  # fmt: skip
+            problem, _, _, d_e, _, starts = _problem(cfg, run, n)
             for name, opts in zip(out, ({}, {"regressor": "svr"}), strict=True):
                 if np.unique(d_e.actions).size < 2:
                     policy = ConstantPolicy(int(d_e.actions[0]), 3)

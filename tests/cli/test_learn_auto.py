@@ -12,40 +12,19 @@ from typer.testing import CliRunner
 
 from lstdmu import io as lio
 from lstdmu.cli import app
-from lstdmu.data import Transitions
 from lstdmu.irl.tuning import ALGORITHMS
 from lstdmu.policies.serialize import load_policy, load_reward
+from tests.cli.test_learn_advice import _walks  # the same threshold expert
 
 runner = CliRunner()
-
-
-def _walks(n_episodes: int, length: int, rng: np.random.Generator, expert: bool) -> Transitions:
-    """Episodes on [-1, 1]^2; the expert pushes right where x > 0, left elsewhere (a
-    threshold a classifier learns from a few episodes)."""
-    obs, act, nxt = [], [], []
-    for _ in range(n_episodes):
-        s = rng.uniform(-1, 1, 2)
-        for _ in range(length):
-            a = int(s[0] > 0) if expert else int(rng.integers(0, 2))
-            s2 = np.clip(s + np.array([0.2 * (2 * a - 1), 0.0]) + rng.normal(0, 0.3, 2), -1, 1)
-            obs.append(s)
-            act.append(a)
-            nxt.append(s2)
-            s = s2
-    n = n_episodes * length
-    starts, cut = np.zeros(n, bool), np.zeros(n, bool)
-    starts[::length], cut[length - 1 :: length] = True, True
-    return Transitions(observations=np.array(obs), actions=np.array(act),
-                       next_observations=np.array(nxt), terminations=np.zeros(n, bool),
-                       truncations=cut, episode_starts=starts)  # fmt: skip
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     folder = tmp_path_factory.mktemp("auto21")
     rng = np.random.default_rng(0)
-    expert = lio.save(_walks(4, 15, rng, True), folder / "expert.npz")
-    return expert, lio.save(_walks(10, 20, rng, False), folder / "random.npz")
+    expert = lio.save(_walks(4, 15, rng, "threshold"), folder / "expert.npz")
+    return expert, lio.save(_walks(10, 20, rng, "random"), folder / "random.npz")
 
 
 def _learn(files, out, *extra: str):

@@ -81,21 +81,26 @@ def test_targets_and_regression_set_equal_a_plain_loop():
         np.testing.assert_allclose(col, want_col, rtol=1e-15)
 
 
-@pytest.mark.parametrize("scores", ["predict_proba", "decision_function"])
-def test_recovers_a_reward_whose_optimal_policy_is_the_experts_on_the_grid(grid, scores):
-    """Model-weighted expert data (every (s, pi_E(s), s') weighted by P), a classifier whose
-    rule is the expert's, an exact (tabular) regression: value iteration on R_hat(s, a)
-    returns the expert's policy."""
+def _grid_csi(grid, **options):
+    """CSI on the model-weighted expert data of the grid (every (s, pi_E(s), s') weighted by
+    P), a classifier whose rule is the expert's, value iteration as the solver."""
     data = exact.model_transitions(grid.p, grid.terminal, action_probs=grid.pi_star)
-    model = CSI(
+    return data, CSI(
         Tabular(25),
         n_actions=4,
         gamma=0.9,
         solver=_vi(grid),
         classifier=LogisticRegression(C=100.0, max_iter=5000),
-        regressor=Ridge(alpha=1e-10, fit_intercept=False),
-        scores=scores,
+        **options,
     ).fit(data)
+
+
+@pytest.mark.parametrize("scores", ["predict_proba", "decision_function"])
+def test_recovers_a_reward_whose_optimal_policy_is_the_experts_on_the_grid(grid, scores):
+    """Model-weighted expert data (every (s, pi_E(s), s') weighted by P), a classifier whose
+    rule is the expert's, an exact (tabular) regression: value iteration on R_hat(s, a)
+    returns the expert's policy."""
+    _, model = _grid_csi(grid, regressor=Ridge(alpha=1e-10, fit_intercept=False), scores=scores)
     nt = ~grid.terminal
     s = np.arange(25)
     np.testing.assert_array_equal(model.classifier_policy_(s)[nt], grid.pi_star[nt])
@@ -213,16 +218,7 @@ def test_svr_by_name_is_the_authors_kernel_regression(grid, kernel_gamma):
 
     from lstdmu.policies.rewards import KernelStateActionReward
 
-    data = exact.model_transitions(grid.p, grid.terminal, action_probs=grid.pi_star)
-    model = CSI(
-        Tabular(25),
-        n_actions=4,
-        gamma=0.9,
-        solver=_vi(grid),
-        classifier=LogisticRegression(C=100.0, max_iter=5000),
-        regressor="svr",
-        kernel_gamma=kernel_gamma,
-    ).fit(data)
+    data, model = _grid_csi(grid, regressor="svr", kernel_gamma=kernel_gamma)
     assert isinstance(model.reward_, KernelStateActionReward)
     x, y, w = _regression_set(model, data)
     want = SVR(C=1.0, epsilon=0.2, gamma=kernel_gamma).fit(x, y, sample_weight=w)
