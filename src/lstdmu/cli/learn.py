@@ -270,8 +270,8 @@ def learn(
         str | None,
         typer.Option(
             help="An algorithm of lstdmu.irl.ALGORITHMS (bc: behaviour cloning on the "
-            "features, a policy.json and no reward) [default: abbeel-ng; with --auto and no "
-            "--algorithm, --auto chooses among abbeel-ng, scirl, csi and bc]."
+            "features, a policy.json and no reward); default abbeel-ng, or with --auto and "
+            "no --algorithm, --auto chooses among abbeel-ng, scirl, csi, csi-classifier and bc."
         ),
     ] = None,
     option: Annotated[
@@ -296,19 +296,19 @@ def learn(
             "mixture (default: agreement; estimate for tabular features)."
         ),
     ] = None,
-    gamma: Annotated[float | None, typer.Option(help="Discount [default: 0.9].")] = None,
+    gamma: Annotated[float | None, typer.Option(help="Discount (default 0.9).")] = None,
     ridge: Annotated[
-        float | None, typer.Option(help="Ridge of every LSTD system [default: 0.1].")
+        float | None, typer.Option(help="Ridge of every LSTD system (default 0.1).")
     ] = None,
     method: Annotated[
-        str | None, typer.Option(help="abbeel-ng: projection or max_margin [default: projection].")
+        str | None, typer.Option(help="abbeel-ng: projection or max_margin (default projection).")
     ] = None,
     eps: Annotated[
         float | None,
-        typer.Option(help="abbeel-ng: stop when t <= eps * ||mu_E|| (relative) [default: 0.1]."),
+        typer.Option(help="abbeel-ng: stop when t <= eps * ||mu_E|| (relative) (default 0.1)."),
     ] = None,
     max_iter: Annotated[
-        int | None, typer.Option(help="abbeel-ng: at most this many policies [default: 40].")
+        int | None, typer.Option(help="abbeel-ng: at most this many policies (default 40).")
     ] = None,
     solver: Annotated[
         str | None,
@@ -319,9 +319,9 @@ def learn(
             "--import module."
         ),
     ] = None,
-    lspi_eps: Annotated[float | None, typer.Option(help="LSPI threshold [default: 0.1].")] = None,
+    lspi_eps: Annotated[float | None, typer.Option(help="LSPI threshold (default 0.1).")] = None,
     lspi_max_iter: Annotated[
-        int | None, typer.Option(help="LSPI iteration cap [default: 20].")
+        int | None, typer.Option(help="LSPI iteration cap (default 20).")
     ] = None,
     out: Annotated[Path, typer.Option(help="Output folder (resumes a run stopped there).")] = (
         Path("learnt")

@@ -119,11 +119,11 @@ def solve_command(
         float | None, typer.Option(help="Discount (default: the one the reward was learnt with).")
     ] = None,
     ridge: Annotated[
-        float | None, typer.Option(help="lspi: ridge of every LSTD-Q system [default: 0.1].")
+        float | None, typer.Option(help="lspi: ridge of every LSTD-Q system (default 0.1).")
     ] = None,
-    lspi_eps: Annotated[float | None, typer.Option(help="LSPI threshold [default: 0.1].")] = None,
+    lspi_eps: Annotated[float | None, typer.Option(help="LSPI threshold (default 0.1).")] = None,
     lspi_max_iter: Annotated[
-        int | None, typer.Option(help="LSPI iteration cap [default: 20].")
+        int | None, typer.Option(help="LSPI iteration cap (default 20).")
     ] = None,
     out: Annotated[Path, typer.Option(help="Output folder (a solve done there is kept).")] = (
         Path("solved")
