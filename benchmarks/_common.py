@@ -10,6 +10,7 @@ from __future__ import annotations
 import gc
 import os
 import platform
+import signal
 import subprocess
 import time
 from collections.abc import Callable
@@ -111,3 +112,9 @@ def machine_description() -> str:
     except ImportError:
         pass
     return "\n".join(lines)
+
+
+def ctrl_c_reaches_the_child() -> None:
+    """``preexec_fn`` of a child to be sent Ctrl-C: a shell's background job (nohup, ``&``)
+    ignores SIGINT and a child inherits that, so Python would install no KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -49,6 +49,8 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks._common import ctrl_c_reaches_the_child
+
 CASES = ("cartpole", "taxi", "acrobot")
 ADVICE = re.compile(r"try ((?:--[a-z][a-z-]*(?: [^\s,;()]+)?(?: |$|(?=[,;()])))+)")
 
@@ -102,19 +104,13 @@ def taxi_expert(obs: Any) -> Any:
 
 
 # ------------------------------------------------------------------ running the CLI
-def _ctrl_c_reaches_the_child() -> None:
-    # a shell's background job (nohup, &) ignores SIGINT, and a child inherits that: Python
-    # then installs no KeyboardInterrupt, and --budget's Ctrl-C would be lost
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def lstdmu_cli(*args: str, budget: float | None = None) -> subprocess.CompletedProcess:
     """``lstdmu ARGS`` as a new process (this interpreter), its output captured; past
     ``budget`` seconds it is interrupted as Ctrl-C would (return code 130)."""
     env = {**os.environ, "COLUMNS": "200"}
     with subprocess.Popen([sys.executable, "-m", "lstdmu.cli", *args], stdout=subprocess.PIPE,
                           stderr=subprocess.PIPE, text=True, env=env,
-                          preexec_fn=_ctrl_c_reaches_the_child) as proc:  # fmt: skip
+                          preexec_fn=ctrl_c_reaches_the_child) as proc:  # fmt: skip
         try:
             out, err = proc.communicate(timeout=budget)
         except subprocess.TimeoutExpired:

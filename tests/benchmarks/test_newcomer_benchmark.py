@@ -10,7 +10,8 @@ import sys
 
 import numpy as np
 import pytest
-from benchmarks.newcomer import _ctrl_c_reaches_the_child, advice, taxi_expert, with_advice
+from benchmarks._common import ctrl_c_reaches_the_child
+from benchmarks.newcomer import advice, taxi_expert, with_advice
 
 
 @pytest.mark.parametrize(
@@ -58,7 +59,7 @@ def test_a_child_gets_ctrl_c_although_the_parent_ignores_it():
     old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a shell's background job
     try:
         proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
-                                preexec_fn=_ctrl_c_reaches_the_child)  # fmt: skip
+                                preexec_fn=ctrl_c_reaches_the_child)  # fmt: skip
     finally:
         signal.signal(signal.SIGINT, old)
     try:

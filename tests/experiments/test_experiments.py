@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from benchmarks._common import ctrl_c_reaches_the_child
 from typer.testing import CliRunner
 
 import lstdmu
@@ -691,12 +692,6 @@ def test_two_reproduce_on_one_folder_one_refuses(tmp_path):
     assert any(f"stale lock of process {proc.pid}" in m for m in messages)
 
 
-def _ctrl_c_reaches_the_child() -> None:
-    # a suite started as a shell's background job ignores SIGINT and a child inherits it:
-    # Python then installs no KeyboardInterrupt and the sweep would run to its end
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_interrupted_reproduce_stops_its_workers_and_says_how_to_resume(tmp_path, sig, code):
     import psutil
@@ -708,7 +703,7 @@ def test_interrupted_reproduce_stops_its_workers_and_says_how_to_resume(tmp_path
         env=ENV,
         stderr=subprocess.PIPE,
         text=True,
-        preexec_fn=_ctrl_c_reaches_the_child,
+        preexec_fn=ctrl_c_reaches_the_child,
     )
     try:
         deadline = time.monotonic() + 120
