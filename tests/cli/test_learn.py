@@ -766,7 +766,8 @@ def test_summary_names_the_estimator_rule_and_options_used(grid_files, finished_
     assert summary["estimator"] == "lstd"  # the default for tabular features
     assert summary["select"] == "estimate" == summary["chosen_by"]  # tabular's default rule
     options = summary["algorithm_options"]
-    assert options["method"] == "projection" and options["max_iter"] == 6
+    assert options["method"] == "max_margin" and options["max_iter"] == 6  # tabular's step
+    assert summary["method"] == "max_margin"  # the resolved default, not None
     assert options["select"] == "estimate"
     assert options["estimator"]["class"] == "LSTDEstimator"
     assert options["estimator"]["ridge"] == 0.1

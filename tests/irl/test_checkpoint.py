@@ -45,7 +45,9 @@ def problem(grid):
 
 
 LEARNERS = {
-    "projection": lambda p: ApprenticeshipLearner.from_problem(p, max_iter=5, eps=0.0),
+    "projection": lambda p: ApprenticeshipLearner.from_problem(
+        p, method="projection", max_iter=5, eps=0.0
+    ),
     "max_margin": lambda p: ApprenticeshipLearner.from_problem(
         p, method="max_margin", max_iter=4, eps=0.0
     ),
@@ -322,7 +324,8 @@ def test_a_checkpoint_written_by_main_resumes(tmp_path):
     src = DATA / "learn-checkpoint-v2"
     shutil.copytree(src / "run", tmp_path / "run")
     args = [src / "expert.npz", "--other", src / "random.npz", "--env", "lstdmu/GridWorld-v0",
-            "--max-iter", 4, "--eps", 0, "--no-progress"]  # fmt: skip
+            "--max-iter", 4, "--eps", 0, "--no-progress",
+            "--method", "projection"]  # fmt: skip  # its default then; max_margin's now
     res = _cli("learn", *args, "--out", tmp_path / "run")
     assert res.exit_code == 0, res.output
     assert "resuming: 2 iterations done" in res.output

@@ -301,7 +301,11 @@ def learn(
         float | None, typer.Option(help="Ridge of every LSTD system (default 0.1).")
     ] = None,
     method: Annotated[
-        str | None, typer.Option(help="abbeel-ng: projection or max_margin (default projection).")
+        str | None,
+        typer.Option(
+            help="abbeel-ng: projection or max_margin (default: projection; max_margin for "
+            "tabular features)."
+        ),
     ] = None,
     eps: Annotated[
         float | None,
@@ -608,6 +612,8 @@ def _learn(
         fail(f"--option: {settings['algorithm']} refused its options ({exc})")
     if "estimator" in settings and hasattr(learner, "estimator"):
         settings["estimator"] = estimator_name(learner.estimator)  # the default resolved
+    if "method" in settings and hasattr(learner, "method"):
+        settings["method"] = learner.method  # the default resolved (by the features)
     described = learner_options(learner)
     if search is not None:
         settings["auto_search"] = search

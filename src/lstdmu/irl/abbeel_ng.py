@@ -463,6 +463,13 @@ DEFAULT_SELECT = "agreement"  # the measured best rule (benchmarks/SELECTION.md)
 # quality benchmark's GridWorld (1 / 5 / 10 expert episodes) where agreement gets 0.30 /
 # 0.32 / 0.25 (docs/quality/results.csv, 10 seeds)
 TABULAR_SELECT = "estimate"
+# tabular features (from_problem): the max-margin step. The projection loop's policies
+# alternate between good ones and ones that stay in a cell whose learnt reward beats the
+# way to the goal; under a 10-iteration cap whether a good one comes up is chance. On the
+# quality benchmark's GridWorld (10 seeds, 1 / 5 / 10 expert episodes, LSTD-mu +
+# estimate, 10 iterations): 0.396 / 0.395 / 0.323 with projection, 0.393 / 0.394 / 0.396
+# with max-margin (benchmarks/GRID21.md; at 40 iterations both get 0.39-0.40)
+TABULAR_METHOD = "max_margin"
 
 
 @register("algorithm", "abbeel-ng")
@@ -553,7 +560,7 @@ class ApprenticeshipLearner(LearnerMixin):
         cls,
         problem: BatchProblem,
         *,
-        method: str = "projection",
+        method: str | None = None,
         eps: float = 0.1,
         max_iter: int = 40,
         stop: str = "relative",
@@ -571,7 +578,9 @@ class ApprenticeshipLearner(LearnerMixin):
         prepared data; ``"averager"``, the bounded kNN averager, the default except for
         tabular features, where LSTD-mu is the regularised empirical model), and the
         policy kept by the rule ``select`` (default ``DEFAULT_SELECT``; ``TABULAR_SELECT``,
-        the loop's own estimate, for tabular features). ``final_solver`` (a name of
+        the loop's own estimate, for tabular features), with the step ``method``
+        (default ``"projection"``; ``TABULAR_METHOD``, max-margin, for tabular features,
+        which needs fewer iterations there). ``final_solver`` (a name of
         :data:`lstdmu.irl.final.FINAL_SOLVERS`, with ``final_solver_options``) re-solves
         the picked reward on ``problem.data`` (default None: no re-solve), kept by
         ``final_rule``."""
@@ -584,6 +593,8 @@ class ApprenticeshipLearner(LearnerMixin):
         name = default if estimator is None else estimator
         if select is None and isinstance(problem.phi, Tabular):
             select = TABULAR_SELECT
+        if method is None:
+            method = TABULAR_METHOD if isinstance(problem.phi, Tabular) else "projection"
         prepared = problem.prepared()
         mu_estimator = make_estimator(
             name,
