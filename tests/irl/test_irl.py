@@ -416,3 +416,59 @@ def test_mixture_policy_draws_once_per_episode(grid):
         mix(np.zeros(3, dtype=np.int64))
     with pytest.raises(DataError, match="summing to 1"):
         MixturePolicy([left, right], np.array([0.5, 0.6]))
+
+
+def _quality_grid_batch(grid, seed: int, n_episodes: int):
+    """The quality benchmark's GridWorld batch (``benchmarks/quality/gridworld.py``):
+    ``n_episodes`` expert episodes of 20 steps and 200 uniform walks of 10 steps from
+    random non-goal cells, from one seeded Generator."""
+    from lstdmu.data import concatenate
+    from lstdmu.experiments.configs import derive_seed
+    from lstdmu.interaction.rollouts import simulate
+    from lstdmu.irl import BatchProblem
+    from lstdmu.policies import UniformPolicy
+
+    rng = np.random.default_rng(derive_seed(seed, "quality-gridworld-data"))
+    expert = simulate(grid["env"], grid["expert"], n_episodes=n_episodes, horizon=20, seed=rng)
+    walks = simulate(grid["env"], UniformPolicy(4), n_episodes=200, horizon=10, seed=rng,
+                     start_observations=np.flatnonzero(~grid["term"]))  # fmt: skip
+    return BatchProblem(expert=expert, data=concatenate([expert, walks]), phi=Tabular(25),
+                        psi_sa=StateAction(Tabular(25), 4), gamma=0.9, ridge=0.1,
+                        lspi_eps=0.01, lspi_max_iter=20)  # fmt: skip
+
+
+def test_tabular_default_step_survives_the_ten_iteration_cap(grid):
+    """Issue 21's GridWorld regression (seed 7, 10 expert episodes, 10 iterations): the
+    projection loop's policies all stay short of the goal but one (exact value <= 0.07,
+    the expert's 0.40), so its pick fails; the tabular default, max-margin, gets the
+    expert's value (benchmarks/GRID21.md)."""
+    problem = _quality_grid_batch(grid, 7, 10)
+    truth = ExactEstimator(grid["P"], grid["term"], np.eye(25), gamma=0.9,
+                           start_distribution=grid["d0"], horizon=20)  # fmt: skip
+
+    def value(policy):
+        return float(grid["R"] @ truth.policy(policy))
+
+    expert = value(grid["expert"])
+    default = ApprenticeshipLearner.from_problem(problem, eps=0.01, max_iter=10,
+                                                 record_picks=False)  # fmt: skip
+    assert default.method == "max_margin"
+    assert value(default.fit(problem.expert).policy_) >= expert - 0.01
+    proj = ApprenticeshipLearner.from_problem(problem, method="projection", eps=0.01,
+                                              max_iter=10, record_picks=False)  # fmt: skip
+    proj.fit(problem.expert)
+    assert max(value(r.policy) for r in proj.result_.records) < 0.1 < expert
+
+
+def test_vector_states_keep_the_projection_step():
+    from lstdmu.features import RBF
+    from lstdmu.irl import BatchProblem
+    from lstdmu.testing import pendulum_transitions
+
+    data = pendulum_transitions(300, 0)
+    rbf = RBF.from_bounds(np.array([-1.5, -3.0]), np.array([1.5, 3.0]), 2)
+    problem = BatchProblem(expert=data[:50], data=data, phi=rbf, psi_sa=StateAction(rbf, 3),
+                           gamma=0.9)  # fmt: skip
+    assert ApprenticeshipLearner.from_problem(problem).method == "projection"
+    given = ApprenticeshipLearner.from_problem(problem, method="max_margin")
+    assert given.method == "max_margin"
