@@ -17,8 +17,9 @@ expert episodes:
   reward's error alone), ``true-reward``: the true reward by the same LSPI on the same
   batch (the solver's error alone);
 - ``bc``, ``csi`` (its reward re-solved by LSPI), ``auto21`` (``tune`` over every
-  algorithm, the winner refitted) and ``auto21-projection`` (the same search with the
-  projection step as the tabular default: ``--auto`` before).
+  algorithm, the winner refitted; tabular loops by max-margin, the ``estimate`` rule
+  alone) and ``auto21-projection`` (the same search with the projection step and every
+  rule of ``RULES``, as before: ``--auto`` before).
 
 Writes ``F.csv`` (one row per method and case, appended as each case ends) and prints
 means with 95% t intervals over seeds.
@@ -37,7 +38,7 @@ def run_case(c: dict, seed: int) -> list[dict]:
     from benchmarks import auto
     from benchmarks.quality import gridworld as gw
     from lstdmu.features import StateAction
-    from lstdmu.irl import ApprenticeshipLearner, BatchProblem
+    from lstdmu.irl import ApprenticeshipLearner, BatchProblem, tuning
     from lstdmu.irl import abbeel_ng as an
     from lstdmu.policies import TabularPolicy
     from lstdmu.td import exact
@@ -78,13 +79,14 @@ def run_case(c: dict, seed: int) -> list[dict]:
                 add("projection-exact-opt", c["evaluate"](TabularPolicy(pi, n_actions=4)), t0)
     for r in auto.run_case(c, seed, ("true-reward", "bc", "csi", "auto21")):
         rows.append(r)
-    before = an.TABULAR_METHOD
-    an.TABULAR_METHOD = "projection"  # --auto before: the search's loops by projection
+    # --auto before: the search's loops by projection, with every rule of RULES
+    before = an.TABULAR_METHOD, tuning.TABULAR_RULES
+    an.TABULAR_METHOD, tuning.TABULAR_RULES = "projection", tuning.RULES
     try:
         for r in auto.run_case(c, seed, ("auto21",)):
             rows.append({**r, "method": "auto21-projection"})
     finally:
-        an.TABULAR_METHOD = before
+        an.TABULAR_METHOD, tuning.TABULAR_RULES = before
     return rows
 
 

@@ -132,10 +132,12 @@ def test_the_search_is_deterministic_for_a_seed(grid):
     rows, folds = first
     assert {r["algorithm"] for r in rows} == set(ALGORITHMS)
     rows = [r for r in rows if r["algorithm"] == "abbeel-ng"]
-    # stage 1: both discounts at ridge 0.1; stage 2: the other ridge for the better one
-    assert [(r["stage"], r["gamma"], r["ridge"]) for r in rows[::3]] == [
+    # stage 1: both discounts at ridge 0.1; stage 2: the other ridge for the better one;
+    # tabular features: one row per loop, the estimate's (TABULAR_RULES)
+    assert [(r["stage"], r["gamma"], r["ridge"]) for r in rows] == [
         (1, 0.5, 0.1), (1, 0.9, 0.1), (2, rows[-1]["gamma"], 1.0)
     ]  # fmt: skip
+    assert {r["select"] for r in rows} == {"estimate"}
     assert sorted(int(i) for f in folds for i in f.split(",")) == list(range(6))
 
 
@@ -259,6 +261,7 @@ def test_tabular_features_default_to_lstd_and_the_estimate_rule(grid):
     learner = ApprenticeshipLearner.from_problem(problem, max_iter=3).fit(expert)
     assert learner.result_.selected == "estimate"
     assert type(learner.estimator).__name__ == "LSTDEstimator"
+    assert learner.method == "max_margin"  # TABULAR_METHOD
 
 
 def _threshold_walks(n_episodes: int, length: int, seed: int, constant: bool = False):

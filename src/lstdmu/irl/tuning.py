@@ -61,6 +61,7 @@ __all__ = [
     "LOOP",
     "RULES",
     "SOLVERS",
+    "TABULAR_RULES",
     "TABULAR_VALUE_WEIGHT",
     "VALUE_WEIGHT",
     "Candidate",
@@ -81,6 +82,12 @@ __all__ = [
 VALUE_WEIGHT = 0.0  # vector states: agreement alone
 TABULAR_VALUE_WEIGHT = 100.0  # tabular features: the value rank first, agreement breaks ties
 RULES = ("first", "estimate", "agreement")  # the rules computed from the loop alone
+# tabular features: the loop's own estimate only (TABULAR_SELECT). With the max-margin
+# step every pick's reward ranks the held-out expert high, the value ranks tie and
+# agreement decides, which picks `agreement` or `first` rows that fail on the GridWorld
+# (benchmarks/GRID21.md: 0.281 / 0.287 at 5 / 10 expert episodes with all three, 0.39-0.40
+# with this one)
+TABULAR_RULES = ("estimate",)
 SOLVERS = ("lspi",)  # by name; another solver of irl.solvers joins here
 LOOP = "abbeel-ng"  # the algorithm of the grid of estimators, rules and ridges
 #: Algorithms of the search: its name -> (registered algorithm, the options it is built
@@ -401,7 +408,7 @@ def tune(
     gammas: Sequence[float] = (0.9, 0.99),
     ridges: Sequence[float] = (0.1, 1.0),
     estimators: Sequence[str] | None = None,
-    rules: Sequence[str] = RULES,
+    rules: Sequence[str] | None = None,
     solvers: Sequence[str] = SOLVERS,
     algorithms: Sequence[str] = tuple(ALGORITHMS),
     n_folds: int = 3,
@@ -416,6 +423,8 @@ def tune(
     """Choose the settings by cross-validation on the expert's held-out episodes.
 
     ``features``: candidate feature maps by name (their order is the tie order).
+    ``rules``: default :data:`RULES` (:data:`TABULAR_RULES`, the estimate alone, when
+    every map is tabular).
     ``estimators``: default ``["lstd", "averager"]`` (``["lstd"]`` for a
     :class:`Tabular` map: LSTD-mu is then the regularised empirical model); the first is
     stage 1's, as ``ridges[0]``. A loop that fails (e.g. the averager where the data
@@ -435,6 +444,9 @@ def tune(
         raise DataError("features: expected at least one candidate feature map, got none")
     if not gammas or not ridges:
         raise DataError("gammas and ridges: expected at least one value each, got none")
+    tabular = all(isinstance(f, Tabular) for f in features.values())
+    if rules is None:
+        rules = TABULAR_RULES if tabular else RULES
     for r in rules:
         if r not in RULES:
             raise DataError(f"rules: expected names among {list(RULES)}, got {r!r}")
@@ -450,7 +462,6 @@ def tune(
         return ["lstd"] if isinstance(features[name], Tabular) else ["lstd", "averager"]
 
     if value_weight is None:
-        tabular = all(isinstance(f, Tabular) for f in features.values())
         value_weight = TABULAR_VALUE_WEIGHT if tabular else VALUE_WEIGHT
     t_start = time.perf_counter()
     folds = episode_folds(expert, n_folds, rng)
