@@ -499,9 +499,9 @@ def _chain_problem(gamma: float):
 
 def _chain_learner(gamma: float, max_iter: int, rule: str | None = "agreement"):
     problem, p, terminal = _chain_problem(gamma)
-    learner = ApprenticeshipLearner.from_problem(
-        problem, max_iter=max_iter, final_solver="kernel", final_solver_options={"n_states": 6},
-        **({} if rule is None else {"final_rule": rule}),
+    learner = ApprenticeshipLearner.from_problem(  # the cases below are projection's loops
+        problem, method="projection", max_iter=max_iter, final_solver="kernel",
+        final_solver_options={"n_states": 6}, **({} if rule is None else {"final_rule": rule}),
     ).fit(problem.expert)  # fmt: skip
     # the learnt reward's own optimum (the kernel solver on the model batch is exact)
     _, _, best = exact.value_iteration(p, learner.reward_.theta, gamma, terminal)
