@@ -440,8 +440,8 @@ def _quality_grid_batch(grid, seed: int, n_episodes: int):
 def test_tabular_default_step_survives_the_ten_iteration_cap(grid):
     """Issue 21's GridWorld regression (seed 7, 10 expert episodes, 10 iterations): the
     projection loop's policies all stay short of the goal but one (exact value <= 0.07,
-    the expert's 0.40), so its pick fails; the tabular default, max-margin, gets the
-    expert's value (benchmarks/GRID21.md)."""
+    the expert's 0.40), so its pick fails; the tabular default below 20 iterations,
+    max-margin, gets the expert's value (benchmarks/GRID21.md)."""
     problem = _quality_grid_batch(grid, 7, 10)
     truth = ExactEstimator(grid["P"], grid["term"], np.eye(25), gamma=0.9,
                            start_distribution=grid["d0"], horizon=20)  # fmt: skip
@@ -453,6 +453,8 @@ def test_tabular_default_step_survives_the_ten_iteration_cap(grid):
     default = ApprenticeshipLearner.from_problem(problem, eps=0.01, max_iter=10,
                                                  record_picks=False)  # fmt: skip
     assert default.method == "max_margin"
+    many = ApprenticeshipLearner.from_problem(problem, max_iter=40)  # learn's default
+    assert many.method == "projection"
     assert value(default.fit(problem.expert).policy_) >= expert - 0.01
     proj = ApprenticeshipLearner.from_problem(problem, method="projection", eps=0.01,
                                               max_iter=10, record_picks=False)  # fmt: skip

@@ -261,7 +261,7 @@ def test_tabular_features_default_to_lstd_and_the_estimate_rule(grid):
     learner = ApprenticeshipLearner.from_problem(problem, max_iter=3).fit(expert)
     assert learner.result_.selected == "estimate"
     assert type(learner.estimator).__name__ == "LSTDEstimator"
-    assert learner.method == "max_margin"  # TABULAR_METHOD
+    assert learner.method == "max_margin"  # TABULAR_METHOD, below 20 iterations
 
 
 def _threshold_walks(n_episodes: int, length: int, seed: int, constant: bool = False):

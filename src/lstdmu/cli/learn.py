@@ -304,7 +304,7 @@ def learn(
         str | None,
         typer.Option(
             help="abbeel-ng: projection or max_margin (default: projection; max_margin for "
-            "tabular features)."
+            "tabular features with --max-iter below 20)."
         ),
     ] = None,
     eps: Annotated[

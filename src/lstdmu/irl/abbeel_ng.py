@@ -463,13 +463,17 @@ DEFAULT_SELECT = "agreement"  # the measured best rule (benchmarks/SELECTION.md)
 # quality benchmark's GridWorld (1 / 5 / 10 expert episodes) where agreement gets 0.30 /
 # 0.32 / 0.25 (docs/quality/results.csv, 10 seeds)
 TABULAR_SELECT = "estimate"
-# tabular features (from_problem): the max-margin step. The projection loop's policies
-# alternate between good ones and ones that stay in a cell whose learnt reward beats the
-# way to the goal; under a 10-iteration cap whether a good one comes up is chance. On the
-# quality benchmark's GridWorld (10 seeds, 1 / 5 / 10 expert episodes, LSTD-mu +
-# estimate, 10 iterations): 0.396 / 0.395 / 0.323 with projection, 0.393 / 0.394 / 0.396
-# with max-margin (benchmarks/GRID21.md; at 40 iterations both get 0.39-0.40)
+# tabular features (from_problem) with fewer than TABULAR_MAX_MARGIN_BELOW iterations:
+# the max-margin step. The projection loop's policies alternate between good ones and
+# ones that stay in a cell whose learnt reward beats the way to the goal; under a
+# 10-iteration cap whether a good one comes up is chance. Quality benchmark's GridWorld
+# (10 seeds, 1 / 5 / 10 expert episodes, LSTD-mu + estimate), 10 iterations: projection
+# 0.396 / 0.395 / 0.323, max-margin 0.393 / 0.394 / 0.396; 20 iterations: 0.397 / 0.393 /
+# 0.395 against 0.395 / 0.392 / 0.396; learn's 40 (eps 0.1): 0.399 / 0.397 / 0.396 against
+# 0.397 / 0.394 / 0.397, and on Taxi-v4 (40 iterations) projection 56% deliveries against
+# 40% (benchmarks/GRID21.md): with the iterations, projection stays
 TABULAR_METHOD = "max_margin"
+TABULAR_MAX_MARGIN_BELOW = 20
 
 
 @register("algorithm", "abbeel-ng")
@@ -579,8 +583,9 @@ class ApprenticeshipLearner(LearnerMixin):
         tabular features, where LSTD-mu is the regularised empirical model), and the
         policy kept by the rule ``select`` (default ``DEFAULT_SELECT``; ``TABULAR_SELECT``,
         the loop's own estimate, for tabular features), with the step ``method``
-        (default ``"projection"``; ``TABULAR_METHOD``, max-margin, for tabular features,
-        which needs fewer iterations there). ``final_solver`` (a name of
+        (default ``"projection"``; ``TABULAR_METHOD``, max-margin, for tabular features
+        with ``max_iter`` below ``TABULAR_MAX_MARGIN_BELOW``, 20: it needs fewer
+        iterations there, projection is as good given more). ``final_solver`` (a name of
         :data:`lstdmu.irl.final.FINAL_SOLVERS`, with ``final_solver_options``) re-solves
         the picked reward on ``problem.data`` (default None: no re-solve), kept by
         ``final_rule``."""
@@ -594,7 +599,8 @@ class ApprenticeshipLearner(LearnerMixin):
         if select is None and isinstance(problem.phi, Tabular):
             select = TABULAR_SELECT
         if method is None:
-            method = TABULAR_METHOD if isinstance(problem.phi, Tabular) else "projection"
+            few = int(max_iter) < TABULAR_MAX_MARGIN_BELOW
+            method = TABULAR_METHOD if isinstance(problem.phi, Tabular) and few else "projection"
         prepared = problem.prepared()
         mu_estimator = make_estimator(
             name,
