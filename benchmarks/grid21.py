@@ -9,8 +9,9 @@ expert episodes:
 - ``default`` / ``default-projection``: ``ApprenticeshipLearner.from_problem`` at the
   task's settings, its tabular default (LSTD-mu, ``estimate``; the max-margin step) /
   the same with ``method="projection"`` (the default before);
-- ``learn`` / ``learn-projection``: the same at ``lstdmu learn``'s own defaults (eps 0.1,
-  40 iterations, LSPI threshold 0.1) instead of the task's;
+- ``learn-max-margin`` / ``learn-projection``: either step at ``lstdmu learn``'s own
+  defaults (eps 0.1, 40 iterations, LSPI threshold 0.1) instead of the task's (the
+  default step there is projection);
 - ``projection-best-iter``: the best exact value among the projection loop's policies
   (what any rule could pick), ``projection-exact-opt``: the exact optimum (value
   iteration on the true model) of the reward the projection default hands over (its
@@ -59,14 +60,17 @@ def run_case(c: dict, seed: int) -> list[dict]:
     settings = {"default": (c["lspi_eps"], c["irl_eps"], c["irl_max_iter"]),
                 "learn": (0.1, 0.1, 40)}  # lstdmu learn's PROBLEM_OPTIONS and eps, max_iter
     for name, (lspi_eps, eps, max_iter) in settings.items():
-        for method in (None, "projection"):
+        # the task's cap: the default step (max-margin below 20) against projection;
+        # learn's 40 iterations: both steps named (the default there is projection)
+        methods = (None, "projection") if name == "default" else ("max_margin", "projection")
+        for method in methods:
             t0 = time.perf_counter()
             fitted = ApprenticeshipLearner.from_problem(
                 problem(lspi_eps), eps=eps, max_iter=max_iter, method=method,
                 record_picks=False,
             ).fit(c["d_e"])  # fmt: skip
             r = fitted.result_
-            label = name if method is None else f"{name}-projection"
+            label = name if method is None else f"{name}-{method.replace('_', '-')}"
             add(label, c["evaluate"](fitted.policy_), t0,
                 f"{fitted.method} pick {r.picks[r.selected]} of {len(r.records) - 1}")  # fmt: skip
             if name == "default" and method == "projection":
