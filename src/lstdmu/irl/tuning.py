@@ -58,8 +58,10 @@ from ..features.maps import RBF, FeatureMap, StateAction, Tabular
 
 __all__ = [
     "ALGORITHMS",
+    "CHOOSERS",
     "LOOP",
     "RULES",
+    "SIMPLEST_FIRST",
     "SOLVERS",
     "TABULAR_VALUE_WEIGHT",
     "VALUE_WEIGHT",
@@ -68,6 +70,7 @@ __all__ = [
     "cloning_check",
     "episode_folds",
     "fit_candidate",
+    "paired_se",
     "rbf_candidates",
     "split_fold",
     "tune",
@@ -80,6 +83,8 @@ __all__ = [
 # episodes, 3 seeds) against 138 / 203 / 218
 VALUE_WEIGHT = 0.0  # vector states: agreement alone
 TABULAR_VALUE_WEIGHT = 100.0  # tabular features: the value rank first, agreement breaks ties
+TABULAR_CHOOSE = "best"  # tabular: the value rank's winner, as measured (benchmarks/AUTO.md)
+VECTOR_CHOOSE = "one-se"  # vector states: benchmarks/AUTO21B.md
 RULES = ("first", "estimate", "agreement")  # the rules computed from the loop alone
 SOLVERS = ("lspi",)  # by name; another solver of irl.solvers joins here
 LOOP = "abbeel-ng"  # the algorithm of the grid of estimators, rules and ridges
@@ -93,6 +98,15 @@ ALGORITHMS: dict[str, tuple[str, dict[str, Any]]] = {
     "bc": ("bc", {}),
 }
 NOT_APPLICABLE = "-"  # the estimator or rule of an algorithm without them
+CLASSIFIERS = ("bc", "csi")  # registered algorithms fitted as a classifier of the actions
+HITS = "_hits"  # a row's per-transition held-out hits while searching (not in the table)
+#: How the winner is chosen from the table (``tune(choose=...)``): ``"best"`` the highest
+#: score; ``"one-se"`` the first algorithm of ``prefer`` whose best row scores within
+#: ``se_factor`` paired standard errors (:func:`paired_se`) of the highest score.
+CHOOSERS = ("best", "one-se")
+#: ``prefer``'s default: fewest degrees of freedom first (a classifier of the actions;
+#: CSI's classifier; CSI's re-solved reward; SCIRL; the projection loop's grid)
+SIMPLEST_FIRST = ("bc", "csi-classifier", "csi", "scirl", LOOP)
 
 
 @dataclass(frozen=True)
@@ -151,6 +165,24 @@ class TuningResult:
     value_weight: float
     seconds: float
     candidate: Candidate = field(repr=False, default=None)  # type: ignore[assignment]
+    #: the rule that chose ``best`` (:data:`CHOOSERS`), its order and factor
+    choose: str = "best"
+    prefer: tuple[str, ...] = SIMPLEST_FIRST
+    se_factor: float = 1.0
+    #: the highest-scoring row (``best`` itself under ``choose="best"``)
+    top: dict[str, Any] = field(repr=False, default=None)  # type: ignore[assignment]
+    #: the search's IRL and LSPI settings, which :meth:`refit` uses
+    fit_settings: dict[str, Any] = field(default_factory=dict)
+
+    def refit(self, expert: Transitions, other: Transitions | None,
+              features: Mapping[str, FeatureMap], n_actions: int, *,
+              candidate: Candidate | None = None, **overrides: Any) -> Any:  # fmt: skip
+        """The winner (or ``candidate``) fitted on all the data with the search's IRL and
+        LSPI settings (``overrides`` replace some, e.g. ``irl_max_iter``):
+        :func:`fit_candidate`."""
+        c = self.candidate if candidate is None else candidate
+        return fit_candidate(c, expert, other, features[c.features], n_actions,
+                             **{**self.fit_settings, **overrides})  # fmt: skip
 
     def winner_by(self, value_weight: float) -> dict[str, Any]:
         """The row that would win with another weight of the value rank (measurement)."""
@@ -168,6 +200,13 @@ class TuningResult:
         )
         if runner is not None:
             text += f"; the runner-up scored {runner['score']:.3f}"
+        top = self.top
+        if self.choose == "one-se" and top is not None and top is not b:
+            text += (
+                f"; chosen over the highest score ({top.get('algorithm', LOOP)}, "
+                f"{top['score']:.3f}) as the first of {', '.join(self.prefer)} within "
+                f"{self.se_factor:g} standard error ({b.get('se_to_top', float('nan')):.3f})"
+            )
         rivals = []
         for name, best in self.best_by_algorithm().items():
             if name != b.get("algorithm", LOOP):
@@ -368,18 +407,64 @@ def fit_candidate(
     return _quiet(lambda: learner.fit(expert))
 
 
+def _hits(policy: Any, held: Transitions) -> np.ndarray:
+    """Per held-out transition: 1 where ``policy`` takes the expert's action (its
+    probability for a stochastic policy); the weighted mean is
+    :func:`lstdmu.irl.action_agreement`'s agreement."""
+    from ..policies.base import check_actions
+
+    obs, a = held.observations, held.actions
+    probs_fn = getattr(policy, "probabilities", None)
+    if callable(probs_fn):
+        p = np.asarray(probs_fn(obs), dtype=np.float64)
+        if p.ndim != 2 or p.shape[0] != len(a) or p.shape[1] <= a.max():
+            raise DataError(
+                f"policy.probabilities: expected shape ({len(a)}, > {a.max()}), got {p.shape}"
+            )
+        return p[np.arange(len(a)), a]
+    return (check_actions(policy(obs), len(a), None) == a).astype(np.float64)
+
+
+def _agreement(hits: np.ndarray, held: Transitions) -> float:
+    w = held.sample_weights
+    total = float(w.sum())
+    if total <= 0:
+        raise DataError("expert data: expected a positive total weight, got 0")
+    return float(w @ hits) / total
+
+
 def _scores(result: Any, pick: int, held: Transitions, phi: FeatureMap, gamma: float):
     from .estimators import trajectory_mu
-    from .selection import action_agreement
 
     rec = result.records[pick]
-    agree = action_agreement(rec.policy, held)[0]
+    hits = _hits(rec.policy, held)
+    agree = _agreement(hits, held)
     if rec.theta is None or len(result.records) < 2:
-        return agree, 0.0
+        return agree, 0.0, hits
     mu_held = trajectory_mu(held, phi, gamma)
     v_held = float(rec.theta @ mu_held)
     values = np.array([float(rec.theta @ r.mu) for r in result.records[1:]])
-    return agree, float(np.mean(values <= v_held + 1e-12 * max(1.0, abs(v_held))))
+    return agree, float(np.mean(values <= v_held + 1e-12 * max(1.0, abs(v_held)))), hits
+
+
+def paired_se(hits_a: Sequence[np.ndarray], hits_b: Sequence[np.ndarray],
+              weights: Sequence[np.ndarray]) -> float:  # fmt: skip
+    """Standard error of the difference of two candidates' mean held-out agreements
+    (means over the folds of each fold's weighted agreement), paired on the same
+    held-out transitions: ``sqrt(sum_f var_f(d) * sum(w_f^2) / W_f^2) / K`` with ``d`` the
+    per-transition difference of the hits. Transitions of one episode are correlated,
+    so this understates the error; it is a scale for "about as good", not a test."""
+    total = 0.0
+    for a, b, w in zip(hits_a, hits_b, weights, strict=True):
+        d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+        w = np.asarray(w, dtype=np.float64)
+        sw = float(w.sum())
+        if len(d) < 2 or sw <= 0:
+            continue
+        mean = float(w @ d) / sw
+        var = float(w @ (d - mean) ** 2) / sw * len(d) / (len(d) - 1)
+        total += var * float(w @ w) / sw**2
+    return float(np.sqrt(total)) / max(len(hits_a), 1)
 
 
 def _best(table: list[dict[str, Any]], value_weight: float) -> dict[str, Any]:
@@ -411,6 +496,9 @@ def tune(
     irl_max_iter: int = 8,
     lspi_eps: float = 0.01,
     lspi_max_iter: int = 20,
+    choose: str | None = None,
+    prefer: Sequence[str] = SIMPLEST_FIRST,
+    se_factor: float = 1.0,
     on_loop: Callable[[str, int], None] | None = None,
 ) -> TuningResult:
     """Choose the settings by cross-validation on the expert's held-out episodes.
@@ -424,6 +512,11 @@ def tune(
     ``algorithms``: names of :data:`ALGORITHMS` (default all); those without a loop are
     fitted at stage 1 only, scored by agreement with value rank 0 (module doc), and
     stage 2 refines the ``keep`` best ``abbeel-ng`` loops whatever won stage 1.
+    ``choose``: how the winner is taken from the table (:data:`CHOOSERS`; default
+    :data:`TABULAR_CHOOSE` when every map is tabular, else :data:`VECTOR_CHOOSE`):
+    ``"one-se"`` takes the first algorithm of ``prefer`` (names of :data:`ALGORITHMS`; the
+    others after, in table order) whose best row scores within ``se_factor`` paired
+    standard errors of the highest score, then that row; every row gets ``se_to_top``.
     ``on_loop(description, n_done)`` is called after every projection loop or other
     fit (a progress bar). Deterministic for a given
     ``rng`` (it only shuffles the episodes into folds; behaviour cloning's own folds
@@ -449,10 +542,20 @@ def tune(
             return list(estimators)
         return ["lstd"] if isinstance(features[name], Tabular) else ["lstd", "averager"]
 
+    tabular = all(isinstance(f, Tabular) for f in features.values())
     if value_weight is None:
-        tabular = all(isinstance(f, Tabular) for f in features.values())
         value_weight = TABULAR_VALUE_WEIGHT if tabular else VALUE_WEIGHT
+    if choose is None:
+        choose = TABULAR_CHOOSE if tabular else VECTOR_CHOOSE
+    if choose not in CHOOSERS:
+        raise DataError(f"choose: expected one of {list(CHOOSERS)}, got {choose!r}")
+    for a in prefer:
+        if a not in ALGORITHMS:
+            raise DataError(f"prefer: expected names among {list(ALGORITHMS)}, got {a!r}")
+    if not (np.isfinite(se_factor) and se_factor >= 0):
+        raise DataError(f"se_factor: expected a finite number >= 0, got {se_factor!r}")
     t_start = time.perf_counter()
+    several_actions = len(np.unique(expert.actions)) > 1
     folds = episode_folds(expert, n_folds, rng)
     splits = [s for f in folds for s in split_fold(expert, f, n_folds)]
     labels = [lab for _, _, lab in splits]
@@ -500,13 +603,16 @@ def tune(
                              "fold_agreement": [], "fold_value_rank": [],
                              "seconds": seconds[key], "failed": loops[key]})  # fmt: skip
                 continue
-            per_fold = []
+            per_fold, hits = [], []
             for result, held in loops[key]:
                 pick = result.picks.get(rule)
                 if pick is None:
                     per_fold.append((float("nan"), float("nan")))
+                    hits.append(np.full(len(held), np.nan))
                     continue
-                per_fold.append(_scores(result, pick, held, features[name], gamma))
+                *scored, h = _scores(result, pick, held, features[name], gamma)
+                per_fold.append(scored)
+                hits.append(h)
             arr = np.array(per_fold, dtype=np.float64)
             agree, rank = float(np.nanmean(arr[:, 0])), float(np.nanmean(arr[:, 1]))
             rows.append({
@@ -518,6 +624,7 @@ def tune(
                 "fold_agreement": arr[:, 0].tolist(),
                 "fold_value_rank": arr[:, 1].tolist(),
                 "seconds": seconds[key],
+                HITS: hits,
             })  # fmt: skip
         return rows
 
@@ -525,20 +632,31 @@ def tune(
         """A candidate without a loop: fitted on each fold's training part, scored by
         agreement on its held-out part (value rank 0, module doc)."""
         nonlocal n_done
-        from .selection import action_agreement
+        from ..policies.base import ConstantPolicy
 
         t0 = time.perf_counter()
         agree: list[float] = []
+        hits: list[np.ndarray] = []
+        constant: list[str] = []
         failed = None
         try:
-            for train, held, _ in splits:
-                data = train if other is None else concatenate([train, other])
-                learner = _other_learner(
-                    train, data, features[c.features], n_actions, c, lspi_eps=lspi_eps,
-                    lspi_max_iter=lspi_max_iter,
-                )  # fmt: skip
-                fitted = _quiet(lambda lr=learner, t=train: lr.fit(t))
-                agree.append(float(action_agreement(fitted.policy_, held)[0]))
+            for train, held, label in splits:
+                seen = np.unique(train.actions)
+                if len(seen) == 1 and c.registered in CLASSIFIERS and several_actions:
+                    # a classifier of one class is that constant; CSI's reward then makes
+                    # the action optimal everywhere, so its re-solve is the constant too.
+                    # (An expert of one action fails: the refit on all of it could not.)
+                    policy: Any = ConstantPolicy(int(seen[0]), n_actions)
+                    constant.append(label)
+                else:
+                    data = train if other is None else concatenate([train, other])
+                    learner = _other_learner(
+                        train, data, features[c.features], n_actions, c, lspi_eps=lspi_eps,
+                        lspi_max_iter=lspi_max_iter,
+                    )  # fmt: skip
+                    policy = _quiet(lambda lr=learner, t=train: lr.fit(t)).policy_
+                hits.append(_hits(policy, held))
+                agree.append(_agreement(hits[-1], held))
         except (DataError, ValueError, np.linalg.LinAlgError) as exc:  # a row saying why
             failed = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
         n_done += 1
@@ -551,8 +669,11 @@ def tune(
                     "score": float("nan"), "fold_agreement": [], "fold_value_rank": [],
                     "failed": failed}  # fmt: skip
         mean = float(np.mean(agree))
+        if constant:
+            row["constant_folds"] = constant
         return {**row, "agreement": mean, "value_rank": 0.0, "score": mean,
-                "fold_agreement": agree, "fold_value_rank": [0.0] * len(agree)}  # fmt: skip
+                "fold_agreement": agree, "fold_value_rank": [0.0] * len(agree),
+                HITS: hits}  # fmt: skip
 
     def other_candidates() -> list[Candidate]:
         out = []
@@ -594,12 +715,41 @@ def tune(
     for key in stage2:
         run(key, 2)
     table += [row for key in stage2 for row in rows_of(key)]
-    best = _best(table, value_weight)
-    winner = Candidate(**{k: best[k] for k in Candidate.__dataclass_fields__})
-    return TuningResult(
-        table=table, best=best, folds=labels, value_weight=value_weight,
-        seconds=time.perf_counter() - t_start, candidate=winner,
+    top = _best(table, value_weight)
+    weights = [held.sample_weights for _, held, _ in splits]
+    top_hits = top.get(HITS)
+    for r in table:  # the paired scale of "about as good as the top"; failed rows: NaN
+        hits = r.get(HITS)
+        ok = hits is not None and top_hits is not None
+        r["se_to_top"] = paired_se(top_hits, hits, weights) if ok else float("nan")
+    for r in table:
+        r.pop(HITS, None)
+    result = TuningResult(
+        table=table, best=top, folds=labels, value_weight=value_weight,
+        seconds=0.0, choose=choose, prefer=tuple(prefer), se_factor=float(se_factor), top=top,
+        fit_settings={"irl_eps": irl_eps, "irl_max_iter": irl_max_iter, "lspi_eps": lspi_eps,
+                      "lspi_max_iter": lspi_max_iter},
     )  # fmt: skip
+    if choose == "one-se":
+        result.best = _one_se(result)
+    best = result.best
+    result.candidate = Candidate(**{k: best[k] for k in Candidate.__dataclass_fields__})
+    result.seconds = time.perf_counter() - t_start
+    return result
+
+
+def _one_se(result: TuningResult) -> dict[str, Any]:
+    """The first algorithm of ``result.prefer`` (then the others in table order) whose
+    best row scores within ``se_factor`` standard errors of the top: that row."""
+    top, by_alg = result.top, result.best_by_algorithm()
+    order = list(dict.fromkeys([*result.prefer, *by_alg]))
+    for name in order:
+        row = by_alg.get(name)
+        if row is None or not np.isfinite(row["se_to_top"]):
+            continue
+        if row["score"] >= top["score"] - result.se_factor * row["se_to_top"] - 1e-12:
+            return row
+    return top
 
 
 def cloning_check(
