@@ -150,8 +150,10 @@ def main(argv: list[str] | None = None) -> int:
     for n_ep in eps:
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             for task in args.tasks.split(","):
-                cases = (gridworld_cases(seed, tuple(e for e in (n_ep,) if e >= 5))
-                         if task == "gridworld" else control_cases(task, seed, (n_ep,)))  # fmt: skip
+                if task == "gridworld":
+                    cases = gridworld_cases(seed, tuple(e for e in (n_ep,) if e >= 5))
+                else:
+                    cases = control_cases(task, seed, (n_ep,))
                 for c in cases:
                     new = run_case(c, seed)
                     with path.open("a", newline="") as fh:  # kept as each case ends
