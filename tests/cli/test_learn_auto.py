@@ -45,14 +45,17 @@ def test_auto_chooses_the_algorithm_and_hands_over_its_policy(files, tmp_path):
     search = summary["auto_search"]
     table, best = search["table"], search["best"]
     assert {r["algorithm"] for r in table} == set(ALGORITHMS)  # every algorithm tried
-    assert best == max(table, key=lambda r: np.nan_to_num(r["score"], nan=-np.inf))
+    top = max(table, key=lambda r: np.nan_to_num(r["score"], nan=-np.inf))
+    assert search["top"] == top["algorithm"] and search["choose"] == "one-se"
+    # the winner is the top or, within one standard error of it, an algorithm preferred
+    assert best == top or best["score"] >= top["score"] - best["se_to_top"] - 1e-12
     # on a threshold expert with vector states, held-out agreement prefers a classifier
     assert search["winner"] == best["algorithm"] != "abbeel-ng"
     assert summary["algorithm"] == best["registered"]
     assert f"--auto chose {best['algorithm']} on fourier:2" in res.output
     assert set(search["best_by_algorithm"]) <= set(ALGORITHMS)
     for name, row in search["best_by_algorithm"].items():
-        assert row["agreement"] <= best["agreement"]  # the winner's against the others'
+        assert row["agreement"] <= top["agreement"]  # the top's against the others'
         assert f"{name} " in search["why"] or name == best["algorithm"]
     policy = load_policy(tmp_path / "a" / "policy.json")  # as lstdmu evaluate loads it
     x = np.random.default_rng(5).uniform(-1, 1, (200, 2))
@@ -84,3 +87,33 @@ def test_auto_with_an_algorithm_searches_its_variants_and_writes_its_reward(file
     assert summary["algorithm_options"]["policy"] == want
     load_reward(tmp_path / "c" / "reward.json")  # CSI's R_hat(s, a), whichever policy
     load_policy(tmp_path / "c" / "policy.json")
+
+
+@pytest.mark.parametrize("algorithm", ["abbeel-ng", "csi"])
+def test_auto_hands_over_the_library_search_and_refit(files, tmp_path, algorithm):
+    """``learn --auto`` refits its winner with the search's LSPI settings (threshold 0.01,
+    not learn's 0.1) and abbeel-ng's eps: the policy of ``tune`` + ``TuningResult.refit``
+    (learn's own LSPI settings gave another policy here)."""
+    import lstdmu
+    from lstdmu.features.spec import parse_features
+    from lstdmu.irl.tuning import tune
+
+    out = tmp_path / algorithm
+    loop = ("--max-iter", "4") if algorithm == "abbeel-ng" else ()
+    res = _learn(files, out, "--algorithm", algorithm, *loop, "--auto-seed", "3")
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    expert, other = (lio.load(f) for f in files)
+    pool = lstdmu.concatenate([expert, other])
+    obs = np.concatenate([pool.observations, pool.next_observations])
+    feats = {"fourier:2": parse_features("fourier:2", obs)}
+    searched = tuple(summary["auto_algorithms"])
+    found = tune(expert, other, feats, 2, rng=np.random.default_rng(3), algorithms=searched)
+    assert found.best["algorithm"] == summary["auto_search"]["winner"]
+    assert summary["lspi_eps"] == found.fit_settings["lspi_eps"] == 0.01
+    assert summary["lspi_max_iter"] == found.fit_settings["lspi_max_iter"]
+    fitted = found.refit(expert, other, feats, 2, irl_max_iter=4)
+    x = np.random.default_rng(7).uniform(-1, 1, (500, 2))
+    np.testing.assert_array_equal(load_policy(out / "policy.json")(x), fitted.policy_(x))
+    if algorithm == "abbeel-ng":
+        assert summary["eps"] == found.fit_settings["irl_eps"]

@@ -579,7 +579,8 @@ def _learn(
     batch = load_batch(expert, others, None if auto else features, env, n_actions)
     search = _auto(batch, features, settings, progress, asked[0]) if auto else None
     if search is not None:
-        settings, options = winner_settings(search["best"], settings, *asked)
+        settings, options = winner_settings(search["best"], settings, *asked,
+                                            search.get("fit_settings"))  # fmt: skip
     cls = ALGORITHMS[settings["algorithm"]]
     solves = "gamma" in settings
     lines, warnings = plan(
@@ -784,10 +785,14 @@ def winner_settings(
     settings: dict[str, Any],
     given: dict[str, Any],
     user_options: dict[str, Any],
+    fit_settings: dict[str, Any] | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """``(settings, learner options)`` of --auto's winner: its algorithm, discount,
     ridge, estimator, rule and options, with what was given where the winner takes it
-    (a shorthand of another algorithm, e.g. --max-iter when bc wins, is dropped)."""
+    (a shorthand of another algorithm, e.g. --max-iter when bc wins, is dropped).
+    ``fit_settings`` (the search's, :attr:`lstdmu.irl.tuning.TuningResult.fit_settings`):
+    the LSPI threshold and iterations and abbeel-ng's eps not given are the search's, so
+    the winner is refitted as it was scored (``--max-iter`` stays learn's)."""
     from ..irl import ALGORITHMS
     from ..irl.base import solves_mdp
 
@@ -795,9 +800,15 @@ def winner_settings(
     cls = ALGORITHMS[name]
     takes = _shorthands(cls)
     kept = {k: v for k, v in given.items() if k not in SHORTHANDS or k in takes}
+    searched = fit_settings or {}
     if solves_mdp(cls):
         kept["gamma"] = best["gamma"] if best["gamma"] is not None else kept.get("gamma")
         kept["ridge"] = best["ridge"] if best["ridge"] is not None else kept.get("ridge")
+        for key in ("lspi_eps", "lspi_max_iter"):
+            if kept.get(key) is None and key in searched:
+                kept[key] = searched[key]
+        if "eps" in takes and kept.get("eps") is None and "irl_eps" in searched:
+            kept["eps"] = searched["irl_eps"]
     else:
         kept = {k: None if k in PROBLEM_OPTIONS else v for k, v in kept.items()}
     if {"estimator", "select"} <= takes:
@@ -926,6 +937,9 @@ def _auto(
         },  # fmt: skip
         "reward": _reward_note(result),
         "folds": result.folds,
+        "choose": result.choose,
+        "top": result.top["algorithm"],
+        "fit_settings": result.fit_settings,
         "value_weight": result.value_weight,
         "seconds": result.seconds,
         "table": result.table,
