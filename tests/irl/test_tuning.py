@@ -302,3 +302,115 @@ def test_cloning_check_says_why_it_cannot_score_a_single_action_expert():
                           rng=np.random.default_rng(0))  # fmt: skip
     assert np.isnan(found["bc_agreement"]) and "distinct actions" in found["failed"]
     assert found["policy_agreement"] == 1.0
+
+
+def _half_one_action(seed: int = 0) -> Transitions:
+    """One episode: its first half all action 0 (x < 0), its second both (x > 0 pushes 1)."""
+    rng = np.random.default_rng(seed)
+    obs = np.concatenate([rng.uniform([-1, -1], [0, 1], (20, 2)), rng.uniform(-1, 1, (20, 2))])
+    act = (obs[:, 0] > 0).astype(np.int64)
+    n = len(obs)
+    starts, cut = np.zeros(n, bool), np.zeros(n, bool)
+    starts[0], cut[-1] = True, True
+    return Transitions(observations=obs, actions=act, next_observations=obs[::-1].copy(),
+                       terminations=np.zeros(n, bool), truncations=cut,
+                       episode_starts=starts)  # fmt: skip
+
+
+def test_a_classifier_on_a_one_action_fold_is_that_constant_policy():
+    from lstdmu.features.spec import parse_features
+
+    expert = _half_one_action()
+    other = _threshold_walks(5, 20, 3)
+    phi = parse_features("rbf:2", np.concatenate([expert.observations, other.observations]))
+    res = tune(expert, other, {"rbf:2": phi}, 2, rng=np.random.default_rng(0), gammas=(0.9,),
+               algorithms=("bc", "csi", "csi-classifier"), choose="best")  # fmt: skip
+    second = expert[20:].actions  # held out when the first half (all action 0) trains
+    assert len(res.table) == 3
+    for row in res.table:
+        assert "failed" not in row, row  # was: no classifier for one class
+        assert row["constant_folds"] == ["second half"]
+        assert row["fold_agreement"][1] == pytest.approx(np.mean(second == 0), abs=1e-15)
+        assert np.isfinite(row["agreement"]) and np.isfinite(row["se_to_top"])
+    # an expert of one action still fails: the refit on all of it could not be done
+    constant = _threshold_walks(2, 10, 1, constant=True)
+    res = tune(constant, other, {"rbf:2": phi}, 2, rng=np.random.default_rng(0), gammas=(0.9,),
+               algorithms=("bc",))  # fmt: skip
+    assert "distinct actions" in res.table[0]["failed"]
+
+
+def test_paired_se_by_hand():
+    from lstdmu.irl.tuning import paired_se
+
+    a = [np.array([1.0, 1, 0, 1]), np.array([1.0, 0])]
+    b = [np.array([1.0, 0, 0, 0]), np.array([0.0, 0])]
+    w = [np.ones(4), np.array([1.0, 3.0])]
+    # fold 1: d = (0, 1, 0, 1), sample variance 1/3, / 4; fold 2: d = (1, 0) weighted
+    # (1, 3): mean 1/4, variance (1 * 9/16 + 3 * 1/16) / 4 * 2 = 3/8, times 10 / 16
+    want = np.sqrt(1 / 3 / 4 + 3 / 8 * 10 / 16) / 2
+    assert paired_se(a, b, w) == pytest.approx(want, rel=1e-12)
+    assert paired_se(a, a, w) == 0.0
+
+
+def _table(rows):
+    from lstdmu.irl.tuning import TuningResult
+
+    table = [{"algorithm": a, "agreement": s, "value_rank": 0.0, "score": s, "se_to_top": e}
+             for a, s, e in rows]  # fmt: skip
+    top = max(table, key=lambda r: r["score"])
+    return TuningResult(table=table, best=top, folds=[], value_weight=0.0, seconds=0.0,
+                        choose="one-se", top=top)  # fmt: skip
+
+
+def test_one_se_prefers_the_simplest_algorithm_within_one_standard_error():
+    from lstdmu.irl.tuning import _one_se
+
+    res = _table([("abbeel-ng", 0.82, 0.0), ("csi", 0.81, 0.02), ("bc", 0.80, 0.03)])
+    assert _one_se(res)["algorithm"] == "bc"  # 0.80 >= 0.82 - 0.03
+    res.se_factor = 0.5  # 0.80 < 0.82 - 0.015; csi: 0.81 >= 0.82 - 0.01
+    assert _one_se(res)["algorithm"] == "csi"
+    res.se_factor = 0.0
+    assert _one_se(res) is res.top
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    rows=st.lists(
+        st.tuples(st.sampled_from(sorted(ALGORITHMS)), st.floats(0, 1), st.floats(0, 0.2)),
+        min_size=1, max_size=12,
+    ),
+    factor=st.floats(0, 3),
+)  # fmt: skip
+def test_one_se_winner_is_within_and_no_preferred_algorithm_is(rows, factor):
+    from lstdmu.irl.tuning import SIMPLEST_FIRST, _one_se
+
+    res = _table(rows)
+    res.se_factor = factor
+    won = _one_se(res)
+    top = res.top
+    assert won["score"] >= top["score"] - factor * won["se_to_top"] - 1e-12
+    best = res.best_by_algorithm()
+    assert won is best[won["algorithm"]]  # an algorithm's best row
+    for name in SIMPLEST_FIRST[: SIMPLEST_FIRST.index(won["algorithm"])]:
+        if name in best:  # every algorithm preferred to the winner is outside
+            r = best[name]
+            assert r["score"] < top["score"] - factor * r["se_to_top"] - 1e-12
+
+
+def test_vector_states_choose_by_one_se_and_tabular_by_the_best_score(grid):
+    from lstdmu.features.spec import parse_features
+
+    expert, other = _threshold_walks(6, 15, 0), _threshold_walks(4, 20, 2)
+    phi = parse_features("rbf:2", np.concatenate([expert.observations, other.observations]))
+    res = tune(expert, other, {"rbf:2": phi}, 2, rng=np.random.default_rng(0), gammas=(0.9,),
+               ridges=(0.1,), algorithms=("abbeel-ng", "bc"))  # fmt: skip
+    assert res.choose == "one-se" and res.top is max(
+        res.table, key=lambda r: np.nan_to_num(r["score"], nan=-np.inf))  # fmt: skip
+    assert res.best["score"] >= res.top["score"] - res.best["se_to_top"] - 1e-12
+    assert res.top["se_to_top"] == 0.0
+    g_expert, g_other, _ = grid
+    tab = tune(g_expert, g_other, {"tabular": Tabular(25)}, 4, rng=np.random.default_rng(0),
+               gammas=(0.9,), ridges=(0.1,), algorithms=("abbeel-ng", "bc"))  # fmt: skip
+    assert tab.choose == "best" and tab.best is tab.top
+    with pytest.raises(DataError, match=r"choose: expected one of \['best', 'one-se'\]"):
+        tune(expert, other, {"rbf:2": phi}, 2, rng=np.random.default_rng(0), choose="min")
