@@ -40,6 +40,21 @@ a NaN would make their score NaN and exclude them from every search. With the we
 of vector states (0) agreement alone decides between all algorithms; with the tabular
 weight (value rank first) an ``abbeel-ng`` candidate whose reward ranks the unseen
 expert above its own policies wins over them, as measured (``benchmarks/AUTO.md``).
+
+**A training part of one action.** With one expert episode a half may hold a single
+action (Acrobot: 69 transitions of action 0). A classifier-based candidate (``bc``,
+``csi``, ``csi-classifier``) is then scored on that fold as the constant policy of the
+action (what any classifier of one class is; CSI's reward then makes it optimal
+everywhere), the row saying so in ``constant_folds``; an expert of one action in all
+its data still fails (its refit could not be done).
+
+**The choice** (``choose``, :data:`CHOOSERS`). The largest of some thirty noisy held-out
+agreements is biased upwards, towards the algorithms with the most rows. Every row gets
+``se_to_top``, the paired standard error (:func:`paired_se`, on the same held-out
+transitions) of its difference to the top score; ``"one-se"`` (vector states' default)
+takes the first algorithm of ``prefer`` whose best row is within ``se_factor`` of them,
+then that row; ``"best"`` (tabular's) the top itself. ``benchmarks/AUTO21B.md`` measures
+the orders and factors.
 """
 
 from __future__ import annotations
