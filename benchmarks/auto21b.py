@@ -33,7 +33,10 @@ ORDERS = {
     "reward": ("abbeel-ng", "scirl", "csi", "csi-classifier", "bc"),
     "bc-then-loop": ("bc", "abbeel-ng", "csi-classifier", "csi", "scirl"),
     "loop-then-bc": ("abbeel-ng", "bc", "csi-classifier", "csi", "scirl"),
+    "bc-only": ("bc",),  # bc within k SE, else the top
+    "loop-only": ("abbeel-ng",),  # abbeel-ng within k SE, else the top
 }
+FACTORS = (0.5, 1.0, 1.5, 2.0, 3.0)
 
 
 def run_case(c: dict[str, Any], seed: int) -> list[dict[str, Any]]:
@@ -80,7 +83,7 @@ def _pick(rows: list[dict[str, Any]], order: tuple[str, ...] | None, k: float) -
 def rules() -> dict[str, tuple[tuple[str, ...] | None, float]]:
     out: dict[str, tuple[tuple[str, ...] | None, float]] = {"best": (None, 0.0)}
     for name, order in ORDERS.items():
-        for k in (0.5, 1.0, 2.0):
+        for k in FACTORS:
             out[f"{name}@{k:g}se"] = (order, k)
     return out
 

@@ -321,16 +321,21 @@ def test_a_classifier_on_a_one_action_fold_is_that_constant_policy():
     from lstdmu.features.spec import parse_features
 
     expert = _half_one_action()
+    # action 1 only in the first 6 of 40: no halves nor thirds train every part on both
+    x = np.where(np.arange(40) < 6, 0.5, -0.5)
+    expert = expert.replace(actions=(x > 0).astype(np.int64),
+                            observations=np.c_[x, expert.observations[:, 1]])  # fmt: skip
+    assert [lab for _, _, lab in split_fold(expert, np.array([0]), 3)][0] == "first half"
     other = _threshold_walks(5, 20, 3)
     phi = parse_features("rbf:2", np.concatenate([expert.observations, other.observations]))
     res = tune(expert, other, {"rbf:2": phi}, 2, rng=np.random.default_rng(0), gammas=(0.9,),
                algorithms=("bc", "csi", "csi-classifier"), choose="best")  # fmt: skip
-    second = expert[20:].actions  # held out when the first half (all action 0) trains
+    first = expert[:20].actions  # held out when the second half (all action 0) trains
     assert len(res.table) == 3
     for row in res.table:
         assert "failed" not in row, row  # was: no classifier for one class
-        assert row["constant_folds"] == ["second half"]
-        assert row["fold_agreement"][1] == pytest.approx(np.mean(second == 0), abs=1e-15)
+        assert row["constant_folds"] == ["first half"]
+        assert row["fold_agreement"][0] == pytest.approx(np.mean(first == 0), abs=1e-15)
         assert np.isfinite(row["agreement"]) and np.isfinite(row["se_to_top"])
     # an expert of one action still fails: the refit on all of it could not be done
     constant = _threshold_walks(2, 10, 1, constant=True)
@@ -353,13 +358,14 @@ def test_paired_se_by_hand():
 
 
 def _table(rows):
-    from lstdmu.irl.tuning import TuningResult
+    from lstdmu.irl.tuning import SIMPLEST_FIRST, TuningResult
 
     table = [{"algorithm": a, "agreement": s, "value_rank": 0.0, "score": s, "se_to_top": e}
              for a, s, e in rows]  # fmt: skip
-    top = max(table, key=lambda r: r["score"])
+    top = table[max(range(len(table)), key=lambda i: (table[i]["score"], -i))]
+    top["se_to_top"] = 0.0  # its own difference
     return TuningResult(table=table, best=top, folds=[], value_weight=0.0, seconds=0.0,
-                        choose="one-se", top=top)  # fmt: skip
+                        choose="one-se", prefer=SIMPLEST_FIRST, top=top)  # fmt: skip
 
 
 def test_one_se_prefers_the_simplest_algorithm_within_one_standard_error():
@@ -370,6 +376,11 @@ def test_one_se_prefers_the_simplest_algorithm_within_one_standard_error():
     res.se_factor = 0.5  # 0.80 < 0.82 - 0.015; csi: 0.81 >= 0.82 - 0.01
     assert _one_se(res)["algorithm"] == "csi"
     res.se_factor = 0.0
+    assert _one_se(res) is res.top
+    res.se_factor, res.prefer = 1.0, ("scirl",)  # none of its rows: the top
+    assert _one_se(res) is res.top
+    res.prefer = ("csi",)  # an algorithm not named is never preferred to the top
+    res.se_factor = 0.4
     assert _one_se(res) is res.top
 
 
@@ -414,3 +425,20 @@ def test_vector_states_choose_by_one_se_and_tabular_by_the_best_score(grid):
     assert tab.choose == "best" and tab.best is tab.top
     with pytest.raises(DataError, match=r"choose: expected one of \['best', 'one-se'\]"):
         tune(expert, other, {"rbf:2": phi}, 2, rng=np.random.default_rng(0), choose="min")
+
+
+def test_one_episode_whose_half_is_one_action_is_split_into_thirds():
+    expert = _half_one_action()[::-1]  # its second half all action 0
+    expert = expert.replace(episode_starts=np.eye(1, len(expert), 0, dtype=bool)[0])
+    pairs = split_fold(expert, np.array([0]), 3)
+    assert [lab for _, _, lab in pairs] == ["part 1 of 3", "part 2 of 3", "part 3 of 3"]
+    held = np.concatenate([h.observations for _, h, _ in pairs])
+    np.testing.assert_array_equal(held, expert.observations)  # each transition once
+    for train, h, _ in pairs:
+        assert len(train) + len(h) == len(expert) and len(np.unique(train.actions)) == 2
+    np.testing.assert_array_equal(pairs[1][0].observations,
+                                  np.concatenate([pairs[0][1].observations,
+                                                  pairs[2][1].observations]))  # fmt: skip
+    assert pairs[1][0].n_episodes == 2  # the two pieces, each a whole episode
+    # two folds only (n_folds 2): still thirds, the fewest parts that train on two actions
+    assert len(split_fold(expert, np.array([0]), 2)) == 3

@@ -20,7 +20,8 @@ else ``VALUE_WEIGHT``, agreement alone: each measured the better there); ties go
 the earlier candidate of the grid (smaller features, shorter horizons first). Folds
 are whole episodes (:func:`episode_folds`); with one expert episode, its two
 contiguous halves. The held-out episodes are removed from
-the batch of their fold, so nothing of them is seen while learning.
+the batch of their fold, so nothing of them is seen while learning (one episode whose
+half is the only action of its training part: thirds, :func:`split_fold`).
 
 The grid is coarse first, then pruned (:func:`tune`): stage 1 tries every feature
 map and discount at the data type's default estimator and ridge; stage 2 tries the
@@ -268,13 +269,20 @@ def _whole(t: Transitions) -> Transitions:
     return t.replace(episode_starts=starts)
 
 
+def _all_train_two_actions(pairs: list[tuple[Transitions, Transitions, str]]) -> bool:
+    return all(len(np.unique(train.actions)) > 1 for train, _, _ in pairs)
+
+
 def split_fold(
     expert: Transitions, fold: np.ndarray, n_folds: int
 ) -> list[tuple[Transitions, Transitions, str]]:
     """``(train, held_out, label)`` pairs for one fold of :func:`episode_folds`.
 
-    Several episodes: one pair, the fold's episodes held out. One episode
-    (``n_folds`` ignored): two pairs, each contiguous half held out in turn.
+    Several episodes: one pair, the fold's episodes held out. One episode: two pairs,
+    each contiguous half held out in turn; where a half holds the only action of its
+    training part but the episode holds more (Acrobot's swing-up ends in one action),
+    the fewest contiguous parts, 3 to ``max(3, n_folds)``, that leave every training
+    part two actions or more, each held out in turn (``"part 1 of 3"``, ...), if any.
     """
     n = len(expert)
     if expert.n_episodes == 1:
@@ -282,7 +290,19 @@ def split_fold(
             raise DataError(f"expert data: expected at least 4 transitions to split, got {n}")
         h = n // 2
         first, second = _whole(expert[:h]), _whole(expert[h:])
-        return [(second, first, "first half"), (first, second, "second half")]
+        pairs = [(second, first, "first half"), (first, second, "second half")]
+        if len(np.unique(expert.actions)) < 2 or _all_train_two_actions(pairs):
+            return pairs
+        for k in range(3, max(3, int(n_folds)) + 1):
+            if n < 2 * k:
+                break
+            cuts = [round(i * n / k) for i in range(k + 1)]
+            parts = [_whole(expert[cuts[i] : cuts[i + 1]]) for i in range(k)]
+            trial = [(concatenate([p for j, p in enumerate(parts) if j != i]), parts[i],
+                      f"part {i + 1} of {k}") for i in range(k)]  # fmt: skip
+            if _all_train_two_actions(trial):
+                return trial
+        return pairs
     ep = np.cumsum(expert.episode_starts) - 1
     held = np.isin(ep, fold)
     return [(expert[~held], expert[held], ",".join(str(int(i)) for i in fold))]
@@ -529,9 +549,9 @@ def tune(
     stage 2 refines the ``keep`` best ``abbeel-ng`` loops whatever won stage 1.
     ``choose``: how the winner is taken from the table (:data:`CHOOSERS`; default
     :data:`TABULAR_CHOOSE` when every map is tabular, else :data:`VECTOR_CHOOSE`):
-    ``"one-se"`` takes the first algorithm of ``prefer`` (names of :data:`ALGORITHMS`; the
-    others after, in table order) whose best row scores within ``se_factor`` paired
-    standard errors of the highest score, then that row; every row gets ``se_to_top``.
+    ``"one-se"`` takes the first algorithm of ``prefer`` (names of :data:`ALGORITHMS`)
+    whose best row scores within ``se_factor`` paired standard errors of the highest
+    score, then that row, else the highest score; every row gets ``se_to_top``.
     ``on_loop(description, n_done)`` is called after every projection loop or other
     fit (a progress bar). Deterministic for a given
     ``rng`` (it only shuffles the episodes into folds; behaviour cloning's own folds
@@ -754,11 +774,11 @@ def tune(
 
 
 def _one_se(result: TuningResult) -> dict[str, Any]:
-    """The first algorithm of ``result.prefer`` (then the others in table order) whose
-    best row scores within ``se_factor`` standard errors of the top: that row."""
+    """The first algorithm of ``result.prefer`` whose best row scores within
+    ``se_factor`` standard errors of the top: that row; else the top (an algorithm not
+    in ``prefer`` is never preferred to it)."""
     top, by_alg = result.top, result.best_by_algorithm()
-    order = list(dict.fromkeys([*result.prefer, *by_alg]))
-    for name in order:
+    for name in result.prefer:
         row = by_alg.get(name)
         if row is None or not np.isfinite(row["se_to_top"]):
             continue
