@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from lstdmu import io as lio
 from lstdmu.cli import app
-from lstdmu.irl.tuning import ALGORITHMS
+from lstdmu.irl.tuning import ALGORITHMS, VECTOR_SE_FACTOR
 from lstdmu.policies.serialize import load_policy, load_reward
 from tests.cli.test_learn_advice import _walks  # the same threshold expert
 
@@ -47,8 +47,9 @@ def test_auto_chooses_the_algorithm_and_hands_over_its_policy(files, tmp_path):
     assert {r["algorithm"] for r in table} == set(ALGORITHMS)  # every algorithm tried
     top = max(table, key=lambda r: np.nan_to_num(r["score"], nan=-np.inf))
     assert search["top"] == top["algorithm"] and search["choose"] == "one-se"
-    # the winner is the top or, within one standard error of it, an algorithm preferred
-    assert best == top or best["score"] >= top["score"] - best["se_to_top"] - 1e-12
+    # the winner is the top or, within VECTOR_SE_FACTOR standard errors of it, bc
+    assert best == top or (best["algorithm"] == "bc" and best["score"] >= top["score"]
+                           - VECTOR_SE_FACTOR * best["se_to_top"] - 1e-12)  # fmt: skip
     # on a threshold expert with vector states, held-out agreement prefers a classifier
     assert search["winner"] == best["algorithm"] != "abbeel-ng"
     assert summary["algorithm"] == best["registered"]

@@ -417,8 +417,12 @@ def test_vector_states_choose_by_one_se_and_tabular_by_the_best_score(grid):
                ridges=(0.1,), algorithms=("abbeel-ng", "bc"))  # fmt: skip
     assert res.choose == "one-se" and res.top is max(
         res.table, key=lambda r: np.nan_to_num(r["score"], nan=-np.inf))  # fmt: skip
-    assert res.best["score"] >= res.top["score"] - res.best["se_to_top"] - 1e-12
+    assert res.prefer == ("bc",) and res.se_factor == 3.0
+    assert res.best["score"] >= res.top["score"] - 3.0 * res.best["se_to_top"] - 1e-12
     assert res.top["se_to_top"] == 0.0
+    bc = res.best_by_algorithm()["bc"]  # bc wins whenever it is within 3 SEs
+    within = bc["score"] >= res.top["score"] - 3.0 * bc["se_to_top"] - 1e-12
+    assert (res.best is bc) == within
     g_expert, g_other, _ = grid
     tab = tune(g_expert, g_other, {"tabular": Tabular(25)}, 4, rng=np.random.default_rng(0),
                gammas=(0.9,), ridges=(0.1,), algorithms=("abbeel-ng", "bc"))  # fmt: skip

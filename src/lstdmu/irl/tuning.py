@@ -55,7 +55,9 @@ agreements is biased upwards, towards the algorithms with the most rows. Every r
 transitions) of its difference to the top score; ``"one-se"`` (vector states' default)
 takes the first algorithm of ``prefer`` whose best row is within ``se_factor`` of them,
 then that row; ``"best"`` (tabular's) the top itself. ``benchmarks/AUTO21B.md`` measures
-the orders and factors.
+the orders and factors: the default, behaviour cloning whenever it is within 3 standard
+errors of the top, meets CartPole's and Acrobot's targets at one expert episode and
+loses MountainCar's abbeel-ng wins there (agreement cannot see them).
 """
 
 from __future__ import annotations
@@ -81,6 +83,8 @@ __all__ = [
     "SOLVERS",
     "TABULAR_VALUE_WEIGHT",
     "VALUE_WEIGHT",
+    "VECTOR_PREFER",
+    "VECTOR_SE_FACTOR",
     "Candidate",
     "TuningResult",
     "cloning_check",
@@ -101,6 +105,11 @@ VALUE_WEIGHT = 0.0  # vector states: agreement alone
 TABULAR_VALUE_WEIGHT = 100.0  # tabular features: the value rank first, agreement breaks ties
 TABULAR_CHOOSE = "best"  # tabular: the value rank's winner, as measured (benchmarks/AUTO.md)
 VECTOR_CHOOSE = "one-se"  # vector states: benchmarks/AUTO21B.md
+# vector states, measured (benchmarks/AUTO21B.md, 10 seeds at 1 expert episode): bc when
+# within 3 paired SEs of the top gets CartPole 499.3 / Acrobot -90.2 / MountainCar -150.6
+# against the top's 485.3 / -157.2 / -129.7; at 5 and 10 episodes bc is the top anyway
+VECTOR_PREFER = ("bc",)
+VECTOR_SE_FACTOR = 3.0
 RULES = ("first", "estimate", "agreement")  # the rules computed from the loop alone
 SOLVERS = ("lspi",)  # by name; another solver of irl.solvers joins here
 LOOP = "abbeel-ng"  # the algorithm of the grid of estimators, rules and ridges
@@ -120,8 +129,9 @@ HITS = "_hits"  # a row's per-transition held-out hits while searching (not in t
 #: score; ``"one-se"`` the first algorithm of ``prefer`` whose best row scores within
 #: ``se_factor`` paired standard errors (:func:`paired_se`) of the highest score.
 CHOOSERS = ("best", "one-se")
-#: ``prefer``'s default: fewest degrees of freedom first (a classifier of the actions;
-#: CSI's classifier; CSI's re-solved reward; SCIRL; the projection loop's grid)
+#: fewest degrees of freedom first (a classifier of the actions; CSI's classifier; CSI's
+#: re-solved reward; SCIRL; the projection loop's grid): measured, not the default
+#: (csi-classifier second lost Acrobot at 1 episode, benchmarks/AUTO21B.md)
 SIMPLEST_FIRST = ("bc", "csi-classifier", "csi", "scirl", LOOP)
 
 
@@ -183,8 +193,8 @@ class TuningResult:
     candidate: Candidate = field(repr=False, default=None)  # type: ignore[assignment]
     #: the rule that chose ``best`` (:data:`CHOOSERS`), its order and factor
     choose: str = "best"
-    prefer: tuple[str, ...] = SIMPLEST_FIRST
-    se_factor: float = 1.0
+    prefer: tuple[str, ...] = ("bc",)
+    se_factor: float = 3.0
     #: the highest-scoring row (``best`` itself under ``choose="best"``)
     top: dict[str, Any] = field(repr=False, default=None)  # type: ignore[assignment]
     #: the search's IRL and LSPI settings, which :meth:`refit` uses
@@ -532,8 +542,8 @@ def tune(
     lspi_eps: float = 0.01,
     lspi_max_iter: int = 20,
     choose: str | None = None,
-    prefer: Sequence[str] = SIMPLEST_FIRST,
-    se_factor: float = 1.0,
+    prefer: Sequence[str] | None = None,
+    se_factor: float | None = None,
     on_loop: Callable[[str, int], None] | None = None,
 ) -> TuningResult:
     """Choose the settings by cross-validation on the expert's held-out episodes.
@@ -549,9 +559,10 @@ def tune(
     stage 2 refines the ``keep`` best ``abbeel-ng`` loops whatever won stage 1.
     ``choose``: how the winner is taken from the table (:data:`CHOOSERS`; default
     :data:`TABULAR_CHOOSE` when every map is tabular, else :data:`VECTOR_CHOOSE`):
-    ``"one-se"`` takes the first algorithm of ``prefer`` (names of :data:`ALGORITHMS`)
-    whose best row scores within ``se_factor`` paired standard errors of the highest
-    score, then that row, else the highest score; every row gets ``se_to_top``.
+    ``"one-se"`` takes the first algorithm of ``prefer`` (names of :data:`ALGORITHMS`;
+    default :data:`VECTOR_PREFER`) whose best row scores within ``se_factor`` (default
+    :data:`VECTOR_SE_FACTOR`) paired standard errors of the highest score, then that row,
+    else the highest score; every row gets ``se_to_top``.
     ``on_loop(description, n_done)`` is called after every projection loop or other
     fit (a progress bar). Deterministic for a given
     ``rng`` (it only shuffles the episodes into folds; behaviour cloning's own folds
@@ -584,6 +595,8 @@ def tune(
         choose = TABULAR_CHOOSE if tabular else VECTOR_CHOOSE
     if choose not in CHOOSERS:
         raise DataError(f"choose: expected one of {list(CHOOSERS)}, got {choose!r}")
+    prefer = VECTOR_PREFER if prefer is None else tuple(prefer)
+    se_factor = VECTOR_SE_FACTOR if se_factor is None else se_factor
     for a in prefer:
         if a not in ALGORITHMS:
             raise DataError(f"prefer: expected names among {list(ALGORITHMS)}, got {a!r}")
