@@ -88,11 +88,20 @@ def rules() -> dict[str, tuple[tuple[str, ...] | None, float]]:
     return out
 
 
-def report(path: Path) -> None:
+def _read(path: Path) -> list[dict[str, Any]]:
     with path.open(newline="") as fh:
-        rows = [dict(r, value=float(r["value"]), agreement=float(r["agreement"]),
+        return [dict(r, value=float(r["value"]), agreement=float(r["agreement"]),
                      se_to_top=float(r["se_to_top"]), top=r["top"] == "True",
                      seed=int(r["seed"])) for r in csv.DictReader(fh)]  # fmt: skip
+
+
+def report(path: Path, overrides: list[Path] = ()) -> None:
+    """The tables of ``path``; a (case, seed) of a file of ``overrides`` replaces its rows."""
+    rows = _read(path)
+    for extra in overrides:
+        new = _read(extra)
+        done = {(r["case"], r["seed"]) for r in new}
+        rows = [r for r in rows if (r["case"], r["seed"]) not in done] + new
     cases = list(dict.fromkeys(r["case"] for r in rows))
     print("| rule | " + " | ".join(cases) + " |")
     print("|---|" + "---|" * len(cases))
@@ -107,7 +116,8 @@ def report(path: Path) -> None:
                 vals.append(r["value"])
                 wins[r["algorithm"]] = wins.get(r["algorithm"], 0) + 1
             m, h = _ci(vals)
-            cells.append(f"{m:.1f} ± {h:.1f} (n={len(vals)}; "
+            d = 3 if case.startswith("gridworld") else 1  # values in [0, 1] there
+            cells.append(f"{m:.{d}f} ± {h:.{d}f} (n={len(vals)}; "
                          + ", ".join(f"{a} {n}" for a, n in sorted(wins.items(),
                                      key=lambda kv: -kv[1])) + ")")  # fmt: skip
         print(f"| {name} | " + " | ".join(cells) + " |")
@@ -124,11 +134,12 @@ def report(path: Path) -> None:
                 cells.append("-")
                 continue
             m, h = _ci([r["value"] for r in g])
+            d = 3 if case.startswith("gridworld") else 1
             within = sum(r["agreement"] >= next(t for t in rows if t["case"] == case and
                          t["seed"] == r["seed"] and t["top"])["agreement"] - r["se_to_top"]
                          for r in g)  # fmt: skip
             tops = sum(r["top"] for r in g)
-            cells.append(f"{m:.1f} ± {h:.1f}; {np.mean([r['agreement'] for r in g]):.3f}; "
+            cells.append(f"{m:.{d}f} ± {h:.{d}f}; {np.mean([r['agreement'] for r in g]):.3f}; "
                          f"top {tops}, within {within}")  # fmt: skip
         print(f"| {case} | " + " | ".join(cells) + " |")
 
@@ -141,10 +152,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", default="1,5,10")
     p.add_argument("--out", type=Path, default=Path("benchmarks/auto21b_results"))
     p.add_argument("--report", action="store_true", help="print the tables of F.csv only")
+    p.add_argument("--override", type=Path, action="append", default=[],
+                   help="a CSV whose (case, seed) rows replace F.csv's in the tables")  # fmt: skip
     args = p.parse_args(argv)
     path = args.out.with_suffix(".csv")
     if args.report:
-        report(path)
+        report(path, args.override)
         return 0
     if not path.exists():
         with path.open("w", newline="") as fh:
