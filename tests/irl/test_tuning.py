@@ -372,7 +372,11 @@ def test_one_se_prefers_the_simplest_algorithm_within_one_standard_error():
     from lstdmu.irl.tuning import _one_se
 
     res = _table([("abbeel-ng", 0.82, 0.0), ("csi", 0.81, 0.02), ("bc", 0.80, 0.03)])
+    res.se_factor = 1.0
     assert _one_se(res)["algorithm"] == "bc"  # 0.80 >= 0.82 - 0.03
+    res.best = _one_se(res)
+    assert "chosen over the highest score (abbeel-ng, 0.820)" in res.why()
+    assert "within 1 standard error (0.030)" in res.why()
     res.se_factor = 0.5  # 0.80 < 0.82 - 0.015; csi: 0.81 >= 0.82 - 0.01
     assert _one_se(res)["algorithm"] == "csi"
     res.se_factor = 0.0
