@@ -21,7 +21,10 @@ seeded evaluation episodes per policy). Per seed and number of expert episodes:
   :func:`lstdmu.irl.final.keep_final`'s ``estimate`` rule (``...+fqi:estimate``, as
   ``--option final_solver=fqi``);
 - ``variants``: the loop (both estimators, every rule, 10 iterations) at other
-  features (``rbf:K`` / ``rbf:K@W``) and discounts: ``<features>/g<gamma>/<est>:<rule>``.
+  features (``rbf:K`` / ``rbf:K@W``; ``x<f>``: the case's own Gaussians ``f`` times as
+  wide) and discounts: ``<features>/g<gamma>/<est>:<rule>``; ``base``: the same at the
+  case's own settings (``--task cartpole`` / ``acrobot``: the check of a MountainCar
+  finding on the other tasks' quality-benchmark batches).
 
 References: ``expert``, ``bc`` (:class:`lstdmu.irl.bc.BehaviourCloning`) and
 ``<est>:oracle`` (the best iteration: needs a simulator). Writes ``F.csv`` (appended as
@@ -45,6 +48,37 @@ ESTIMATOR_NAMES = ("averager", "lstd")
 DEFAULT_ITER = 10  # the quality benchmark's and lstdmu learn's --max-iter
 VARIANTS = (("rbf:5", 0.99), ("rbf:9", 0.99), ("rbf:7@0.1", 0.99), ("rbf:7@0.25", 0.99),
             ("rbf:7", 0.95), ("rbf:7", 0.999))  # fmt: skip
+
+
+def scaled(phi: Any, factor: float) -> Any:
+    """``phi`` with every Gaussian ``factor`` times as wide (an :class:`RBF`, or the
+    Acrobot benchmark's grid over the angles)."""
+    import copy
+
+    from lstdmu.features import RBF
+
+    inner = getattr(phi, "rbf", phi)
+    if not isinstance(inner, RBF):
+        raise TypeError(f"scaled: expected an RBF grid, got {type(phi).__name__}")
+    wide = RBF(inner.centers, inner.sigma * factor, bias=inner.bias)
+    if inner is phi:
+        return wide
+    out = copy.copy(phi)
+    out.rbf = wide
+    return out
+
+
+def variant_features(c: dict[str, Any], spec: str) -> Any:
+    """``x<f>``: the case's own features ``f`` times as wide; else a ``--features`` spec
+    over the observation space (MountainCar's bounds)."""
+    from benchmarks.quality import control
+    from lstdmu.features.spec import parse_features
+
+    if spec.startswith("x"):
+        return scaled(c["phi"], float(spec[1:]))
+    space = control.make_env(control.MountainCarSettings()).observation_space
+    obs = np.concatenate([c["data"].observations, c["data"].next_observations])
+    return parse_features(spec, obs, observation_space=space)
 
 
 def problem_for(c: dict[str, Any], phi: Any = None, gamma: float | None = None) -> Any:
@@ -193,12 +227,12 @@ def solver_rows(c, problem, ret, fitted, seed: int) -> list[dict[str, Any]]:
 def run_case(c: dict[str, Any], seed: int, parts: tuple[str, ...], max_iter: int,
              variants: tuple[tuple[str, float], ...]) -> list[dict[str, Any]]:  # fmt: skip
     from benchmarks.quality import control
-    from lstdmu.features.spec import parse_features
     from lstdmu.irl.bc import BehaviourCloning
 
     ret = Returns(c["evaluate"])
     problem = problem_for(c)
-    rows = [dict(method="expert", value=ret(control.mountaincar_expert), note=""),
+    expert = getattr(control, c["case"].split(":")[0] + "_expert")
+    rows = [dict(method="expert", value=ret(expert), note=""),
             dict(method="bc", value=ret(BehaviourCloning(c["phi"], n_actions=c["n_actions"])
                                         .fit(c["d_e"]).policy_), note="")]  # fmt: skip
     fitted: dict[str, Any] = {}
@@ -207,11 +241,11 @@ def run_case(c: dict[str, Any], seed: int, parts: tuple[str, ...], max_iter: int
         rows += new if "loop" in parts else []
     if "solver" in parts:
         rows += solver_rows(c, problem, ret, fitted, seed)
+    if "base" in parts:  # the case's own settings, 10 iterations, no per-iteration rows
+        rows += loop_rows(c, problem, ret, "", DEFAULT_ITER, per_iter=False)[0]
     if "variants" in parts:
-        space = control.make_env(control.MountainCarSettings()).observation_space
-        obs = np.concatenate([c["data"].observations, c["data"].next_observations])
         for spec, gamma in variants:
-            phi = parse_features(spec, obs, observation_space=space)
+            phi = variant_features(c, spec)
             new, _ = loop_rows(c, problem_for(c, phi, gamma), ret, f"{spec}/g{gamma:g}/",
                                DEFAULT_ITER, per_iter=False)  # fmt: skip
             rows += new
@@ -247,6 +281,8 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.auto import control_cases
 
     p = argparse.ArgumentParser(prog="python -m benchmarks.mcar21b", description=__doc__)
+    p.add_argument("--task", default="mountaincar", help="or cartpole, acrobot (their "
+                   "quality-benchmark batches; features variants x<f> only)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--episodes", default="1,5")
@@ -272,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         with path.open("w", newline="") as fh:
             csv.DictWriter(fh, fieldnames=FIELDS).writeheader()
     for seed in range(args.first_seed, args.first_seed + args.seeds):
-        for c in control_cases("mountaincar", seed, episodes):
+        for c in control_cases(args.task, seed, episodes):
             t0 = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
