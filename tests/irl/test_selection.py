@@ -29,7 +29,7 @@ from lstdmu.irl import (
 from lstdmu.policies import ConstantPolicy, MixturePolicy
 from lstdmu.td import exact
 from tests.conftest import GRID_ID
-from tests.helpers import grid_data
+from tests.helpers import grid_data, grid_problem
 
 
 def _expert_data(grid, n_episodes=20, seed=0):
@@ -135,6 +135,36 @@ def test_ope_builds_an_averager_from_an_lstd_estimator(case, grid):
     assert isinstance(avg, AveragerEstimator) and avg.n_actions == 4
     np.testing.assert_allclose(OPERule().scores(result, SelectionContext(None, lstd)),
                                OPERule().scores(result, ctx), atol=1e-10)  # fmt: skip
+
+
+def test_ope_reads_the_batch_behind_prepared_data(case):
+    """from_problem's LSTD-mu shares the solver's prepared batch: ope evaluates on its rows."""
+    from lstdmu.td.statistics import prepare
+
+    result, ctx, _ = case
+    t = Tabular(25)
+    sa = StateAction(t, 4)
+    prepared = prepare(ctx.estimator.data, sa)
+    assert prepared.source is ctx.estimator.data
+    lstd = LSTDEstimator(t, t, sa, gamma=0.9, data=prepared, start_observations=np.array([0]))
+    np.testing.assert_allclose(OPERule().scores(result, SelectionContext(None, lstd)),
+                               OPERule().scores(result, ctx), atol=1e-10)  # fmt: skip
+    # a streamed source keeps no rows: refused by name, as before
+    streamed = prepare(iter([ctx.estimator.data]), sa)
+    assert streamed.source is None
+    lstd = LSTDEstimator(t, t, sa, gamma=0.9, data=streamed, start_observations=np.array([0]))
+    with pytest.raises(DataError, match="got PreparedData"):
+        OPERule().scores(result, SelectionContext(None, lstd))
+
+
+def test_from_problem_with_lstd_and_ope_fits(grid):
+    problem = grid_problem(grid, 60, 600)
+    learner = ApprenticeshipLearner.from_problem(
+        problem, estimator="lstd", select="ope", max_iter=3
+    ).fit(problem.expert)
+    res = learner.result_
+    assert res.selected == "ope" and "ope" not in res.pick_errors
+    assert learner.policy_ is res.records[res.picks["ope"]].policy
 
 
 def test_mixture(case):

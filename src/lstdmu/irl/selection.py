@@ -35,6 +35,7 @@ from .._params import short_repr
 from ..data import Transitions
 from ..errors import DataError
 from ..policies.base import MixturePolicy, check_actions
+from ..td.statistics import PreparedData
 
 __all__ = [
     "SELECTION_RULES",
@@ -193,6 +194,8 @@ class OPERule(_Rule):
         if isinstance(est, AveragerEstimator):  # its cells are built once, for both uses
             return est if est.k == self.k else replace(est, k=self.k)
         data = getattr(est, "data", None)
+        if isinstance(data, PreparedData) and data.source is not None:
+            data = data.source  # from_problem's LSTD-mu shares the solver's prepared batch
         if not isinstance(data, Transitions):
             raise DataError(
                 "ope: expected the loop's estimator to hold a batch of Transitions as `data` "

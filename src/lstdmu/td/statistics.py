@@ -603,6 +603,9 @@ class PreparedData:
     chunks: list[QChunk]
     psi_sa: StateAction
     truncation_as_terminal: bool
+    #: the in-memory batch it was prepared from (a reference, not a copy), or None for a
+    #: streamed source: what a consumer needing the rows themselves (the ``ope`` rule) reads
+    source: Any = None
 
     def __len__(self) -> int:
         return sum(len(c.chunk) for c in self.chunks)
@@ -617,7 +620,8 @@ def prepare(
         chunks = [
             prepare_q_chunk(c, psi_sa, truncation_as_terminal) for c in row_blocks(data, psi_sa)
         ]
-    return PreparedData(chunks, psi_sa, bool(truncation_as_terminal))
+    kept = data if isinstance(data, Transitions) else None
+    return PreparedData(chunks, psi_sa, bool(truncation_as_terminal), kept)
 
 
 def check_state_action(psi_sa: Any) -> StateAction:
