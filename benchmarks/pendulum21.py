@@ -198,6 +198,21 @@ def v_relridge(ctx: dict[str, Any]) -> dict[str, Choice]:
     return out
 
 
+def v_check(ctx: dict[str, Any]) -> dict[str, Choice]:
+    """The candidates of the fix at any cell (N = 3000 too: do they keep what works?):
+    the CLI default (averager) and LSTD-mu (``--estimator lstd``) at ridge 0.1 and 0.01,
+    the true reward re-solved at both, and BC."""
+    out = {"bc": single(ctx["bc"])}
+    for r in (0.1, 0.01):
+        p = replace(ctx["problem"], **CLI_LSPI, ridge=r)
+        out[f"reward:true:cli-lspi:ridge{r:g}"] = single(_quiet(
+            lambda p=p: p.lspi_solver(p.prepared()).solve(None)))  # fmt: skip
+        out[f"cli:max-iter-10:ridge{r:g}"] = single(_learner(p, max_iter=10).policy_)
+        out[f"cli:max-iter-10:lstd:ridge{r:g}"] = single(
+            _learner(p, max_iter=10, estimator="lstd").policy_)  # fmt: skip
+    return out
+
+
 VARIANTS: dict[str, Callable[[dict[str, Any]], dict[str, Choice]]] = {
     "benchmark": v_benchmark,
     "true": v_true,
@@ -207,6 +222,7 @@ VARIANTS: dict[str, Callable[[dict[str, Any]], dict[str, Choice]]] = {
     "settings": v_settings,
     "ridge": v_ridge,
     "relridge": v_relridge,
+    "check": v_check,
 }
 
 

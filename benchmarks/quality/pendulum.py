@@ -8,7 +8,10 @@ first 10 / 20 / 50 / 100 expert steps with ``N = 3000`` (the scarce-expert case 
 issue 9). The batch is ``D_E`` + the first ``N`` walk transitions. A policy
 **succeeds** when it balances 3000 steps in every one of ``test_episodes`` episodes
 (the same start states and seed for every method); ``steps`` is its mean number of
-balancing steps.
+balancing steps. The solver / reward decomposition of issue 21
+(:func:`benchmarks.quality.control.solver_choices`): the batch's recorded rewards
+re-solved by the loop's LSPI (``reward:true``) and by fitted Q-iteration
+(``reward:true:fqi``), and the default's reward re-solved by FQI.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from lstdmu.interaction.rollouts import rollout
 from lstdmu.irl import BatchProblem, MonteCarloEstimator
 from lstdmu.policies import GreedyBank, GreedyPolicy, UniformPolicy
 
+from .control import solver_choices
 from .methods import Evaluator, behaviour_cloning, learn_all, oracle_choices, rows_for, single
 
 TASK = "pendulum"
@@ -166,6 +170,8 @@ def run(settings: PendulumSettings, seed: int) -> list[dict[str, Any]]:
         oracle = oracle_choices(learnt, ev, ("success", "steps"))
         choices = {"expert": single(expert), "random": single(UniformPolicy(3)),
                    **learnt.choices, **oracle}  # fmt: skip
+        choices.update(solver_choices(problem, learnt, derive_seed(seed, "quality-pendulum-fqi",
+                                                                   n, k)))  # fmt: skip
         rows += rows_for(TASK, setting_name(n, k), seed, choices, ev, failures=learnt.failures,
                          seconds=learnt.seconds)  # fmt: skip
     return rows

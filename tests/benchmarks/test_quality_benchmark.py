@@ -196,3 +196,22 @@ def test_merge_keeps_the_other_tasks_rows(tmp_path, monkeypatch):
     assert run["tasks"] == ["gridworld", "transfer-grid"] and "earlier" in run["command"]
     assert main(["--tasks", "transfer-grid", "--seeds", "2", "--merge", "--out",
                  str(tmp_path)]) == 2  # fmt: skip
+
+
+def test_pendulum_rows_have_the_solver_reward_decomposition(tmp_path):
+    # issue 21: the true reward re-solved by LSPI and FQI on the same batch, and the
+    # default's reward by FQI, beside the methods; the report splits the gap with them
+    task = TASKS["pendulum"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rows = task.run(task.settings.quick(), 0)
+    got = {(r["method"], r["metric"]) for r in rows}
+    for m in ("reward:true", "reward:true:fqi", "abbeel-ng:averager:agreement+fqi"):
+        assert (m, "success") in got and (m, "steps") in got, m
+    assert all(0.0 <= r["value"] <= 1.0 for r in rows if r["metric"] == "success")
+    path = tmp_path / "results.csv"
+    report.write_csv(rows, path)
+    md = report.write_report(report.read_csv(path), {"pendulum": task}, tmp_path, seeds=1,
+                             seconds=1.0, command="test").read_text()  # fmt: skip
+    assert "## Solver and reward on the standard tasks (issue 21)" in md
+    assert "| pendulum | N=500,expert_steps=100 |" in md
