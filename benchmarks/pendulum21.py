@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from lstdmu.data import concatenate
+from lstdmu.errors import DataError
 from lstdmu.experiments.configs import derive_seed
 from lstdmu.experiments.pendulum import pendulum_expert, pendulum_features, run_data
 from lstdmu.irl import ALGORITHMS, BatchProblem
@@ -198,12 +199,15 @@ def v_relridge(ctx: dict[str, Any]) -> dict[str, Choice]:
     return out
 
 
+CHECK_RIDGES = (0.1, 0.01, 0.003, 0.001)
+
+
 def v_check(ctx: dict[str, Any]) -> dict[str, Choice]:
     """The candidates of the fix at any cell (N = 3000 too: do they keep what works?):
-    the CLI default (averager) and LSTD-mu (``--estimator lstd``) at ridge 0.1 and 0.01,
-    the true reward re-solved at both, and BC."""
-    out = {"bc": single(ctx["bc"])}
-    for r in (0.1, 0.01):
+    the CLI default (averager) and LSTD-mu (``--estimator lstd``) at each ridge of
+    :data:`CHECK_RIDGES`, the true reward re-solved at each, and BC."""
+    out = {} if isinstance(ctx["bc"], DataError) else {"bc": single(ctx["bc"])}
+    for r in CHECK_RIDGES:
         p = replace(ctx["problem"], **CLI_LSPI, ridge=r)
         out[f"reward:true:cli-lspi:ridge{r:g}"] = single(_quiet(
             lambda p=p: p.lspi_solver(p.prepared()).solve(None)))  # fmt: skip
@@ -235,7 +239,10 @@ def run_seed(seed: int, cells: list[tuple[int, int]], variants: list[str]) -> li
     rows = []
     for n, k in cells:
         d_e = d_full[:k]
-        bc = behaviour_cloning(phi, d_e, 3)
+        try:  # a few expert steps may hold a single action: BC then fails, as in the benchmark
+            bc: Any = behaviour_cloning(phi, d_e, 3)
+        except DataError as exc:
+            bc = exc
         # the quality benchmark's evaluator: same start states and seed for every method
         ev = balancing(env, SETTINGS, derive_seed(seed, "quality-pendulum-eval"))
         ctx = {"problem": _problem(d_e, walks, n), "starts": starts, "bc": bc, "ev": ev,
@@ -305,12 +312,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cells", default="500:100,1000:100",
                    help="N:expert_steps pairs (default 500:100,1000:100)")
     p.add_argument("--variants", default=",".join(VARIANTS))
-    p.add_argument("--out", type=Path, default=Path("/tmp/pendulum21"))
+    p.add_argument("--out", type=Path, action="append",
+                   help="folder of pendulum21.csv (default /tmp/pendulum21); with --report, "
+                        "several: their rows together")  # fmt: skip
     p.add_argument("--report", action="store_true", help="print the table of --out's CSV")
     args = p.parse_args(argv)
+    outs = args.out or [Path("/tmp/pendulum21")]
+    args.out = outs[0]
     path = args.out / "pendulum21.csv"
     if args.report:
-        rows = read(path)
+        rows = [r for o in outs for r in read(o / "pendulum21.csv")]
         print(table(rows))
         print()
         print(table(rows, "steps"))
