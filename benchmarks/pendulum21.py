@@ -110,14 +110,31 @@ def v_auto(ctx: dict[str, Any]) -> dict[str, Choice]:
     :data:`lstdmu.irl.tuning.ALGORITHMS`; --auto-seed 0, the CLI's): one expert
     trajectory, so the folds are its two halves; the winner refitted on all the data
     (:func:`lstdmu.irl.tuning.fit_candidate`), and the best abbeel-ng row refitted."""
-    from lstdmu.irl.tuning import LOOP, Candidate, fit_candidate, tune
+    from lstdmu.irl.tuning import tune
 
     phi, _ = pendulum_features()
     other = ctx["walks"][: ctx["n"]]
-    res = _quiet(lambda: tune(ctx["d_e"], other, {"pendulum": phi}, 3,
-                              rng=np.random.default_rng(0)))  # fmt: skip
     out = {}
-    for name, row in (("auto", res.best), ("auto:abbeel-ng", res.best_by_algorithm().get(LOOP))):
+    for tag, grid in AUTO_GRIDS.items():
+        res = _quiet(lambda g=grid: tune(ctx["d_e"], other, {"pendulum": phi}, 3,
+                                         rng=np.random.default_rng(0), **g))  # fmt: skip
+        _auto_rows(ctx, res, tag, phi, other, out)
+    return out
+
+
+# --auto's grid: the CLI's (ridges 0.1 and 1), --auto --ridge 0.003 (the only one searched),
+# and the CLI's with 0.003 added at stage 2
+AUTO_GRIDS: dict[str, dict[str, Any]] = {
+    "": {}, ":ridge0.003": {"ridges": (0.003,)}, ":ridges+0.003": {"ridges": (0.1, 1.0, 0.003)},
+}  # fmt: skip
+
+
+def _auto_rows(ctx: dict[str, Any], res: Any, tag: str, phi: Any, other: Any,
+               out: dict[str, Choice]) -> None:  # fmt: skip
+    from lstdmu.irl.tuning import LOOP, Candidate, fit_candidate
+
+    for name, row in ((f"auto{tag}", res.best),
+                      (f"auto{tag}:abbeel-ng", res.best_by_algorithm().get(LOOP))):  # fmt: skip
         if row is None:
             continue
         cand = Candidate(**{k: row[k] for k in Candidate.__dataclass_fields__})
@@ -126,7 +143,6 @@ def v_auto(ctx: dict[str, Any]) -> dict[str, Choice]:
         ctx.setdefault("notes", {})[name] = (f"{row['algorithm']} g{row['gamma']} r{row['ridge']} "
                                              f"{row['estimator']}+{row['select']} "
                                              f"agreement {row['agreement']:.3f}")  # fmt: skip
-    return out
 
 
 def v_fqi(ctx: dict[str, Any]) -> dict[str, Choice]:
