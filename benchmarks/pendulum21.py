@@ -9,6 +9,13 @@ method, success, steps) into ``--out``, a row per seed as soon as it is done, an
 prints the table (mean and 95% t interval over seeds). ``--report`` prints the table of
 an earlier ``--out`` without running.
 
+Variants: ``benchmark`` (the quality benchmark's methods and oracles), ``true`` (the
+true reward re-solved), ``cli`` (``lstdmu learn``'s default, in-process), ``auto``
+(``--auto``, and with ridge 0.003), ``fqi`` (fitted Q-iteration: ceiling and final
+re-solve), ``settings`` (ridge 0.01 / 1, gamma 0.95 / 0.99, LSTD-mu), ``ridge`` and
+``relridge`` (the ridge sweeps), ``check`` (the fix's candidates at any cell, e.g.
+``--cells 3000:10``); results: ``benchmarks/PENDULUM21.md``.
+
 The variants separate the two errors of issue 21: ``reward:true`` is LSPI (the loop's
 settings) on the batch's recorded rewards (the solver's ceiling with these data); the
 ``...:oracle`` rows are the best candidate of a loop by the simulator (the ceiling of
@@ -172,8 +179,9 @@ def v_settings(ctx: dict[str, Any]) -> dict[str, Choice]:
         out[f"reward:true:{tag}"] = single(_quiet(lambda p=p: p.lspi_solver(p.prepared())
                                                   .solve(None)))  # fmt: skip
         out[f"cli:max-iter-10:{tag}"] = single(_learner(p, max_iter=10).policy_)
-        out[f"cli:max-iter-10:lstd:{tag}"] = single(_learner(p, max_iter=10,
-                                                             estimator="lstd").policy_)
+        out[f"cli:max-iter-10:lstd:{tag}"] = single(
+            _learner(p, max_iter=10, estimator="lstd").policy_
+        )
     p = replace(ctx["problem"], **CLI_LSPI)
     out["cli:max-iter-10:lstd"] = single(_learner(p, max_iter=10, estimator="lstd").policy_)
     return out
@@ -192,8 +200,11 @@ def v_ridge(ctx: dict[str, Any]) -> dict[str, Choice]:
                                                        .solve(None)))  # fmt: skip
         out[f"cli:max-iter-10:ridge{r:g}"] = single(_learner(p, max_iter=10).policy_)
         q = replace(ctx["problem"], ridge=r)
-        out[f"benchmark-default:ridge{r:g}"] = single(_learner(
-            q, max_iter=SETTINGS.irl_max_iter, eps=SETTINGS.irl_eps, stop="absolute").policy_)
+        out[f"benchmark-default:ridge{r:g}"] = single(
+            _learner(
+                q, max_iter=SETTINGS.irl_max_iter, eps=SETTINGS.irl_eps, stop="absolute"
+            ).policy_
+        )
     return out
 
 
@@ -297,8 +308,11 @@ def table(rows: list[dict[str, Any]], metric: str = "success") -> str:
     sizes = sorted({r["cell"] for r in rows}, key=lambda c: (c[1] != 100, c))
     methods = sorted({r["method"] for r in rows})
     seeds = {n: len({r["seed"] for r in rows if r["cell"] == n}) for n in sizes}
-    head = "| method | " + " | ".join(f"N={n[0]}, {n[1]} expert steps ({seeds[n]} seeds)"
-                                      for n in sizes) + " |"
+    head = (
+        "| method | "
+        + " | ".join(f"N={n[0]}, {n[1]} expert steps ({seeds[n]} seeds)" for n in sizes)
+        + " |"
+    )
     lines = [head, "|---|" + "---:|" * len(sizes)]
     for meth in methods:
         cells = []
@@ -325,8 +339,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.pendulum21", description=__doc__)
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--first-seed", type=int, default=0)
-    p.add_argument("--cells", default="500:100,1000:100",
-                   help="N:expert_steps pairs (default 500:100,1000:100)")
+    p.add_argument(
+        "--cells",
+        default="500:100,1000:100",
+        help="N:expert_steps pairs (default 500:100,1000:100)",
+    )
     p.add_argument("--variants", default=",".join(VARIANTS))
     p.add_argument("--out", type=Path, action="append",
                    help="folder of pendulum21.csv (default /tmp/pendulum21); with --report, "
