@@ -151,3 +151,31 @@ def test_auto_with_a_gamma_searches_that_gamma_only(files, tmp_path):
     assert gammas <= {0.95, None} and 0.95 in gammas
     if summary["algorithm"] != "bc":
         assert summary["gamma"] == 0.95
+
+
+@pytest.fixture(scope="module")
+def pendulum_files(tmp_path_factory):
+    from tests.helpers import pendulum_data
+
+    folder = tmp_path_factory.mktemp("pendulum")
+    return (lio.save(pendulum_data(80, seed=0), folder / "expert.npz"),
+            lio.save(pendulum_data(400, seed=1), folder / "walks.npz"))  # fmt: skip
+
+
+@pytest.mark.parametrize("given", [None, "0.1"])
+def test_the_pendulum_basis_has_its_measured_ridge_and_no_cloning_check(
+    pendulum_files, tmp_path, given
+):
+    expert, walks = pendulum_files
+    extra = [] if given is None else ["--ridge", given]
+    r = runner.invoke(app, ["learn", str(expert), "--other", str(walks), "--features",
+                            "pendulum", "--max-iter", "1", "--no-progress",
+                            "--out", str(tmp_path / "o"), *extra])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    if given is None:
+        assert summary["ridge"] == learn_cli.PENDULUM_RIDGE == 0.003
+        assert "pendulum basis' default" in r.output and "PENDULUM21" in r.output
+        assert "cloning_check" not in summary
+    else:  # the user's ridge is kept, and the check runs as on any vector states
+        assert summary["ridge"] == 0.1 and "cloning_check" in summary

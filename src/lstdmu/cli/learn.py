@@ -89,6 +89,15 @@ _RULE_WHY = {
     "ope": "the averager's mu closest to mu_E",
     "mixture": "Abbeel & Ng's mixture; the iteration is its heaviest component",
 }
+#: The default ridge with the pendulum basis (``--features pendulum``): the 30 overlapping
+#: Gaussians' action-telling directions carry little of the Gram's mass on a few hundred
+#: transitions, and the absolute 0.1 flips LSPI's greedy actions there.
+PENDULUM_RIDGE = 0.003
+PENDULUM_RIDGE_MEASURED = (
+    "measured, benchmarks/PENDULUM21.md, 10 seeds, 100 expert steps: the pendulum balanced "
+    "3000 steps on 100% / 100% of the seeds at N = 500 / 1000 random transitions with ridge "
+    "0.003 against 40% / 40% with 0.1, 100% at N = 3000 with 10-100 expert steps"
+)
 METHODS = ("projection", "max_margin")
 #: Options of ``learn`` that are shorthands for an algorithm's own options: honoured
 #: where the algorithm's ``from_problem`` names them, refused elsewhere.
@@ -298,7 +307,10 @@ def learn(
     ] = None,
     gamma: Annotated[float | None, typer.Option(help="Discount (default 0.9).")] = None,
     ridge: Annotated[
-        float | None, typer.Option(help="Ridge of every LSTD system (default 0.1).")
+        float | None, typer.Option(
+            help="Ridge of every LSTD system (default 0.1; 0.003 with --features pendulum, "
+            "measured: benchmarks/PENDULUM21.md)."
+        )
     ] = None,
     method: Annotated[
         str | None, typer.Option(help="abbeel-ng: projection or max_margin (default projection).")
@@ -407,6 +419,9 @@ def learn(
     user_options = parse_options(list(option or []))
     searched = _check_auto(auto, algorithm if algorithm_given else None, given, user_options)
     settings, options = resolve_options(algorithm, cls, given, user_options, known)
+    pendulum_ridge = features == "pendulum" and ridge is None and "ridge" in settings
+    if pendulum_ridge and not auto:
+        settings["ridge"] = PENDULUM_RIDGE  # the basis' measured default
     folder = OutputFolder(out)
     try:
         folder.check()
@@ -415,6 +430,12 @@ def learn(
     if auto:
         settings["auto_seed"] = auto_seed
         settings["auto_algorithms"] = searched
+    # the cloning check is off at the pendulum's ridge: --auto's pick there (bc, 80% / 80%)
+    # is worse than the default's 100% / 100% (benchmarks/PENDULUM21.md)
+    check = None if auto or pendulum_ridge else (auto_seed, algorithm_given)
+    if pendulum_ridge and not auto:
+        console.print(f"ridge {PENDULUM_RIDGE:g}: the pendulum basis' default "
+                      f"({PENDULUM_RIDGE_MEASURED})", highlight=False)  # fmt: skip
     try:
         with folder.held("learn", settings, notify=_warn), ridge_advice():
             _learn(
@@ -429,7 +450,7 @@ def learn(
                 fresh,
                 progress,
                 (given, user_options),
-                None if auto else (auto_seed, algorithm_given),
+                check,
             )
     except LstdmuError as exc:
         fail(exc)
