@@ -89,6 +89,15 @@ _RULE_WHY = {
     "ope": "the averager's mu closest to mu_E",
     "mixture": "Abbeel & Ng's mixture; the iteration is its heaviest component",
 }
+#: The default ridge with the pendulum basis (``--features pendulum``): the 30 overlapping
+#: Gaussians' action-telling directions carry little of the Gram's mass on a few hundred
+#: transitions, and the absolute 0.1 flips LSPI's greedy actions there.
+PENDULUM_RIDGE = 0.003
+PENDULUM_RIDGE_MEASURED = (
+    "measured, benchmarks/PENDULUM21.md, 10 seeds, 100 expert steps: the pendulum balanced "
+    "3000 steps on 100% / 100% of the seeds at N = 500 / 1000 random transitions with ridge "
+    "0.003 against 40% / 40% with 0.1, 100% at N = 3000 with 10-100 expert steps"
+)
 METHODS = ("projection", "max_margin")
 #: Options of ``learn`` that are shorthands for an algorithm's own options: honoured
 #: where the algorithm's ``from_problem`` names them, refused elsewhere.
@@ -298,7 +307,10 @@ def learn(
     ] = None,
     gamma: Annotated[float | None, typer.Option(help="Discount (default 0.9).")] = None,
     ridge: Annotated[
-        float | None, typer.Option(help="Ridge of every LSTD system (default 0.1).")
+        float | None, typer.Option(
+            help="Ridge of every LSTD system (default 0.1; 0.003 with --features pendulum, "
+            "measured: benchmarks/PENDULUM21.md)."
+        )
     ] = None,
     method: Annotated[
         str | None,
@@ -411,6 +423,9 @@ def learn(
     user_options = parse_options(list(option or []))
     searched = _check_auto(auto, algorithm if algorithm_given else None, given, user_options)
     settings, options = resolve_options(algorithm, cls, given, user_options, known)
+    pendulum_ridge = features == "pendulum" and ridge is None and "ridge" in settings
+    if pendulum_ridge and not auto:
+        settings["ridge"] = PENDULUM_RIDGE  # the basis' measured default
     folder = OutputFolder(out)
     try:
         folder.check()
@@ -419,6 +434,12 @@ def learn(
     if auto:
         settings["auto_seed"] = auto_seed
         settings["auto_algorithms"] = searched
+    # the cloning check is off at the pendulum's ridge: --auto's pick there (bc, 80% / 80%)
+    # is worse than the default's 100% / 100% (benchmarks/PENDULUM21.md)
+    check = None if auto or pendulum_ridge else (auto_seed, algorithm_given)
+    if pendulum_ridge and not auto:
+        console.print(f"ridge {PENDULUM_RIDGE:g}: the pendulum basis' default "
+                      f"({PENDULUM_RIDGE_MEASURED})", highlight=False)  # fmt: skip
     try:
         with folder.held("learn", settings, notify=_warn), ridge_advice():
             _learn(
@@ -433,7 +454,7 @@ def learn(
                 fresh,
                 progress,
                 (given, user_options),
-                None if auto else (auto_seed, algorithm_given),
+                check,
             )
     except LstdmuError as exc:
         fail(exc)
@@ -583,7 +604,8 @@ def _learn(
     batch = load_batch(expert, others, None if auto else features, env, n_actions)
     search = _auto(batch, features, settings, progress, asked[0]) if auto else None
     if search is not None:
-        settings, options = winner_settings(search["best"], settings, *asked)
+        settings, options = winner_settings(search["best"], settings, *asked,
+                                            search.get("fit_settings"))  # fmt: skip
     cls = ALGORITHMS[settings["algorithm"]]
     solves = "gamma" in settings
     lines, warnings = plan(
@@ -790,10 +812,14 @@ def winner_settings(
     settings: dict[str, Any],
     given: dict[str, Any],
     user_options: dict[str, Any],
+    fit_settings: dict[str, Any] | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """``(settings, learner options)`` of --auto's winner: its algorithm, discount,
     ridge, estimator, rule and options, with what was given where the winner takes it
-    (a shorthand of another algorithm, e.g. --max-iter when bc wins, is dropped)."""
+    (a shorthand of another algorithm, e.g. --max-iter when bc wins, is dropped).
+    ``fit_settings`` (the search's, :attr:`lstdmu.irl.tuning.TuningResult.fit_settings`):
+    the LSPI threshold and iterations and abbeel-ng's eps not given are the search's, so
+    the winner is refitted as it was scored (``--max-iter`` stays learn's)."""
     from ..irl import ALGORITHMS
     from ..irl.base import solves_mdp
 
@@ -801,9 +827,15 @@ def winner_settings(
     cls = ALGORITHMS[name]
     takes = _shorthands(cls)
     kept = {k: v for k, v in given.items() if k not in SHORTHANDS or k in takes}
+    searched = fit_settings or {}
     if solves_mdp(cls):
         kept["gamma"] = best["gamma"] if best["gamma"] is not None else kept.get("gamma")
         kept["ridge"] = best["ridge"] if best["ridge"] is not None else kept.get("ridge")
+        for key in ("lspi_eps", "lspi_max_iter"):
+            if kept.get(key) is None and key in searched:
+                kept[key] = searched[key]
+        if "eps" in takes and kept.get("eps") is None and "irl_eps" in searched:
+            kept["eps"] = searched["irl_eps"]
     else:
         kept = {k: None if k in PROBLEM_OPTIONS else v for k, v in kept.items()}
     if {"estimator", "select"} <= takes:
@@ -932,6 +964,9 @@ def _auto(
         },  # fmt: skip
         "reward": _reward_note(result),
         "folds": result.folds,
+        "choose": result.choose,
+        "top": result.top["algorithm"],
+        "fit_settings": result.fit_settings,
         "value_weight": result.value_weight,
         "seconds": result.seconds,
         "table": result.table,

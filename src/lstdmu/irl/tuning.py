@@ -20,7 +20,8 @@ else ``VALUE_WEIGHT``, agreement alone: each measured the better there); ties go
 the earlier candidate of the grid (smaller features, shorter horizons first). Folds
 are whole episodes (:func:`episode_folds`); with one expert episode, its two
 contiguous halves. The held-out episodes are removed from
-the batch of their fold, so nothing of them is seen while learning.
+the batch of their fold, so nothing of them is seen while learning (one episode whose
+half is the only action of its training part: thirds, :func:`split_fold`).
 
 The grid is coarse first, then pruned (:func:`tune`): stage 1 tries every feature
 map and discount at the data type's default estimator and ridge; stage 2 tries the
@@ -40,6 +41,23 @@ a NaN would make their score NaN and exclude them from every search. With the we
 of vector states (0) agreement alone decides between all algorithms; with the tabular
 weight (value rank first) an ``abbeel-ng`` candidate whose reward ranks the unseen
 expert above its own policies wins over them, as measured (``benchmarks/AUTO.md``).
+
+**A training part of one action.** With one expert episode a half may hold a single
+action (Acrobot: 69 transitions of action 0). A classifier-based candidate (``bc``,
+``csi``, ``csi-classifier``) is then scored on that fold as the constant policy of the
+action (what any classifier of one class is; CSI's reward then makes it optimal
+everywhere), the row saying so in ``constant_folds``; an expert of one action in all
+its data still fails (its refit could not be done).
+
+**The choice** (``choose``, :data:`CHOOSERS`). The largest of some thirty noisy held-out
+agreements is biased upwards, towards the algorithms with the most rows. Every row gets
+``se_to_top``, the paired standard error (:func:`paired_se`, on the same held-out
+transitions) of its difference to the top score; ``"one-se"`` (vector states' default)
+takes the first algorithm of ``prefer`` whose best row is within ``se_factor`` of them,
+then that row; ``"best"`` (tabular's) the top itself. ``benchmarks/AUTO21B.md`` measures
+the orders and factors: the default, behaviour cloning whenever it is within 3 standard
+errors of the top, meets CartPole's and Acrobot's targets at one expert episode and
+loses MountainCar's abbeel-ng wins there (agreement cannot see them).
 """
 
 from __future__ import annotations
@@ -58,17 +76,22 @@ from ..features.maps import RBF, FeatureMap, StateAction, Tabular
 
 __all__ = [
     "ALGORITHMS",
+    "CHOOSERS",
     "LOOP",
     "RULES",
+    "SIMPLEST_FIRST",
     "SOLVERS",
     "TABULAR_RULES",
     "TABULAR_VALUE_WEIGHT",
     "VALUE_WEIGHT",
+    "VECTOR_PREFER",
+    "VECTOR_SE_FACTOR",
     "Candidate",
     "TuningResult",
     "cloning_check",
     "episode_folds",
     "fit_candidate",
+    "paired_se",
     "rbf_candidates",
     "split_fold",
     "tune",
@@ -81,6 +104,13 @@ __all__ = [
 # episodes, 3 seeds) against 138 / 203 / 218
 VALUE_WEIGHT = 0.0  # vector states: agreement alone
 TABULAR_VALUE_WEIGHT = 100.0  # tabular features: the value rank first, agreement breaks ties
+TABULAR_CHOOSE = "best"  # tabular: the value rank's winner, as measured (benchmarks/AUTO.md)
+VECTOR_CHOOSE = "one-se"  # vector states: benchmarks/AUTO21B.md
+# vector states, measured (benchmarks/AUTO21B.md, 10 seeds at 1 expert episode): bc when
+# within 3 paired SEs of the top gets CartPole 499.3 / Acrobot -90.2 / MountainCar -150.6
+# against the top's 485.3 / -157.2 / -129.7; at 5 and 10 episodes bc is the top anyway
+VECTOR_PREFER = ("bc",)
+VECTOR_SE_FACTOR = 3.0
 RULES = ("first", "estimate", "agreement")  # the rules computed from the loop alone
 # tabular features: the loop's own estimate only (TABULAR_SELECT). With the max-margin
 # step every pick's reward ranks the held-out expert high, the value ranks tie and
@@ -100,6 +130,16 @@ ALGORITHMS: dict[str, tuple[str, dict[str, Any]]] = {
     "bc": ("bc", {}),
 }
 NOT_APPLICABLE = "-"  # the estimator or rule of an algorithm without them
+CLASSIFIERS = ("bc", "csi")  # registered algorithms fitted as a classifier of the actions
+HITS = "_hits"  # a row's per-transition held-out hits while searching (not in the table)
+#: How the winner is chosen from the table (``tune(choose=...)``): ``"best"`` the highest
+#: score; ``"one-se"`` the first algorithm of ``prefer`` whose best row scores within
+#: ``se_factor`` paired standard errors (:func:`paired_se`) of the highest score.
+CHOOSERS = ("best", "one-se")
+#: fewest degrees of freedom first (a classifier of the actions; CSI's classifier; CSI's
+#: re-solved reward; SCIRL; the projection loop's grid): measured, not the default
+#: (csi-classifier second lost Acrobot at 1 episode, benchmarks/AUTO21B.md)
+SIMPLEST_FIRST = ("bc", "csi-classifier", "csi", "scirl", LOOP)
 
 
 @dataclass(frozen=True)
@@ -158,6 +198,24 @@ class TuningResult:
     value_weight: float
     seconds: float
     candidate: Candidate = field(repr=False, default=None)  # type: ignore[assignment]
+    #: the rule that chose ``best`` (:data:`CHOOSERS`), its order and factor
+    choose: str = "best"
+    prefer: tuple[str, ...] = ("bc",)
+    se_factor: float = 3.0
+    #: the highest-scoring row (``best`` itself under ``choose="best"``)
+    top: dict[str, Any] = field(repr=False, default=None)  # type: ignore[assignment]
+    #: the search's IRL and LSPI settings, which :meth:`refit` uses
+    fit_settings: dict[str, Any] = field(default_factory=dict)
+
+    def refit(self, expert: Transitions, other: Transitions | None,
+              features: Mapping[str, FeatureMap], n_actions: int, *,
+              candidate: Candidate | None = None, **overrides: Any) -> Any:  # fmt: skip
+        """The winner (or ``candidate``) fitted on all the data with the search's IRL and
+        LSPI settings (``overrides`` replace some, e.g. ``irl_max_iter``):
+        :func:`fit_candidate`."""
+        c = self.candidate if candidate is None else candidate
+        return fit_candidate(c, expert, other, features[c.features], n_actions,
+                             **{**self.fit_settings, **overrides})  # fmt: skip
 
     def winner_by(self, value_weight: float) -> dict[str, Any]:
         """The row that would win with another weight of the value rank (measurement)."""
@@ -175,6 +233,13 @@ class TuningResult:
         )
         if runner is not None:
             text += f"; the runner-up scored {runner['score']:.3f}"
+        top = self.top
+        if self.choose == "one-se" and top is not None and top is not b:
+            text += (
+                f"; chosen over the highest score ({top.get('algorithm', LOOP)}, "
+                f"{top['score']:.3f}) as the first of {', '.join(self.prefer)} within "
+                f"{self.se_factor:g} standard error ({b.get('se_to_top', float('nan')):.3f})"
+            )
         rivals = []
         for name, best in self.best_by_algorithm().items():
             if name != b.get("algorithm", LOOP):
@@ -221,13 +286,20 @@ def _whole(t: Transitions) -> Transitions:
     return t.replace(episode_starts=starts)
 
 
+def _all_train_two_actions(pairs: list[tuple[Transitions, Transitions, str]]) -> bool:
+    return all(len(np.unique(train.actions)) > 1 for train, _, _ in pairs)
+
+
 def split_fold(
     expert: Transitions, fold: np.ndarray, n_folds: int
 ) -> list[tuple[Transitions, Transitions, str]]:
     """``(train, held_out, label)`` pairs for one fold of :func:`episode_folds`.
 
-    Several episodes: one pair, the fold's episodes held out. One episode
-    (``n_folds`` ignored): two pairs, each contiguous half held out in turn.
+    Several episodes: one pair, the fold's episodes held out. One episode: two pairs,
+    each contiguous half held out in turn; where a half holds the only action of its
+    training part but the episode holds more (Acrobot's swing-up ends in one action),
+    the fewest contiguous parts, 3 to ``max(3, n_folds)``, that leave every training
+    part two actions or more, each held out in turn (``"part 1 of 3"``, ...), if any.
     """
     n = len(expert)
     if expert.n_episodes == 1:
@@ -235,7 +307,19 @@ def split_fold(
             raise DataError(f"expert data: expected at least 4 transitions to split, got {n}")
         h = n // 2
         first, second = _whole(expert[:h]), _whole(expert[h:])
-        return [(second, first, "first half"), (first, second, "second half")]
+        pairs = [(second, first, "first half"), (first, second, "second half")]
+        if len(np.unique(expert.actions)) < 2 or _all_train_two_actions(pairs):
+            return pairs
+        for k in range(3, max(3, int(n_folds)) + 1):
+            if n < 2 * k:
+                break
+            cuts = [round(i * n / k) for i in range(k + 1)]
+            parts = [_whole(expert[cuts[i] : cuts[i + 1]]) for i in range(k)]
+            trial = [(concatenate([p for j, p in enumerate(parts) if j != i]), parts[i],
+                      f"part {i + 1} of {k}") for i in range(k)]  # fmt: skip
+            if _all_train_two_actions(trial):
+                return trial
+        return pairs
     ep = np.cumsum(expert.episode_starts) - 1
     held = np.isin(ep, fold)
     return [(expert[~held], expert[held], ",".join(str(int(i)) for i in fold))]
@@ -375,18 +459,64 @@ def fit_candidate(
     return _quiet(lambda: learner.fit(expert))
 
 
+def _hits(policy: Any, held: Transitions) -> np.ndarray:
+    """Per held-out transition: 1 where ``policy`` takes the expert's action (its
+    probability for a stochastic policy); the weighted mean is
+    :func:`lstdmu.irl.action_agreement`'s agreement."""
+    from ..policies.base import check_actions
+
+    obs, a = held.observations, held.actions
+    probs_fn = getattr(policy, "probabilities", None)
+    if callable(probs_fn):
+        p = np.asarray(probs_fn(obs), dtype=np.float64)
+        if p.ndim != 2 or p.shape[0] != len(a) or p.shape[1] <= a.max():
+            raise DataError(
+                f"policy.probabilities: expected shape ({len(a)}, > {a.max()}), got {p.shape}"
+            )
+        return p[np.arange(len(a)), a]
+    return (check_actions(policy(obs), len(a), None) == a).astype(np.float64)
+
+
+def _agreement(hits: np.ndarray, held: Transitions) -> float:
+    w = held.sample_weights
+    total = float(w.sum())
+    if total <= 0:
+        raise DataError("expert data: expected a positive total weight, got 0")
+    return float(w @ hits) / total
+
+
 def _scores(result: Any, pick: int, held: Transitions, phi: FeatureMap, gamma: float):
     from .estimators import trajectory_mu
-    from .selection import action_agreement
 
     rec = result.records[pick]
-    agree = action_agreement(rec.policy, held)[0]
+    hits = _hits(rec.policy, held)
+    agree = _agreement(hits, held)
     if rec.theta is None or len(result.records) < 2:
-        return agree, 0.0
+        return agree, 0.0, hits
     mu_held = trajectory_mu(held, phi, gamma)
     v_held = float(rec.theta @ mu_held)
     values = np.array([float(rec.theta @ r.mu) for r in result.records[1:]])
-    return agree, float(np.mean(values <= v_held + 1e-12 * max(1.0, abs(v_held))))
+    return agree, float(np.mean(values <= v_held + 1e-12 * max(1.0, abs(v_held)))), hits
+
+
+def paired_se(hits_a: Sequence[np.ndarray], hits_b: Sequence[np.ndarray],
+              weights: Sequence[np.ndarray]) -> float:  # fmt: skip
+    """Standard error of the difference of two candidates' mean held-out agreements
+    (means over the folds of each fold's weighted agreement), paired on the same
+    held-out transitions: ``sqrt(sum_f var_f(d) * sum(w_f^2) / W_f^2) / K`` with ``d`` the
+    per-transition difference of the hits. Transitions of one episode are correlated,
+    so this understates the error; it is a scale for "about as good", not a test."""
+    total = 0.0
+    for a, b, w in zip(hits_a, hits_b, weights, strict=True):
+        d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+        w = np.asarray(w, dtype=np.float64)
+        sw = float(w.sum())
+        if len(d) < 2 or sw <= 0:
+            continue
+        mean = float(w @ d) / sw
+        var = float(w @ (d - mean) ** 2) / sw * len(d) / (len(d) - 1)
+        total += var * float(w @ w) / sw**2
+    return float(np.sqrt(total)) / max(len(hits_a), 1)
 
 
 def _best(table: list[dict[str, Any]], value_weight: float) -> dict[str, Any]:
@@ -418,6 +548,9 @@ def tune(
     irl_max_iter: int = 8,
     lspi_eps: float = 0.01,
     lspi_max_iter: int = 20,
+    choose: str | None = None,
+    prefer: Sequence[str] | None = None,
+    se_factor: float | None = None,
     on_loop: Callable[[str, int], None] | None = None,
 ) -> TuningResult:
     """Choose the settings by cross-validation on the expert's held-out episodes.
@@ -433,6 +566,12 @@ def tune(
     ``algorithms``: names of :data:`ALGORITHMS` (default all); those without a loop are
     fitted at stage 1 only, scored by agreement with value rank 0 (module doc), and
     stage 2 refines the ``keep`` best ``abbeel-ng`` loops whatever won stage 1.
+    ``choose``: how the winner is taken from the table (:data:`CHOOSERS`; default
+    :data:`TABULAR_CHOOSE` when every map is tabular, else :data:`VECTOR_CHOOSE`):
+    ``"one-se"`` takes the first algorithm of ``prefer`` (names of :data:`ALGORITHMS`;
+    default :data:`VECTOR_PREFER`) whose best row scores within ``se_factor`` (default
+    :data:`VECTOR_SE_FACTOR`) paired standard errors of the highest score, then that row,
+    else the highest score; every row gets ``se_to_top``.
     ``on_loop(description, n_done)`` is called after every projection loop or other
     fit (a progress bar). Deterministic for a given
     ``rng`` (it only shuffles the episodes into folds; behaviour cloning's own folds
@@ -463,7 +602,19 @@ def tune(
 
     if value_weight is None:
         value_weight = TABULAR_VALUE_WEIGHT if tabular else VALUE_WEIGHT
+    if choose is None:
+        choose = TABULAR_CHOOSE if tabular else VECTOR_CHOOSE
+    if choose not in CHOOSERS:
+        raise DataError(f"choose: expected one of {list(CHOOSERS)}, got {choose!r}")
+    prefer = VECTOR_PREFER if prefer is None else tuple(prefer)
+    se_factor = VECTOR_SE_FACTOR if se_factor is None else se_factor
+    for a in prefer:
+        if a not in ALGORITHMS:
+            raise DataError(f"prefer: expected names among {list(ALGORITHMS)}, got {a!r}")
+    if not (np.isfinite(se_factor) and se_factor >= 0):
+        raise DataError(f"se_factor: expected a finite number >= 0, got {se_factor!r}")
     t_start = time.perf_counter()
+    several_actions = len(np.unique(expert.actions)) > 1
     folds = episode_folds(expert, n_folds, rng)
     splits = [s for f in folds for s in split_fold(expert, f, n_folds)]
     labels = [lab for _, _, lab in splits]
@@ -511,13 +662,16 @@ def tune(
                              "fold_agreement": [], "fold_value_rank": [],
                              "seconds": seconds[key], "failed": loops[key]})  # fmt: skip
                 continue
-            per_fold = []
+            per_fold, hits = [], []
             for result, held in loops[key]:
                 pick = result.picks.get(rule)
                 if pick is None:
                     per_fold.append((float("nan"), float("nan")))
+                    hits.append(np.full(len(held), np.nan))
                     continue
-                per_fold.append(_scores(result, pick, held, features[name], gamma))
+                *scored, h = _scores(result, pick, held, features[name], gamma)
+                per_fold.append(scored)
+                hits.append(h)
             arr = np.array(per_fold, dtype=np.float64)
             agree, rank = float(np.nanmean(arr[:, 0])), float(np.nanmean(arr[:, 1]))
             rows.append({
@@ -529,6 +683,7 @@ def tune(
                 "fold_agreement": arr[:, 0].tolist(),
                 "fold_value_rank": arr[:, 1].tolist(),
                 "seconds": seconds[key],
+                HITS: hits,
             })  # fmt: skip
         return rows
 
@@ -536,20 +691,31 @@ def tune(
         """A candidate without a loop: fitted on each fold's training part, scored by
         agreement on its held-out part (value rank 0, module doc)."""
         nonlocal n_done
-        from .selection import action_agreement
+        from ..policies.base import ConstantPolicy
 
         t0 = time.perf_counter()
         agree: list[float] = []
+        hits: list[np.ndarray] = []
+        constant: list[str] = []
         failed = None
         try:
-            for train, held, _ in splits:
-                data = train if other is None else concatenate([train, other])
-                learner = _other_learner(
-                    train, data, features[c.features], n_actions, c, lspi_eps=lspi_eps,
-                    lspi_max_iter=lspi_max_iter,
-                )  # fmt: skip
-                fitted = _quiet(lambda lr=learner, t=train: lr.fit(t))
-                agree.append(float(action_agreement(fitted.policy_, held)[0]))
+            for train, held, label in splits:
+                seen = np.unique(train.actions)
+                if len(seen) == 1 and c.registered in CLASSIFIERS and several_actions:
+                    # a classifier of one class is that constant; CSI's reward then makes
+                    # the action optimal everywhere, so its re-solve is the constant too.
+                    # (An expert of one action fails: the refit on all of it could not.)
+                    policy: Any = ConstantPolicy(int(seen[0]), n_actions)
+                    constant.append(label)
+                else:
+                    data = train if other is None else concatenate([train, other])
+                    learner = _other_learner(
+                        train, data, features[c.features], n_actions, c, lspi_eps=lspi_eps,
+                        lspi_max_iter=lspi_max_iter,
+                    )  # fmt: skip
+                    policy = _quiet(lambda lr=learner, t=train: lr.fit(t)).policy_
+                hits.append(_hits(policy, held))
+                agree.append(_agreement(hits[-1], held))
         except (DataError, ValueError, np.linalg.LinAlgError) as exc:  # a row saying why
             failed = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
         n_done += 1
@@ -562,8 +728,11 @@ def tune(
                     "score": float("nan"), "fold_agreement": [], "fold_value_rank": [],
                     "failed": failed}  # fmt: skip
         mean = float(np.mean(agree))
+        if constant:
+            row["constant_folds"] = constant
         return {**row, "agreement": mean, "value_rank": 0.0, "score": mean,
-                "fold_agreement": agree, "fold_value_rank": [0.0] * len(agree)}  # fmt: skip
+                "fold_agreement": agree, "fold_value_rank": [0.0] * len(agree),
+                HITS: hits}  # fmt: skip
 
     def other_candidates() -> list[Candidate]:
         out = []
@@ -605,12 +774,41 @@ def tune(
     for key in stage2:
         run(key, 2)
     table += [row for key in stage2 for row in rows_of(key)]
-    best = _best(table, value_weight)
-    winner = Candidate(**{k: best[k] for k in Candidate.__dataclass_fields__})
-    return TuningResult(
-        table=table, best=best, folds=labels, value_weight=value_weight,
-        seconds=time.perf_counter() - t_start, candidate=winner,
+    top = _best(table, value_weight)
+    weights = [held.sample_weights for _, held, _ in splits]
+    top_hits = top.get(HITS)
+    for r in table:  # the paired scale of "about as good as the top"; failed rows: NaN
+        hits = r.get(HITS)
+        ok = hits is not None and top_hits is not None
+        r["se_to_top"] = paired_se(top_hits, hits, weights) if ok else float("nan")
+    for r in table:
+        r.pop(HITS, None)
+    result = TuningResult(
+        table=table, best=top, folds=labels, value_weight=value_weight,
+        seconds=0.0, choose=choose, prefer=tuple(prefer), se_factor=float(se_factor), top=top,
+        fit_settings={"irl_eps": irl_eps, "irl_max_iter": irl_max_iter, "lspi_eps": lspi_eps,
+                      "lspi_max_iter": lspi_max_iter},
     )  # fmt: skip
+    if choose == "one-se":
+        result.best = _one_se(result)
+    best = result.best
+    result.candidate = Candidate(**{k: best[k] for k in Candidate.__dataclass_fields__})
+    result.seconds = time.perf_counter() - t_start
+    return result
+
+
+def _one_se(result: TuningResult) -> dict[str, Any]:
+    """The first algorithm of ``result.prefer`` whose best row scores within
+    ``se_factor`` standard errors of the top: that row; else the top (an algorithm not
+    in ``prefer`` is never preferred to it)."""
+    top, by_alg = result.top, result.best_by_algorithm()
+    for name in result.prefer:
+        row = by_alg.get(name)
+        if row is None or not np.isfinite(row["se_to_top"]):
+            continue
+        if row["score"] >= top["score"] - result.se_factor * row["se_to_top"] - 1e-12:
+            return row
+    return top
 
 
 def cloning_check(
