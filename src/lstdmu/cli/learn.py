@@ -313,7 +313,11 @@ def learn(
         )
     ] = None,
     method: Annotated[
-        str | None, typer.Option(help="abbeel-ng: projection or max_margin (default projection).")
+        str | None,
+        typer.Option(
+            help="abbeel-ng: projection or max_margin (default: projection; max_margin for "
+            "tabular features with --max-iter below 20)."
+        ),
     ] = None,
     eps: Annotated[
         float | None,
@@ -630,6 +634,8 @@ def _learn(
         fail(f"--option: {settings['algorithm']} refused its options ({exc})")
     if "estimator" in settings and hasattr(learner, "estimator"):
         settings["estimator"] = estimator_name(learner.estimator)  # the default resolved
+    if "method" in settings and hasattr(learner, "method"):
+        settings["method"] = learner.method  # the default resolved (by the features)
     described = learner_options(learner)
     if search is not None:
         settings["auto_search"] = search

@@ -81,6 +81,7 @@ __all__ = [
     "RULES",
     "SIMPLEST_FIRST",
     "SOLVERS",
+    "TABULAR_RULES",
     "TABULAR_VALUE_WEIGHT",
     "VALUE_WEIGHT",
     "VECTOR_PREFER",
@@ -111,6 +112,12 @@ VECTOR_CHOOSE = "one-se"  # vector states: benchmarks/AUTO21B.md
 VECTOR_PREFER = ("bc",)
 VECTOR_SE_FACTOR = 3.0
 RULES = ("first", "estimate", "agreement")  # the rules computed from the loop alone
+# tabular features: the loop's own estimate only (TABULAR_SELECT). With the max-margin
+# step every pick's reward ranks the held-out expert high, the value ranks tie and
+# agreement decides, which picks `agreement` or `first` rows that fail on the GridWorld
+# (benchmarks/GRID21.md: 0.281 / 0.287 at 5 / 10 expert episodes with all three, 0.39-0.40
+# with this one)
+TABULAR_RULES = ("estimate",)
 SOLVERS = ("lspi",)  # by name; another solver of irl.solvers joins here
 LOOP = "abbeel-ng"  # the algorithm of the grid of estimators, rules and ridges
 #: Algorithms of the search: its name -> (registered algorithm, the options it is built
@@ -531,7 +538,7 @@ def tune(
     gammas: Sequence[float] = (0.9, 0.99),
     ridges: Sequence[float] = (0.1, 1.0),
     estimators: Sequence[str] | None = None,
-    rules: Sequence[str] = RULES,
+    rules: Sequence[str] | None = None,
     solvers: Sequence[str] = SOLVERS,
     algorithms: Sequence[str] = tuple(ALGORITHMS),
     n_folds: int = 3,
@@ -549,6 +556,8 @@ def tune(
     """Choose the settings by cross-validation on the expert's held-out episodes.
 
     ``features``: candidate feature maps by name (their order is the tie order).
+    ``rules``: default :data:`RULES` (:data:`TABULAR_RULES`, the estimate alone, when
+    every map is tabular).
     ``estimators``: default ``["lstd", "averager"]`` (``["lstd"]`` for a
     :class:`Tabular` map: LSTD-mu is then the regularised empirical model); the first is
     stage 1's, as ``ridges[0]``. A loop that fails (e.g. the averager where the data
@@ -574,6 +583,9 @@ def tune(
         raise DataError("features: expected at least one candidate feature map, got none")
     if not gammas or not ridges:
         raise DataError("gammas and ridges: expected at least one value each, got none")
+    tabular = all(isinstance(f, Tabular) for f in features.values())
+    if rules is None:
+        rules = TABULAR_RULES if tabular else RULES
     for r in rules:
         if r not in RULES:
             raise DataError(f"rules: expected names among {list(RULES)}, got {r!r}")
@@ -588,7 +600,6 @@ def tune(
             return list(estimators)
         return ["lstd"] if isinstance(features[name], Tabular) else ["lstd", "averager"]
 
-    tabular = all(isinstance(f, Tabular) for f in features.values())
     if value_weight is None:
         value_weight = TABULAR_VALUE_WEIGHT if tabular else VALUE_WEIGHT
     if choose is None:
