@@ -74,7 +74,7 @@ def test_the_advice_appears_where_cloning_is_clearly_better(files, tmp_path):
     (line,) = _advice_lines(res.output)
     assert "try --auto (" in line  # a newcomer's parser reads it as --auto alone
     assert f"{found['bc_agreement']:.3f}" in line and f"{found['policy_agreement']:.3f}" in line
-    assert "MountainCar-v0 -130 / -122 / -119 against -126 / -119 / -115" in line
+    assert "MountainCar-v0 -151 / -122 / -119 against -126 / -119 / -115" in line
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert any("behaviour cloning explains" in w for w in summary["warnings"])
     # the numbers are the library's check on the same data, folds seeded by --auto-seed

@@ -76,11 +76,11 @@ RIDGE_ADVICE = (
 # (benchmarks/CLONING_ADVICE.md).
 CLONING_MARGIN = 0.05
 AUTO_MEASURED = (
-    "measured, benchmarks/AUTO21.md, 10 seeds at 1 / 5 / 10 expert episodes, --auto against "
-    "the default: CartPole-v1 464 / 499 / 500 against 216 / 311 / 363, Acrobot-v1 -161 / -91 "
-    "/ -86 against -201 / -182 / -165, but MountainCar-v0 -130 / -122 / -119 against -126 / "
-    "-119 / -115, where the learnt rewards beat the expert by acting unlike it; the margin "
-    "{margin:g}: benchmarks/CLONING_ADVICE.md"
+    "measured, benchmarks/AUTO21.md and AUTO21B.md, 10 seeds at 1 / 5 / 10 expert episodes, "
+    "--auto against the default: CartPole-v1 499 / 499 / 500 against 216 / 311 / 363, "
+    "Acrobot-v1 -90 / -91 / -86 against -201 / -182 / -165, but MountainCar-v0 -151 / -122 / "
+    "-119 against -126 / -119 / -115, where the learnt rewards beat the expert by acting "
+    "unlike it; the margin {margin:g}: benchmarks/CLONING_ADVICE.md"
 )
 _RULE_WHY = {
     "agreement": "the policy that acts as the expert on most of the expert's transitions",
