@@ -137,3 +137,41 @@ def doc_pages(tmp_path_factory):
     from tests.doc_runs import Pages
 
     return Pages(tmp_path_factory)
+
+
+# ------------------------------------------------------------------ pytest-xdist
+# `make test` runs the suite on every core (`-n auto --dist loadgroup`). A worker that runs
+# one test of a file would compute the file's module fixtures again, and a documentation
+# page's steps depend on each other (and run once per session), so: one group per file, and
+# one per page for the documentation's steps (a page with the page it continues).
+# The longest groups go first, so that no long one starts last (measured: benchmarks/RESULTS.md,
+# "The test suite on two cores").
+LONGEST_FIRST = [
+    "docs/tutorial.md",
+]
+
+
+def _xdist_group(item: pytest.Item) -> str:
+    from tests.doc_runs import CONTINUES, Step
+
+    step = getattr(item, "callspec", None) and item.callspec.params.get("step")
+    if isinstance(step, Step):
+        page = step.page
+        while page in CONTINUES:
+            page = CONTINUES[page]
+        return "docs/" + page if page == "README.md" else page
+    path = item.nodeid.split("::", 1)[0]
+    if path == "tests/docs/test_tutorial.py":
+        return "docs/tutorial.md"
+    return path
+
+
+def pytest_collection_modifyitems(config, items):
+    if not hasattr(config, "workerinput"):  # not an xdist worker: nothing to group
+        return
+    groups = {id(item): _xdist_group(item) for item in items}
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(groups[id(item)]))
+    rank = {g: i for i, g in enumerate(LONGEST_FIRST)}
+    # a stable sort: the order within a group and among the other groups is kept
+    items.sort(key=lambda item: rank.get(groups[id(item)], len(rank)))

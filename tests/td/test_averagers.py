@@ -114,11 +114,13 @@ def _loop_fqe(obs, act, nxt, term, alive, phi, policy, gamma, k, n_actions, star
 
     targets = phi(obs) + gamma * term[:, None] * phi(nxt)
     cells = [nbrs(zn[t], policy(nxt[t : t + 1])[0]) for t in range(len(obs))]
+    # row t averages its cell: the same sums as mu[cells[t]].mean(axis=0), all rows at once
+    average = np.zeros((len(obs), len(obs)))
+    for t, c in enumerate(cells):
+        average[t, c] = 1.0 / len(c)
     mu = np.zeros_like(targets)
     for _ in range(2000):
-        mu = np.stack(
-            [targets[t] + gamma * alive[t] * mu[cells[t]].mean(axis=0) for t in range(len(obs))]
-        )
+        mu = targets + gamma * alive[:, None] * (average @ mu)
     start_cells = [nbrs(z0[i], policy(starts[i : i + 1])[0]) for i in range(len(starts))]
     return np.mean([mu[c].mean(axis=0) for c in start_cells], axis=0)
 
