@@ -32,11 +32,15 @@ quickstart: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# On every core (pytest-xdist; one worker on a 1-core machine): a file's tests, or a
+# documentation page's steps, share a worker (tests/conftest.py), the longest first.
+XDIST := -n auto --dist loadgroup --no-loadscope-reorder
+
 test: $(STAMP) lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest $(XDIST)
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python -m pytest $(XDIST) -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks

@@ -112,11 +112,21 @@ def test_an_algorithm_given_gets_no_try(files, tmp_path):
     assert "try --auto" not in line and "--auto without --algorithm" in line
 
 
-def test_no_check_under_auto_nor_for_bc(files, tmp_path):
-    res = _learn(files, "threshold", tmp_path / "e", "--auto")
+@pytest.fixture(scope="module")
+def auto_run(files, tmp_path_factory):
+    """One ``learn --auto --gamma 0.95`` (a whole search, most of this file's time) for the
+    two tests that read it: --auto without --algorithm, on the data cloning explains."""
+    out = tmp_path_factory.mktemp("auto") / "g"
+    res = _learn(files, "threshold", out, "--auto", "--gamma", "0.95")
     assert res.exit_code == 0, res.output
+    return res, json.loads((out / "summary.json").read_text())
+
+
+def test_no_check_under_auto_nor_for_bc(files, tmp_path, auto_run):
+    res, summary = auto_run
+    assert "bc" in summary["auto_algorithms"]  # bc searched: no check, --auto chooses itself
     assert _advice_lines(res.output) == []
-    assert "cloning_check" not in json.loads((tmp_path / "e" / "summary.json").read_text())
+    assert "cloning_check" not in summary
     res = runner.invoke(app, ["learn", str(files["threshold"]), "--features", "rbf:2",
                               "--algorithm", "bc", "--no-progress", "--out",
                               str(tmp_path / "f")])  # fmt: skip
@@ -142,11 +152,9 @@ def test_no_check_for_tabular_data(tmp_path):
     assert "cloning_check" not in json.loads((tmp_path / "t" / "summary.json").read_text())
 
 
-def test_auto_with_a_gamma_searches_that_gamma_only(files, tmp_path):
+def test_auto_with_a_gamma_searches_that_gamma_only(auto_run):
     # the advice taken beside another (Acrobot: try --gamma 0.986, then try --auto)
-    res = _learn(files, "threshold", tmp_path / "g", "--auto", "--gamma", "0.95")
-    assert res.exit_code == 0, res.output
-    summary = json.loads((tmp_path / "g" / "summary.json").read_text())
+    _, summary = auto_run
     gammas = {r["gamma"] for r in summary["auto_search"]["table"]}
     assert gammas <= {0.95, None} and 0.95 in gammas
     if summary["algorithm"] != "bc":
