@@ -140,14 +140,29 @@ def doc_pages(tmp_path_factory):
 
 
 # ------------------------------------------------------------------ pytest-xdist
-# `make test` runs the suite on every core (`-n auto --dist loadgroup`). A worker that runs
+# `make test` runs the suite on every core (the Makefile's XDIST: `-n auto --dist loadgroup
+# --no-loadscope-reorder`). A worker that runs
 # one test of a file would compute the file's module fixtures again, and a documentation
 # page's steps depend on each other (and run once per session), so: one group per file, and
 # one per page for the documentation's steps (a page with the page it continues).
 # The longest groups go first, so that no long one starts last (measured: benchmarks/RESULTS.md,
 # "The test suite on two cores").
-LONGEST_FIRST = [
-    "docs/tutorial.md",
+LONGEST_FIRST = [  # groups over 20 s in a serial run (load 5), longest first
+    "tests/experiments/test_experiments.py",
+    "docs/tutorial.md",  # with docs/reward.md, which continues it
+    "tests/test_plugins.py",
+    "tests/experiments/test_sweep.py",
+    "docs/algorithms.md",
+    "tests/cli/test_learn_advice.py",
+    "docs/README.md",
+    "tests/interaction/test_evaluation.py",
+    "tests/td/test_distributed.py",
+    "docs/cli.md",
+    "tests/cli/test_learn.py",
+    "tests/io/test_limits.py",
+    "tests/cli/test_show.py",
+    "tests/irl/test_solve.py",
+    "docs/reproduction.md",
 ]
 
 
