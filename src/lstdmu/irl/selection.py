@@ -111,6 +111,22 @@ class EstimateRule(_Rule):
         return result.best_by_estimate.iteration
 
 
+def action_hits(policy: Any, data: Transitions) -> tuple[np.ndarray, bool]:
+    """``(hits, stochastic)``: per expert transition, 1 where ``policy`` takes the expert's
+    action and 0 elsewhere, or its probability of that action for a stochastic policy
+    (one with ``probabilities``; then ``stochastic`` is True)."""
+    obs, a = data.observations, data.actions
+    probs_fn = getattr(policy, "probabilities", None)
+    if callable(probs_fn):
+        p = np.asarray(probs_fn(obs), dtype=np.float64)
+        if p.ndim != 2 or p.shape[0] != len(a) or p.shape[1] <= a.max():
+            raise DataError(
+                f"policy.probabilities: expected shape ({len(a)}, > {a.max()}), got {p.shape}"
+            )
+        return p[np.arange(len(a)), a], True
+    return (check_actions(policy(obs), len(a), None) == a).astype(np.float64), False
+
+
 def action_agreement(policy: Any, data: Transitions, temperature: float = 1.0):
     """``(agreement, log-likelihood)`` of a policy on expert transitions.
 
@@ -125,19 +141,12 @@ def action_agreement(policy: Any, data: Transitions, temperature: float = 1.0):
     if total <= 0:
         raise DataError("expert data: expected a positive total weight, got 0")
     rows = np.arange(len(a))
-    probs_fn = getattr(policy, "probabilities", None)
-    if callable(probs_fn):
-        p = np.asarray(probs_fn(obs), dtype=np.float64)
-        if p.ndim != 2 or p.shape[0] != len(a) or p.shape[1] <= a.max():
-            raise DataError(
-                f"policy.probabilities: expected shape ({len(a)}, > {a.max()}), got {p.shape}"
-            )
-        hit = p[rows, a]
+    hit, stochastic = action_hits(policy, data)
+    if stochastic:
         with np.errstate(divide="ignore"):
             ll = float(w @ np.log(hit)) / total
         return float(w @ hit) / total, ll
-    actions = check_actions(policy(obs), len(a), None)
-    agree = float(w @ (actions == a)) / total
+    agree = float(w @ hit) / total
     q_fn = getattr(policy, "q_values", None)
     if not callable(q_fn):
         return agree, float("nan")

@@ -463,18 +463,9 @@ def _hits(policy: Any, held: Transitions) -> np.ndarray:
     """Per held-out transition: 1 where ``policy`` takes the expert's action (its
     probability for a stochastic policy); the weighted mean is
     :func:`lstdmu.irl.action_agreement`'s agreement."""
-    from ..policies.base import check_actions
+    from .selection import action_hits
 
-    obs, a = held.observations, held.actions
-    probs_fn = getattr(policy, "probabilities", None)
-    if callable(probs_fn):
-        p = np.asarray(probs_fn(obs), dtype=np.float64)
-        if p.ndim != 2 or p.shape[0] != len(a) or p.shape[1] <= a.max():
-            raise DataError(
-                f"policy.probabilities: expected shape ({len(a)}, > {a.max()}), got {p.shape}"
-            )
-        return p[np.arange(len(a)), a]
-    return (check_actions(policy(obs), len(a), None) == a).astype(np.float64)
+    return action_hits(policy, held)[0]
 
 
 def _agreement(hits: np.ndarray, held: Transitions) -> float:
