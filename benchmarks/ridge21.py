@@ -20,23 +20,17 @@ from dataclasses import replace
 import numpy as np
 
 import lstdmu
-from lstdmu.experiments.configs import derive_seed
 from lstdmu.features import StateAction
 from lstdmu.irl import ALGORITHMS, BatchProblem
 
 from .pendulum21 import t_interval
 from .quality import TASKS
-from .quality.control import episode_evaluator, expert_policy, features, make_env, random_batch
+from .quality.control import features, seeded_batches
 
 
 def run(task: str, seed: int, episodes: int, ridges: list[float]) -> dict[float, float]:
     s = TASKS[task].settings
-    env = make_env(s)
-    experts = lstdmu.collect(env, expert_policy(s), n_episodes=max(s.expert_episodes),
-                             seed=derive_seed(seed, task, "expert"))  # fmt: skip
-    randoms = random_batch(s, derive_seed(seed, task, "random"))
-    n_actions = int(env.action_space.n)
-    ev = episode_evaluator(s, derive_seed(seed, task, "evaluation"))
+    env, experts, randoms, n_actions, ev = seeded_batches(s, seed, task)
     starts = np.flatnonzero(experts.episode_starts)
     d_e = experts[: starts[episodes] if episodes < len(starts) else len(experts)]
     data = lstdmu.concatenate([d_e, randoms])

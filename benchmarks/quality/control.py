@@ -290,14 +290,20 @@ def expert_policy(settings: ControlSettings) -> Any:
     return globals()[settings.expert]
 
 
-def run(settings: ControlSettings, seed: int, task: str) -> list[dict[str, Any]]:
-    s = settings
+def seeded_batches(s: ControlSettings, seed: int, task: str) -> tuple[Any, ...]:
+    """``(env, experts, randoms, n_actions, evaluator)`` of one task and seed: the
+    expert's episodes (the most any size uses), the random batch and the evaluation."""
     env = make_env(s)
     experts = lstdmu.collect(env, expert_policy(s), n_episodes=max(s.expert_episodes),
                              seed=derive_seed(seed, task, "expert"))  # fmt: skip
     randoms = random_batch(s, derive_seed(seed, task, "random"))
-    n_actions = int(env.action_space.n)
     ev = episode_evaluator(s, derive_seed(seed, task, "evaluation"))
+    return env, experts, randoms, int(env.action_space.n), ev
+
+
+def run(settings: ControlSettings, seed: int, task: str) -> list[dict[str, Any]]:
+    s = settings
+    env, experts, randoms, n_actions, ev = seeded_batches(s, seed, task)
     rows = []
     starts = np.flatnonzero(experts.episode_starts)
     for n_ep in s.expert_episodes:
