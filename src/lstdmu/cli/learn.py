@@ -423,9 +423,10 @@ def learn(
     user_options = parse_options(list(option or []))
     searched = _check_auto(auto, algorithm if algorithm_given else None, given, user_options)
     settings, options = resolve_options(algorithm, cls, given, user_options, known)
-    pendulum_ridge = features == "pendulum" and ridge is None and "ridge" in settings
-    if pendulum_ridge and not auto:
-        settings["ridge"] = PENDULUM_RIDGE  # the basis' measured default
+    # the pendulum basis' measured default (under --auto the search chooses the ridge)
+    pendulum_ridge = features == "pendulum" and ridge is None and "ridge" in settings and not auto
+    if pendulum_ridge:
+        settings["ridge"] = PENDULUM_RIDGE
     folder = OutputFolder(out)
     try:
         folder.check()
@@ -437,7 +438,7 @@ def learn(
     # the cloning check is off at the pendulum's ridge: --auto's pick there (bc, 80% / 80%)
     # is worse than the default's 100% / 100% (benchmarks/PENDULUM21.md)
     check = None if auto or pendulum_ridge else (auto_seed, algorithm_given)
-    if pendulum_ridge and not auto:
+    if pendulum_ridge:
         console.print(f"ridge {PENDULUM_RIDGE:g}: the pendulum basis' default "
                       f"({PENDULUM_RIDGE_MEASURED})", highlight=False)  # fmt: skip
     try:
